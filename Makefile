@@ -1,0 +1,35 @@
+# xsection — set-up, demo, tests, benchmarks.
+# Everything installs into .venv at the repository root (Python 3.11).
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3 2>/dev/null)
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup demo test bench bench-fidelity bench-speed clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt
+	@test -n "$(PYTHON)" || { echo "error: python3.11 not found"; exit 1; }
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)' || \
+	  { echo "error: $(PYTHON) is not Python 3.11 (bpy 5.0.1 needs 3.11); set PYTHON=/path/to/python3.11"; exit 1; }
+	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	@touch $(STAMP)
+
+demo: setup
+	$(VPY) -m xsection_addon demo --out out
+
+test: setup
+	$(VPY) -m pytest -q tests
+
+bench: bench-fidelity bench-speed
+
+bench-fidelity: setup
+	$(VPY) benchmarks/fidelity.py
+
+bench-speed: setup
+	$(VPY) benchmarks/speed.py
+
+clean:
+	rm -rf out dist build bench_data

@@ -1,0 +1,1 @@
+"""The section engine: pure NumPy + OpenCV, never imports bpy."""

@@ -1,0 +1,207 @@
+"""Point clouds in memory and on disk.
+
+Two views of the same data:
+
+* :class:`CloudSource` — an opened file.  Coordinates stay in the file (a
+  read-only memory map where the format allows it) and are visited in chunks,
+  so a section of a large file touches only the columns it needs and never
+  copies the whole cloud.
+* :class:`PointCloud` — points loaded into memory as float32 *local*
+  coordinates plus a float64 global ``shift``: ``file = xyz + shift``.
+
+Georeferenced data (6–7 digit UTM metres) keeps millimetre precision because
+the shift is subtracted in float64 before anything is stored as float32.
+Every output of the add-on reports coordinates in the file's own system, i.e.
+with the shift added back.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Dict, Iterator, Optional, Sequence
+
+import numpy as np
+
+#: Coordinates whose magnitude stays below this need no shift: float32 keeps
+#: better than 1 mm up to 10 km from the origin.
+SHIFT_THRESHOLD = 1.0e4
+#: A chosen shift is rounded to this many metres, so shifted coordinates stay
+#: readable (e.g. 512300.0, 5401200.0).
+SHIFT_ROUNDING = 100.0
+#: Points per chunk when a source is visited in pieces.
+CHUNK = 4_000_000
+
+
+def choose_shift(sample_xyz: np.ndarray) -> np.ndarray:
+    """Global shift for a cloud, from a sample of its file coordinates.
+
+    Zero when every coordinate is small (local data keeps its own numbers in
+    Blender); otherwise the centre of the sample's bounding box rounded to
+    :data:`SHIFT_ROUNDING` metres.
+    """
+    pts = np.asarray(sample_xyz, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) == 0:
+        return np.zeros(3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    if max(np.abs(lo).max(), np.abs(hi).max()) < SHIFT_THRESHOLD:
+        return np.zeros(3)
+    centre = (lo + hi) / 2.0
+    return np.round(centre / SHIFT_ROUNDING) * SHIFT_ROUNDING
+
+
+@dataclass
+class PointCloud:
+    """Points in memory.
+
+    ``xyz`` is (N, 3) float32 in local coordinates; ``shift`` (float64) turns
+    them back into file coordinates.  ``attributes`` holds optional per-point
+    arrays: ``"rgb"`` (N, 3) uint8, ``"normal"`` (N, 3) float32, and scalar
+    fields such as ``"intensity"`` (N,) float32.  ``faces`` (M, 3) int64 holds
+    triangles when the file had faces (polygons are fan-triangulated).
+    """
+
+    xyz: np.ndarray
+    shift: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    attributes: Dict[str, np.ndarray] = field(default_factory=dict)
+    faces: Optional[np.ndarray] = None
+    source: str = ""
+    #: points dropped on load because a coordinate was NaN or infinite
+    dropped_nonfinite: int = 0
+
+    def __post_init__(self):
+        self.xyz = np.ascontiguousarray(self.xyz, dtype=np.float32).reshape(-1, 3)
+        self.shift = np.asarray(self.shift, dtype=np.float64).reshape(3)
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+    @property
+    def file_xyz(self) -> np.ndarray:
+        """(N, 3) float64 coordinates in the file's own system."""
+        return self.xyz.astype(np.float64) + self.shift
+
+    @classmethod
+    def from_file_coordinates(cls, xyz, shift=None, **kw) -> "PointCloud":
+        """Build from float64 file coordinates, choosing a shift if none given."""
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        if shift is None:
+            step = max(1, len(xyz) // 65536)
+            shift = choose_shift(xyz[::step])
+        shift = np.asarray(shift, dtype=np.float64)
+        return cls(xyz=(xyz - shift).astype(np.float32), shift=shift, **kw)
+
+
+class CloudSource:
+    """An opened point file, visited in chunks of raw file coordinates.
+
+    Subclasses provide :meth:`_columns` (x, y, z arrays in the file's dtype,
+    possibly memory-mapped) and optionally attributes and faces.
+    """
+
+    path: str = ""
+    format: str = ""
+
+    def __init__(self):
+        self._shift = None
+
+    # -- to implement -------------------------------------------------------
+    def _columns(self):  # pragma: no cover - interface
+        """Return the (x, y, z) arrays, in file coordinates and file dtype."""
+        raise NotImplementedError
+
+    def attribute_names(self) -> Sequence[str]:
+        return ()
+
+    def attribute(self, name: str, index=None) -> np.ndarray:
+        raise KeyError(name)
+
+    def faces(self) -> Optional[np.ndarray]:
+        return None
+
+    # -- shared behaviour -----------------------------------------------------
+    @property
+    def count(self) -> int:
+        return len(self._columns()[0])
+
+    @property
+    def shift(self) -> np.ndarray:
+        """Global shift, chosen once from an evenly spaced sample of points."""
+        if self._shift is None:
+            x, y, z = self._columns()
+            step = max(1, len(x) // 65536)
+            sample = np.stack([np.asarray(c[::step], dtype=np.float64) for c in (x, y, z)], axis=1)
+            self._shift = choose_shift(sample)
+        return self._shift
+
+    def chunks(self, size: int = CHUNK) -> Iterator[tuple]:
+        """Yield ``(start, x, y, z)`` views of at most ``size`` points."""
+        x, y, z = self._columns()
+        n = len(x)
+        for start in range(0, n, size):
+            stop = min(n, start + size)
+            yield start, x[start:stop], y[start:stop], z[start:stop]
+
+    def local_xyz(self, index=None) -> np.ndarray:
+        """(N, 3) float32 local coordinates (all points, or ``index``)."""
+        s = self.shift
+        cols = self._columns()
+        n = self.count if index is None else len(index)
+        out = np.empty((n, 3), dtype=np.float32)
+        for k, c in enumerate(cols):
+            vals = c if index is None else c[index]
+            if s[k] != 0.0:
+                vals = np.asarray(vals, dtype=np.float64) - s[k]
+            out[:, k] = vals
+        return out
+
+    def load(self) -> PointCloud:
+        """Read everything into a :class:`PointCloud`; non-finite points dropped."""
+        xyz = self.local_xyz()
+        keep = np.isfinite(xyz).all(axis=1)
+        dropped = int(len(xyz) - np.count_nonzero(keep))
+        attrs = {}
+        for name in self.attribute_names():
+            a = self.attribute(name)
+            attrs[name] = a[keep] if dropped else a
+        faces = self.faces()
+        if dropped:
+            xyz = xyz[keep]
+            if faces is not None:
+                # renumber faces; faces touching a dropped vertex go away
+                new_index = np.cumsum(keep) - 1
+                ok = keep[faces].all(axis=1)
+                faces = new_index[faces[ok]]
+        return PointCloud(xyz=xyz, shift=self.shift, attributes=attrs, faces=faces,
+                          source=self.path, dropped_nonfinite=dropped)
+
+
+class MemorySource(CloudSource):
+    """A :class:`CloudSource` over a :class:`PointCloud` already in memory."""
+
+    format = "memory"
+
+    def __init__(self, cloud: PointCloud):
+        super().__init__()
+        self.cloud = cloud
+        self.path = cloud.source
+        self._shift = cloud.shift.copy()
+        if np.any(self._shift != 0):
+            self._cols = tuple(cloud.xyz[:, k].astype(np.float64) + self._shift[k] for k in range(3))
+        else:
+            self._cols = tuple(cloud.xyz[:, k] for k in range(3))
+
+    def _columns(self):
+        return self._cols
+
+    def attribute_names(self):
+        return tuple(self.cloud.attributes)
+
+    def attribute(self, name, index=None):
+        a = self.cloud.attributes[name]
+        return a if index is None else a[index]
+
+    def faces(self):
+        return self.cloud.faces
+
+    def load(self) -> PointCloud:
+        return self.cloud
