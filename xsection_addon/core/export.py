@@ -1,0 +1,138 @@
+"""Writing a section to disk: the public output contract.
+
+``DIR/mask.png``        8-bit, one channel, 255 = section, 0 = not
+``DIR/section.png``     RGBA: the fill colour where the section is, transparent elsewhere
+``DIR/section.json``    plane, geotransform, size, parameters, counts, timings
+``DIR/stage_<i>_<name>.png``  every pipeline stage (see ``pipeline.STAGES``)
+
+Everything is written into a temporary directory beside ``DIR`` and then
+renamed into place, so a failure leaves no partial output.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import glob
+import json
+import os
+import shutil
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Dict, Optional
+
+import cv2
+import numpy as np
+
+from .. import __version__
+from .errors import XSectionError
+from .pipeline import STAGES, SectionResult, parse_color
+
+FORMAT = "xsection-section"
+FORMAT_VERSION = 1
+#: zlib level for PNGs: 1 is 3-5x faster than the default 3 on binary masks, a few % larger
+PNG_LEVEL = 1
+
+
+def stage_filename(name: str) -> str:
+    return f"stage_{STAGES.index(name) + 1}_{name}.png"
+
+
+def section_rgba(mask: np.ndarray, color: str) -> np.ndarray:
+    """BGRA image (OpenCV order) of the mask in ``color``, transparent elsewhere."""
+    r, g, b = parse_color(color)
+    on = mask > 0
+    out = np.zeros(mask.shape + (4,), dtype=np.uint8)
+    out[on] = (b, g, r, 255)
+    return out
+
+
+def section_metadata(result: SectionResult, files: Dict[str, str]) -> dict:
+    f = result.frame
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "xsection_version": __version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "source": result.source,
+        "plane": result.plane.to_dict(),
+        "geotransform": f.geotransform,
+        "width": int(f.width),
+        "height": int(f.height),
+        "frame": f.to_dict(),
+        "thickness": float(result.params["thickness"]),
+        "pixel": float(f.pixel),
+        "parameters": result.params,
+        "auto": result.auto,
+        "points_in_slab": int(result.slab_points),
+        "stats": result.stats,
+        "warnings": list(result.warnings),
+        "timings_s": dict(result.timings),
+        "files": files,
+    }
+
+
+def _encode(img: np.ndarray, level: int = PNG_LEVEL) -> bytes:
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, level])
+    if not ok:  # pragma: no cover - OpenCV failure
+        raise XSectionError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def write_section(result: SectionResult, out_dir: str, stages: bool = True,
+                  extra_files: Optional[Dict[str, bytes]] = None) -> Dict[str, str]:
+    """Write the contract files into ``out_dir`` atomically; returns name → path."""
+    t0 = time.perf_counter()
+    out_dir = os.path.abspath(os.fspath(out_dir))
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise XSectionError(f"output path exists and is not a directory: {out_dir}")
+    images = {"mask.png": result.mask,
+              "section.png": section_rgba(result.mask, result.params.get("color", "#1e1e1e"))}
+    if stages:
+        for name, img in result.stages.items():
+            images[stage_filename(name)] = img
+    parent = os.path.dirname(out_dir)
+    try:
+        os.makedirs(parent, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.partial-", dir=parent)
+    except OSError as exc:
+        raise XSectionError(f"cannot write to {parent}: {exc.strerror or exc}")
+    try:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            blobs = dict(zip(images, pool.map(_encode, images.values())))
+        blobs.update(extra_files or {})
+        for name, data in blobs.items():
+            with open(os.path.join(tmp, name), "wb") as fh:
+                fh.write(data)
+        result.timings["write"] = round(time.perf_counter() - t0, 6)
+        names = sorted(blobs) + ["section.json"]
+        meta = section_metadata(result, {n: n for n in names})
+        with open(os.path.join(tmp, "section.json"), "w") as fh:
+            json.dump(meta, fh, indent=1)
+        if not os.path.exists(out_dir):
+            os.rename(tmp, out_dir)
+        else:
+            for stale in glob.glob(os.path.join(out_dir, "stage_*_*.png")):
+                if os.path.basename(stale) not in blobs:
+                    os.remove(stale)
+            for name in names:
+                os.replace(os.path.join(tmp, name), os.path.join(out_dir, name))
+            os.rmdir(tmp)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise XSectionError(f"cannot write section to {out_dir}: {exc.strerror or exc}")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return {n: os.path.join(out_dir, n) for n in names}
+
+
+def read_section(out_dir: str):
+    """Read back ``(mask, metadata)`` from a section directory."""
+    meta_path = os.path.join(out_dir, "section.json")
+    mask_path = os.path.join(out_dir, "mask.png")
+    if not os.path.exists(meta_path) or not os.path.exists(mask_path):
+        raise XSectionError(f"{out_dir} does not hold a section (mask.png + section.json)")
+    with open(meta_path) as fh:
+        meta = json.load(fh)
+    mask = cv2.imread(mask_path, cv2.IMREAD_UNCHANGED)
+    return mask, meta

@@ -1,0 +1,257 @@
+"""The section pipeline: cloud + plane → filled section, every stage kept.
+
+Stages (each a pure function of the previous image, see the modules named):
+
+1. ``raw``       one point marks its pixel                     (raster)
+2. ``dilated``   n dilations by a (2K+1)² square               (morphology)
+3. ``closed``    then n erosions [+ the extra closing round]   (morphology)
+4. ``holes``     enclosed background holes that are cavities   (fill)
+5. ``filled``    closed ∪ holes                                (fill)
+6. ``denoised``  specks below the minimum area removed         (post)
+7. ``ground``    vertical sections: ground gaps bridged, base  (post)
+8. ``final``     half-pixel splat bias removed                 (post)
+
+:func:`run_section` does the whole job from a file or cloud;
+:func:`process_raster` runs stages 2–8 on any raw raster, e.g. one that
+Blender's section camera produced.
+"""
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from . import auto as auto_mod
+from .cloud import CloudSource, MemorySource, PointCloud
+from .errors import XSectionError
+from .fill import FILL_RULES, fill_holes, find_holes
+from .morphology import dilate, erode, extra_closing
+from .plane import Plane, check_thickness, select_slab
+from .post import denoise, ground_base, ground_profile, subpixel_trim
+from .raster import DEFAULT_PIXEL_BUDGET, Frame, make_frame, rasterize
+from .readers import open_cloud
+
+#: stage names in order, with their fixed file numbers (stage_<n>_<name>.png)
+STAGES = ("raw", "dilated", "closed", "holes", "filled", "denoised", "ground", "final")
+DEFAULT_THICKNESS = 0.5
+
+ProgressFn = Optional[Callable[[float, str], None]]
+
+
+@dataclass
+class SectionParams:
+    """Every parameter of a section (the CLI flags and the Blender panel)."""
+
+    thickness: Optional[float] = None   # metres; None = 0.5, or chosen by auto
+    pixel: float = 0.02                 # metres per pixel
+    k: int = 1                          # element half-size K: (2K+1)² square
+    depth: int = 3                      # n dilations then n erosions
+    extra_closing: bool = False         # the thesis's Shift+C
+    fill_rule: str = "inscribed"        # inscribed | area | none
+    max_wall: float = 1.2               # inscribed rule: widest cavity (m)
+    max_hole_area: float = 2.0          # area rule: largest hole filled (m²)
+    leak_gap: float = 0.0               # inscribed rule: tolerated outline gaps (m)
+    denoise_area: float = 0.01          # specks below this (m²) removed; 0 = off
+    thesis_erosion: bool = False        # the thesis's denoise (erosion of depth 1)
+    ground: Optional[bool] = None       # ground line + base; None = vertical planes only
+    ground_gap: float = 2.0             # widest ground gap bridged (m)
+    subpixel: bool = True               # remove the half-pixel splat bias
+    margin: float = 0.5                 # frame margin around the slab (m)
+    frame: Optional[Sequence[float]] = None  # explicit (u_min, v_min, u_max, v_max)
+    auto: bool = False                  # choose K, n (and t) from the slab
+    pixel_budget: int = DEFAULT_PIXEL_BUDGET
+    force: bool = False                 # allow rasters over the budget
+    color: str = "#1e1e1e"              # fill colour of section.png
+
+    def validate(self) -> None:
+        if self.thickness is not None:
+            check_thickness(self.thickness)
+        if not np.isfinite(self.pixel) or self.pixel <= 0:
+            raise XSectionError(f"pixel size must be > 0 metres, got {self.pixel}")
+        if self.fill_rule not in FILL_RULES:
+            raise XSectionError(f"unknown fill rule '{self.fill_rule}' (use {', '.join(FILL_RULES)})")
+        for name in ("k", "depth"):
+            val = getattr(self, name)
+            if int(val) != val or val < 0:
+                raise XSectionError(f"{name} must be a whole number >= 0, got {val}")
+        if self.margin < 0:
+            raise XSectionError(f"margin must be >= 0 metres, got {self.margin}")
+        parse_color(self.color)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        if d["frame"] is not None:
+            d["frame"] = [float(x) for x in d["frame"]]
+        return d
+
+
+def parse_color(text: str) -> tuple:
+    t = str(text).strip().lstrip("#")
+    if len(t) != 6:
+        raise XSectionError(f"colour must be #RRGGBB, got '{text}'")
+    try:
+        return tuple(int(t[i:i + 2], 16) for i in (0, 2, 4))
+    except ValueError:
+        raise XSectionError(f"colour must be #RRGGBB, got '{text}'")
+
+
+@dataclass
+class SectionResult:
+    plane: Plane
+    frame: Frame
+    params: dict                       # effective parameters (auto choices applied)
+    stages: "OrderedDict[str, np.ndarray]"
+    slab_points: int
+    stats: dict = field(default_factory=dict)
+    timings: Dict[str, float] = field(default_factory=dict)
+    warnings: List[str] = field(default_factory=list)
+    auto: Optional[dict] = None
+    source: dict = field(default_factory=dict)
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.stages["final"]
+
+
+class _Clock:
+    def __init__(self, timings):
+        self.timings = timings
+        self.t = time.perf_counter()
+
+    def lap(self, name):
+        now = time.perf_counter()
+        self.timings[name] = round(self.timings.get(name, 0.0) + now - self.t, 6)
+        self.t = now
+
+
+def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: SectionParams,
+                   vertical: bool, u: Optional[np.ndarray] = None,
+                   v: Optional[np.ndarray] = None, timings: Optional[dict] = None):
+    """Stages 2–8 on a raw 0/255 raster.  Returns ``(stages, stats)``.
+
+    ``u``/``v`` (the slab points' plane coordinates) enable the sub-pixel
+    correction; without them the final stage equals the ground stage.
+    """
+    timings = {} if timings is None else timings
+    clock = _Clock(timings)
+    p = frame.pixel
+    stages: "OrderedDict[str, np.ndarray]" = OrderedDict(raw=raw)
+    stats: dict = {}
+    stages["dilated"] = dilate(raw, k, n)
+    clock.lap("dilate")
+    closed = erode(stages["dilated"], k, n)
+    if params.extra_closing:
+        closed = extra_closing(closed, k)
+    stages["closed"] = closed
+    clock.lap("erode")
+    holes, report = find_holes(closed, p, params.fill_rule, params.max_wall,
+                               params.max_hole_area, params.leak_gap)
+    stages["holes"] = holes
+    stats["holes"] = report.to_dict()
+    clock.lap("holes")
+    stages["filled"] = fill_holes(closed, holes)
+    clock.lap("fill")
+    img, specks = denoise(stages["filled"], p, params.denoise_area, params.thesis_erosion)
+    stages["denoised"] = img
+    stats["specks_removed"] = specks
+    clock.lap("denoise")
+    use_ground = vertical if params.ground is None else bool(params.ground)
+    if use_ground:
+        rows, bridged = ground_profile(img, p, params.ground_gap)
+        img = ground_base(img, rows)
+        stages["ground"] = img
+        stats["ground_columns"] = int((rows >= 0).sum())
+        stats["ground_bridged_columns"] = int(bridged)
+        clock.lap("ground")
+    if params.subpixel and u is not None and len(u):
+        final, cleared = subpixel_trim(img, frame, u, v)
+        stats["subpixel_cleared"] = cleared
+    else:
+        final = img.copy()
+    stages["final"] = final
+    clock.lap("subpixel")
+    stats["section_pixels"] = int(np.count_nonzero(final))
+    stats["section_area_m2"] = round(stats["section_pixels"] * p * p, 4)
+    return stages, stats
+
+
+def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
+                progress: ProgressFn = None) -> SectionResult:
+    """Section ``cloud`` (path, :class:`CloudSource` or :class:`PointCloud`) by ``plane``."""
+    params = params or SectionParams()
+    params.validate()
+    timings: Dict[str, float] = {}
+    clock = _Clock(timings)
+    say = progress or (lambda f, m: None)
+    say(0.0, "opening")
+    if isinstance(cloud, PointCloud):
+        src: CloudSource = MemorySource(cloud)
+    elif isinstance(cloud, CloudSource):
+        src = cloud
+    else:
+        src = open_cloud(cloud)
+    clock.lap("open")
+    t_given = params.thickness
+    t_select = t_given if t_given is not None else DEFAULT_THICKNESS
+    slab = select_slab(src, plane, t_select, progress=lambda f, m: say(0.05 + 0.45 * f, m))
+    clock.lap("slab")
+    warnings: List[str] = []
+    if slab.nonfinite:
+        warnings.append(f"dropped {slab.nonfinite} points with NaN/inf coordinates")
+    if len(slab) == 0:
+        raise XSectionError(
+            f"empty slab: no points within ±{t_select / 2:g} m of the plane "
+            f"({_describe_plane(plane)}; the cloud has {slab.total_points} points)")
+    say(0.5, "rasterizing")
+    r_margin = (auto_mod.MAX_BRIDGE / params.pixel / 2.0 + 3) if params.auto else (params.k * params.depth + 3)
+    margin = max(params.margin, r_margin * params.pixel)
+    frame = make_frame(slab.u, slab.v, params.pixel, margin, bounds=params.frame,
+                       pixel_budget=params.pixel_budget, force=params.force)
+    raw, col, row, inside = rasterize(frame, slab.u, slab.v)
+    clock.lap("raster")
+    k, n = params.k, params.depth
+    auto_info = None
+    thickness = t_select
+    if params.auto:
+        choice = auto_mod.calibrate(raw, col, row, inside, params.pixel, t_select, frame.width,
+                                    user_thickness=t_given)
+        if t_given is None and choice.thickness_advice[1] < t_select:
+            thickness = choice.thickness_advice[1]
+            slab = slab.subset(np.abs(slab.d) <= thickness / 2.0)
+            if len(slab) == 0:  # pragma: no cover - advice is derived from these points
+                raise XSectionError("empty slab after automatic thinning")
+            raw, col, row, inside = rasterize(frame, slab.u, slab.v)
+            choice = auto_mod.calibrate(raw, col, row, inside, params.pixel, thickness,
+                                        frame.width, user_thickness=thickness)
+        k, n = choice.k, choice.n
+        auto_info = choice.to_dict()
+        warnings.extend(choice.warnings)
+        clock.lap("auto")
+    outside = int(len(slab) - np.count_nonzero(inside))
+    if outside == len(slab):
+        raise XSectionError("no slab points fall inside the frame")
+    if outside:
+        warnings.append(f"{outside} slab points lie outside the frame (far outliers or an "
+                        f"explicit --frame) and were left out")
+    say(0.6, "closing")
+    eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
+    stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, slab.u, slab.v,
+                                   timings=timings)
+    stats["points_outside_frame"] = outside
+    stats["nonfinite_dropped"] = slab.nonfinite
+    say(1.0, "done")
+    src_info = {"path": getattr(src, "path", ""), "format": getattr(src, "format", ""),
+                "points": int(slab.total_points), "shift": [float(x) for x in src.shift]}
+    return SectionResult(plane=plane, frame=frame, params=eff.as_dict(), stages=stages,
+                         slab_points=len(slab), stats=stats, timings=timings,
+                         warnings=warnings, auto=auto_info, source=src_info)
+
+
+def _describe_plane(plane: Plane) -> str:
+    k = plane.axis_index
+    if k is not None:
+        return f"{'xyz'[k]} = {plane.origin[k] * np.sign(plane.normal[k]):g}"
+    return f"origin {np.round(plane.origin, 3).tolist()}, normal {np.round(plane.normal, 3).tolist()}"
