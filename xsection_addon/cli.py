@@ -59,7 +59,7 @@ def add_section_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-wall", type=float, default=1.2, help="widest wall cavity filled, metres (default 1.2)")
     g.add_argument("--max-hole-area", type=float, default=2.0, help="area rule: largest hole filled, m² (default 2)")
     g.add_argument("--leak-gap", type=float, default=None,
-                   help="fill cavities whose outline has gaps up to this width, metres (default 0 = off)")
+                   help="also fill cavities whose outline has gaps up to this width, metres (default 0.3; 0 = off)")
     g = p.add_argument_group("post-processing")
     g.add_argument("--denoise-area", type=float, default=0.01, help="remove specks below this area, m² (default 0.01; 0 = off)")
     g.add_argument("--thesis-erosion", action="store_true", help="the thesis's denoise: one erosion of depth 1")

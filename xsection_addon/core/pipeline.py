@@ -53,7 +53,7 @@ class SectionParams:
     fill_rule: str = "inscribed"        # inscribed | area | none
     max_wall: float = 1.2               # inscribed rule: widest cavity (m)
     max_hole_area: float = 2.0          # area rule: largest hole filled (m²)
-    leak_gap: float = 0.0               # inscribed rule: tolerated outline gaps (m)
+    leak_gap: float = 0.3               # inscribed rule: tolerated outline gaps (m); 0 = off
     denoise_area: float = 0.01          # specks below this (m²) removed; 0 = off
     thesis_erosion: bool = False        # the thesis's denoise (erosion of depth 1)
     ground: Optional[bool] = None       # ground line + base; None = vertical planes only

@@ -41,7 +41,7 @@ def ground_profile(img: np.ndarray, pixel: float, max_gap: float = 2.0,
 
     The ground is the lowest section pixel of each column.  Columns whose
     lowest pixel sits more than ``outlier`` metres above the running median of
-    their neighbours (±``max_gap``/2) are taken as occluded ground seen
+    their neighbours (±1.5·``max_gap``) are taken as occluded ground seen
     through vegetation; empty and occluded runs up to ``max_gap`` metres are
     bridged by linear interpolation between the ground on either side
     (the thesis's closing of horizontal ground gaps).  Returns
@@ -54,7 +54,8 @@ def ground_profile(img: np.ndarray, pixel: float, max_gap: float = 2.0,
     valid = low >= 0
     if valid.sum() < 2:
         return low, 0
-    win = max(3, int(round(max_gap / pixel)) | 1)
+    # a window three gaps wide: an occluded run (<= max_gap) is at most a third of it
+    win = max(3, int(round(3 * max_gap / pixel)) | 1)
     half = win // 2
     # running median of the valid columns' ground rows
     vals = np.where(valid, low, np.nan).astype(np.float64)
@@ -104,6 +105,8 @@ def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray) -
     holds points, the points' mean offset from the pixel centre along the
     outward normal (from the mask's smoothed gradient) says on which side of
     the surface the centre lies; pixels whose centre lies outside are cleared.
+    Offsets are pooled over the 3 × 3 (else 7 × 7) neighbourhood along the
+    boundary, so rows without a point of their own follow their neighbours.
     Returns ``(image, pixels_cleared)``.
     """
     fg = (img > 0).astype(np.uint8)
@@ -129,9 +132,17 @@ def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray) -
     dy = (frame.v0 - v[sel]) / frame.pixel - (row[sel] + 0.5)
     s = np.where(ok, -(dx * gx + dy * gy) / np.where(ok, norm, 1.0), 0.0)
     n = frame.width * frame.height
-    sums = np.bincount(flat[ok], weights=s[ok], minlength=n)
-    counts = np.bincount(flat[ok], minlength=n)
-    clear = (counts > 0) & (sums < 0)
+    shape = (frame.height, frame.width)
+    sums = np.bincount(flat[ok], weights=s[ok], minlength=n).reshape(shape).astype(np.float32)
+    counts = np.bincount(flat[ok], minlength=n).reshape(shape).astype(np.float32)
+    # pool along the boundary: a boundary pixel without points of its own takes the
+    # verdict of its neighbours (3x3, else 7x7), which also averages out range noise
+    s3 = cv2.boxFilter(sums, -1, (3, 3), normalize=False)
+    c3 = cv2.boxFilter(counts, -1, (3, 3), normalize=False)
+    s7 = cv2.boxFilter(sums, -1, (7, 7), normalize=False)
+    c7 = cv2.boxFilter(counts, -1, (7, 7), normalize=False)
+    mean = np.where(c3 > 0, s3 / np.maximum(c3, 1), np.where(c7 > 0, s7 / np.maximum(c7, 1), 0.0))
+    clear = boundary & ((c3 > 0) | (c7 > 0)) & (mean < 0)
     out = img.copy()
-    out.reshape(-1)[clear] = 0
+    out[clear] = 0
     return out, int(clear.sum())

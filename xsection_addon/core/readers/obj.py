@@ -12,6 +12,7 @@ import numpy as np
 
 from ..cloud import CloudSource
 from ..errors import XSectionError
+from .ply import fan
 
 
 class ObjSource(CloudSource):
@@ -63,8 +64,7 @@ class ObjSource(CloudSource):
             except ValueError as exc:
                 raise XSectionError(f"malformed OBJ face line: {exc}")
             idx = np.where(idx < 0, nverts + idx, idx - 1)
-            for j in range(1, k - 1):
-                tris.append(np.stack([idx[:, 0], idx[:, j], idx[:, j + 1]], axis=1))
+            tris.append(fan(idx))
         faces = np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)
         if len(faces) and (faces.min() < 0 or faces.max() >= nverts):
             raise XSectionError("malformed OBJ: a face refers to a vertex that does not exist")

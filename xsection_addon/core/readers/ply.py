@@ -81,9 +81,13 @@ class PlySource(CloudSource):
                 ply = plyfile.PlyData.read(self.path, mmap="r", known_list_len=known)
                 break
             except plyfile.PlyElementParseError as exc:
+                # with assumed list lengths a face element may fail either way: try the next layout
+                if known and exc.element is not None and exc.element.name == "face":
+                    last = exc
+                    continue
                 if "early end-of-file" in str(exc.message):
                     raise _truncated(exc.element.name, exc.element.count, exc.row or 0)
-                last = exc  # unexpected list length: try the next layout
+                raise XSectionError(f"malformed PLY data in {os.path.basename(self.path)}: {exc}")
             except (ValueError, TypeError) as exc:
                 raise XSectionError(f"malformed PLY data in {os.path.basename(self.path)}: {exc}")
         else:  # pragma: no cover - the last attempt has no known lengths
@@ -210,6 +214,14 @@ class PlySource(CloudSource):
         return self._faces
 
 
+def fan(polys: np.ndarray) -> np.ndarray:
+    """Fan-triangulate (F, k) polygons into (F·(k−2), 3) triangles, face by face."""
+    k = polys.shape[1]
+    j = np.arange(1, k - 1)
+    tri = np.stack([np.repeat(polys[:, :1], k - 2, axis=1), polys[:, j], polys[:, j + 1]], axis=2)
+    return tri.reshape(-1, 3)
+
+
 def _triangulate(face) -> Optional[np.ndarray]:
     """Fan-triangulate a PLY face element into (M, 3) int64 triangles."""
     names = face.dtype.names if hasattr(face, "dtype") else tuple(face)
@@ -228,8 +240,7 @@ def _triangulate(face) -> Optional[np.ndarray]:
     for p in polys:
         if p.size == 0:
             continue
-        for k in range(1, p.shape[1] - 1):
-            tris.append(np.stack([p[:, 0], p[:, k], p[:, k + 1]], axis=1))
+        tris.append(fan(p))
     if not tris:
         return np.zeros((0, 3), dtype=np.int64)
     return np.concatenate(tris, axis=0)
