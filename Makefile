@@ -33,3 +33,16 @@ bench-speed: setup
 
 clean:
 	rm -rf out dist build bench_data
+
+# -- Blender extension: dist/xsection-<version>-<platform>.zip (docs/packaging.md) --
+# `make extension EXT_PLATFORMS=linux-x64` builds just that one.
+EXT_PLATFORMS ?=
+EXT_ARGS := $(foreach p,$(EXT_PLATFORMS),--platform $(p))
+
+.PHONY: wheels extension
+
+wheels: setup
+	$(VPY) tools/build_extension.py --wheels-only $(EXT_ARGS)
+
+extension: setup
+	$(VPY) tools/build_extension.py $(EXT_ARGS)

@@ -1,0 +1,440 @@
+#!/usr/bin/env python3
+"""Build the xsection Blender extension zips (one per platform).
+
+The repository keeps ``blender_manifest.toml`` at its root, beside
+``xsection_addon/``, but an extension archive needs the manifest next to the
+package's ``__init__.py``.  This script therefore stages, for each platform::
+
+    build/extension/<platform>/
+        blender_manifest.toml    (platforms/wheels narrowed to that platform)
+        LICENSE
+        __init__.py, core/, ...  (xsection_addon/ minus tests, caches, dot-files)
+        wheels/<the wheels that platform needs>
+
+and hands the folder to Blender's own extension tool, the ``blender_ext.py``
+that ships inside the ``bpy`` module (the same code ``blender --command
+extension build`` runs): ``validate`` the stage, ``build --split-platforms``,
+then the zip is rewritten with sorted entries and one fixed timestamp so that
+the same inputs give the same bytes, and ``validate`` runs again on the zip.
+
+Wheels are downloaded into ``wheels/`` with ``pip download --no-deps`` only
+when missing, and checked against the SHA-256 sums below.
+
+Usage (with the project venv's Python, which has bpy)::
+
+    .venv/bin/python tools/build_extension.py                      # all platforms
+    .venv/bin/python tools/build_extension.py --platform linux-x64 # one
+
+Exit status: 0 built; 1 build or validation failed; 2 bad set-up or
+arguments; 3 a wheel could not be downloaded because PyPI was unreachable.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import hashlib
+import importlib.util
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+import zipfile
+from typing import Dict, List, Optional, Sequence
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PACKAGE_DIR = "xsection_addon"
+MANIFEST = "blender_manifest.toml"
+EXTRA_FILES = ("LICENSE",)
+
+EXIT_FAIL = 1
+EXIT_SETUP = 2
+EXIT_OFFLINE = 3
+
+# SHA-256 of the wheels named in blender_manifest.toml, as published on PyPI.
+# A wheel not listed here is accepted with a warning that prints its sum.
+WHEEL_SHA256: Dict[str, str] = {
+    "opencv_contrib_python_headless-4.11.0.86-cp37-abi3-manylinux_2_17_x86_64.manylinux2014_x86_64.whl":
+        "3e7a86bf02e8157a2d9fce26d44eaafd31113fc21fc8b4f44ff56c28ab32fdba",
+    "opencv_contrib_python_headless-4.11.0.86-cp37-abi3-win_amd64.whl":
+        "2671a828e5c8ec9d237dd8506a9e0268487d37e07625725f1a6de5fa973ea7fa",
+    "opencv_contrib_python_headless-4.11.0.86-cp37-abi3-macosx_13_0_x86_64.whl":
+        "ec88044ecb426549b05a8a6187e68051299848c4556ef8cef310621ca8f4316b",
+    "opencv_contrib_python_headless-4.11.0.86-cp37-abi3-macosx_13_0_arm64.whl":
+        "b34485c0164057726eee8cb80d5cd5dedaab5edde716451fb4107dcc60cf40f0",
+    "plyfile-1.1.3-py3-none-any.whl":
+        "581302f07b1c298431dcaa9038bba2ae80f3f7868b29ccb826a07bc4488ff38a",
+}
+
+# Substrings of pip's output that mean "no network", as opposed to "no such wheel".
+_OFFLINE_MARKERS = (
+    "NewConnectionError", "Failed to establish a new connection", "Network is unreachable",
+    "Temporary failure in name resolution", "Name or service not known", "ConnectTimeout",
+    "ConnectionError", "ProxyError", "Connection refused", "Read timed out", "ReadTimeoutError",
+    "No route to host", "nodename nor servname",
+)
+
+# Files and folders of xsection_addon/ that never go into the zip.
+_SKIP_DIRS = {"__pycache__", "tests", "test"}
+_SKIP_SUFFIXES = (".pyc", ".pyo", ".blend1", ".orig", ".rej", "~")
+
+
+class BuildError(Exception):
+    def __init__(self, message: str, status: int = EXIT_FAIL):
+        super().__init__(message)
+        self.status = status
+
+
+def log(msg: str = "") -> None:
+    print(msg, flush=True)
+
+
+# -- locating Blender's extension tool -------------------------------------------
+def find_blender_ext() -> tuple[str, Optional[str]]:
+    """``(blender_ext.py, tags.py or None)`` from the installed ``bpy`` module."""
+    spec = importlib.util.find_spec("bpy")  # finds, does not import
+    if spec is None or not spec.origin:
+        raise BuildError("bpy is not installed for " + sys.executable +
+                         " (run with the project venv: .venv/bin/python, or `make setup`)", EXIT_SETUP)
+    bpy_dir = os.path.dirname(spec.origin)
+    hits = sorted(glob.glob(os.path.join(bpy_dir, "*", "scripts", "addons_core", "bl_pkg", "cli",
+                                         "blender_ext.py")))
+    if not hits:
+        raise BuildError(f"blender_ext.py not found under {bpy_dir}", EXIT_SETUP)
+    # Several "X.Y" folders would be unusual; take the newest.
+    def ver(p: str):
+        name = os.path.relpath(p, bpy_dir).split(os.sep)[0]
+        return tuple(int(x) if x.isdigit() else 0 for x in name.split("."))
+    script = max(hits, key=ver)
+    scripts_dir = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(script))))
+    tags = os.path.join(scripts_dir, "modules", "_bpy_internal", "extensions", "tags.py")
+    return script, (tags if os.path.isfile(tags) else None)
+
+
+def run_blender_ext(script: str, args: Sequence[str]) -> str:
+    cmd = [sys.executable, script, *args]
+    proc = subprocess.run(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"blender_ext {args[0]} failed (status {proc.returncode}):\n{proc.stdout.rstrip()}")
+    return proc.stdout
+
+
+# -- manifest --------------------------------------------------------------------
+def package_version() -> str:
+    with open(os.path.join(REPO, PACKAGE_DIR, "__init__.py"), encoding="utf-8") as fh:
+        m = re.search(r'^__version__\s*=\s*["\']([^"\']+)["\']', fh.read(), re.M)
+    if not m:
+        raise BuildError(f"no __version__ in {PACKAGE_DIR}/__init__.py", EXIT_SETUP)
+    return m.group(1)
+
+
+def read_manifest() -> tuple[str, dict]:
+    path = os.path.join(REPO, MANIFEST)
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise BuildError(f"{MANIFEST}: {exc}", EXIT_SETUP)
+    version = package_version()
+    if data.get("version") != version:
+        raise BuildError(f"{MANIFEST} version {data.get('version')!r} differs from "
+                         f"{PACKAGE_DIR}.__version__ {version!r}; make them equal", EXIT_SETUP)
+    if not data.get("platforms"):
+        raise BuildError(f"{MANIFEST} declares no platforms", EXIT_SETUP)
+    return raw.decode("utf-8"), data
+
+
+def _toml_list(key: str, values: Sequence[str]) -> str:
+    return f"{key} = [\n" + "".join(f'  "{v}",\n' for v in values) + "]"
+
+
+def narrowed_manifest(text: str, data: dict, platform: str, wheels: Sequence[str]) -> str:
+    """The manifest text with ``platforms``/``wheels`` narrowed to one platform.
+
+    Everything else is kept byte for byte; the result is re-parsed to prove it.
+    """
+    out = text
+    for key, values in (("platforms", [platform]), ("wheels", list(wheels))):
+        pattern = re.compile(rf"^{key}\s*=\s*\[[^\]]*\]", re.M)
+        if len(pattern.findall(out)) != 1:
+            raise BuildError(f"{MANIFEST}: expected exactly one top-level `{key} = [...]`", EXIT_SETUP)
+        out = pattern.sub(lambda _m: _toml_list(key, values), out)
+    parsed = tomllib.loads(out)
+    expect = dict(data, platforms=[platform], wheels=list(wheels))
+    if parsed != expect:
+        raise BuildError(f"internal error: narrowing {MANIFEST} changed other fields")
+    return out
+
+
+# -- wheels ----------------------------------------------------------------------
+def wheel_platforms(filename: str, all_platforms: Sequence[str]) -> List[str]:
+    """Blender platforms a wheel serves, from its platform tag (PEP 425)."""
+    stem = filename[:-4] if filename.endswith(".whl") else filename
+    parts = stem.split("-")
+    if len(parts) not in (5, 6):
+        raise BuildError(f"not a wheel filename: {filename}", EXIT_SETUP)
+    found: List[str] = []
+    for tag in parts[-1].split("."):
+        if tag == "any":
+            return list(all_platforms)
+        if tag.startswith(("manylinux", "musllinux", "linux")):
+            system = "linux"
+        elif tag.startswith("win"):
+            system = "windows"
+        elif tag.startswith("macosx"):
+            system = "macos"
+        else:
+            continue
+        if tag.endswith(("x86_64", "amd64")):
+            machines = ["x64"]
+        elif tag.endswith(("arm64", "aarch64")):
+            machines = ["arm64"]
+        elif tag.endswith("universal2"):
+            machines = ["x64", "arm64"]
+        else:
+            continue
+        found += [f"{system}-{m}" for m in machines if f"{system}-{m}" not in found]
+    return found
+
+
+def sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_wheel(path: str) -> None:
+    name = os.path.basename(path)
+    digest = sha256(path)
+    want = WHEEL_SHA256.get(name)
+    if want is None:
+        log(f"warning: no known SHA-256 for {name}; it is {digest} (add it to WHEEL_SHA256)")
+    elif digest != want:
+        raise BuildError(f"{path}: SHA-256 {digest} does not match the pinned {want}; "
+                         f"delete it to download it again")
+
+
+def download_wheel(filename: str, wheels_dir: str) -> None:
+    """``pip download --no-deps`` exactly ``filename`` into ``wheels_dir``."""
+    stem = filename[:-4]
+    parts = stem.split("-")
+    dist, version, plat_tag = parts[0], parts[1], parts[-1]
+    cmd = [sys.executable, "-m", "pip", "download", "--disable-pip-version-check", "--no-input",
+           "--retries", "2", "--timeout", "20", "--no-deps", "--only-binary=:all:",
+           f"{dist.replace('_', '-')}=={version}"]
+    if plat_tag != "any":
+        # One of the filename's platform tags is enough (pip matches any of them);
+        # the cp37-abi3 cv2 wheels match --python-version 3.11.
+        cmd += ["--platform", plat_tag.split(".")[-1], "--python-version", "3.11"]
+    os.makedirs(wheels_dir, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".download-", dir=wheels_dir) as tmp:
+        log(f"downloading {filename}")
+        proc = subprocess.run(cmd + ["-d", tmp], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        if proc.returncode != 0:
+            offline = any(m in proc.stdout for m in _OFFLINE_MARKERS)
+            raise BuildError(("PyPI unreachable: " if offline else "") +
+                             f"could not download {filename}:\n{proc.stdout.rstrip()}",
+                             EXIT_OFFLINE if offline else EXIT_FAIL)
+        got = sorted(os.listdir(tmp))
+        if got != [filename]:
+            raise BuildError(f"pip download gave {got}, expected [{filename!r}]; "
+                             f"fix the wheel name in {MANIFEST}")
+        check_wheel(os.path.join(tmp, filename))
+        os.replace(os.path.join(tmp, filename), os.path.join(wheels_dir, filename))
+
+
+def ensure_wheels(filenames: Sequence[str], wheels_dir: str, allow_download: bool) -> None:
+    for name in filenames:
+        path = os.path.join(wheels_dir, name)
+        if os.path.isfile(path):
+            check_wheel(path)
+            continue
+        if not allow_download:
+            raise BuildError(f"missing {path} (and --no-download was given)", EXIT_SETUP)
+        download_wheel(name, wheels_dir)
+
+
+# -- staging ---------------------------------------------------------------------
+def _skip_name(name: str, is_dir: bool) -> bool:
+    if name.startswith("."):
+        return True
+    if is_dir:
+        return name in _SKIP_DIRS
+    return name.endswith(_SKIP_SUFFIXES)
+
+
+def copy_package(src_root: str, dst_root: str) -> List[str]:
+    copied = []
+    for dirpath, dirnames, filenames in os.walk(src_root):
+        dirnames[:] = sorted(d for d in dirnames if not _skip_name(d, True))
+        rel_dir = os.path.relpath(dirpath, src_root)
+        for name in sorted(filenames):
+            if _skip_name(name, False) or os.path.islink(os.path.join(dirpath, name)):
+                continue
+            rel = os.path.normpath(os.path.join(rel_dir, name))
+            if rel == MANIFEST:
+                raise BuildError(f"{PACKAGE_DIR}/{MANIFEST} must not exist; the manifest lives at the repo root")
+            dst = os.path.join(dst_root, rel)
+            os.makedirs(os.path.dirname(dst), exist_ok=True)
+            shutil.copyfile(os.path.join(dirpath, name), dst)
+            copied.append(rel)
+    return copied
+
+
+def stage(stage_dir: str, manifest_text: str, wheels: Sequence[str], wheels_dir: str) -> None:
+    if os.path.exists(stage_dir):
+        shutil.rmtree(stage_dir)
+    os.makedirs(stage_dir)
+    copy_package(os.path.join(REPO, PACKAGE_DIR), stage_dir)
+    for name in EXTRA_FILES:
+        shutil.copyfile(os.path.join(REPO, name), os.path.join(stage_dir, name))
+    with open(os.path.join(stage_dir, MANIFEST), "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(manifest_text)
+    os.makedirs(os.path.join(stage_dir, "wheels"))
+    for rel in wheels:
+        name = os.path.basename(rel)
+        src, dst = os.path.join(wheels_dir, name), os.path.join(stage_dir, "wheels", name)
+        try:
+            os.link(src, dst)  # no 60 MB copies when wheels/ and build/ share a disk
+        except OSError:
+            shutil.copyfile(src, dst)
+
+
+# -- reproducible zip ------------------------------------------------------------
+def source_date_epoch() -> int:
+    """SOURCE_DATE_EPOCH, else the HEAD commit time, else 1980-01-01."""
+    env = os.environ.get("SOURCE_DATE_EPOCH")
+    if env:
+        return int(env)
+    try:
+        out = subprocess.run(["git", "log", "-1", "--format=%ct"], cwd=REPO, stdout=subprocess.PIPE,
+                             stderr=subprocess.DEVNULL, text=True, check=True).stdout.strip()
+        return int(out)
+    except (OSError, subprocess.CalledProcessError, ValueError):
+        return 315532800
+
+
+def normalize_zip(src: str, dst: str, epoch: int) -> None:
+    """Rewrite ``src`` to ``dst`` with sorted entries, one timestamp and fixed modes."""
+    date_time = time.gmtime(max(epoch, 315532800))[:6]
+    tmp = dst + ".tmp"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(tmp, "w") as zout:
+        for info in sorted(zin.infolist(), key=lambda i: i.filename):
+            if info.is_dir():
+                continue
+            out = zipfile.ZipInfo(info.filename, date_time)
+            out.create_system = 3  # Unix, so the modes below mean the same everywhere
+            out.external_attr = 0o100644 << 16
+            out.compress_type = info.compress_type
+            zout.writestr(out, zin.read(info), compress_type=info.compress_type,
+                          compresslevel=9 if info.compress_type == zipfile.ZIP_DEFLATED else None)
+    os.replace(tmp, dst)
+
+
+def validate_repo_manifest(script: str, tag_args: Sequence[str]) -> None:
+    """``blender_ext validate`` on the manifest as written (all platforms).
+
+    Directory validation reads only the manifest and wants an ``__init__.py``
+    beside it, so a scratch folder with an empty one stands in for the package.
+    """
+    with tempfile.TemporaryDirectory(prefix="xsection-manifest-") as tmp:
+        shutil.copyfile(os.path.join(REPO, MANIFEST), os.path.join(tmp, MANIFEST))
+        open(os.path.join(tmp, "__init__.py"), "w").close()
+        run_blender_ext(script, ["validate", *tag_args, tmp])
+
+
+# -- main ------------------------------------------------------------------------
+def build(platforms: Sequence[str], output_dir: str, build_dir: str, wheels_dir: str,
+          allow_download: bool) -> List[str]:
+    t0 = time.monotonic()
+    script, tags = find_blender_ext()
+    tag_args = ["--valid-tags", tags] if tags else []
+    text, data = read_manifest()
+    all_platforms = list(data["platforms"])
+    for p in platforms:
+        if p not in all_platforms:
+            raise BuildError(f"platform {p!r} is not in {MANIFEST} (one of: {', '.join(all_platforms)})",
+                             EXIT_SETUP)
+    manifest_wheels = list(data.get("wheels", []))
+    by_platform = {}
+    for p in platforms:
+        by_platform[p] = [w for w in manifest_wheels if p in wheel_platforms(os.path.basename(w), all_platforms)]
+    for w in manifest_wheels:
+        if not wheel_platforms(os.path.basename(w), all_platforms):
+            raise BuildError(f"{w}: serves none of {', '.join(all_platforms)}", EXIT_SETUP)
+        if not w.startswith("./wheels/"):
+            raise BuildError(f"{w}: wheels must be listed as ./wheels/<file>.whl", EXIT_SETUP)
+    needed = sorted({os.path.basename(w) for p in platforms for w in by_platform[p]})
+    ensure_wheels(needed, wheels_dir, allow_download)
+
+    validate_repo_manifest(script, tag_args)
+    epoch = source_date_epoch()
+    os.makedirs(output_dir, exist_ok=True)
+    built = []
+    for p in platforms:
+        stage_dir = os.path.join(build_dir, p)
+        raw_out = os.path.join(build_dir, p + ".out")
+        stage(stage_dir, narrowed_manifest(text, data, p, by_platform[p]), by_platform[p], wheels_dir)
+        run_blender_ext(script, ["validate", *tag_args, stage_dir])
+        if os.path.exists(raw_out):
+            shutil.rmtree(raw_out)
+        os.makedirs(raw_out)
+        run_blender_ext(script, ["build", "--source-dir", stage_dir, "--output-dir", raw_out,
+                                 "--split-platforms", *tag_args])
+        zips = sorted(f for f in os.listdir(raw_out) if f.endswith(".zip"))
+        expect = f"{data['id']}-{data['version']}-{p.replace('-', '_')}.zip"
+        if zips != [expect]:
+            raise BuildError(f"blender_ext build made {zips}, expected [{expect!r}]")
+        final = os.path.join(output_dir, expect)
+        normalize_zip(os.path.join(raw_out, expect), final, epoch)
+        shutil.rmtree(raw_out)
+        run_blender_ext(script, ["validate", *tag_args, final])
+        built.append(final)
+
+    log(f"built {len(built)} extension zip(s) in {time.monotonic() - t0:.1f} s "
+        f"(timestamp {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(epoch))} UTC):")
+    for path in built:
+        log(f"  {os.path.relpath(path, os.getcwd())}  {os.path.getsize(path):,} bytes  sha256 {sha256(path)}")
+    return built
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--platform", action="append", metavar="PLATFORM",
+                    help="build only this platform (repeatable), e.g. linux-x64; default: all in the manifest")
+    ap.add_argument("--output-dir", default=os.path.join(REPO, "dist"), help="where the zips go (default dist/)")
+    ap.add_argument("--build-dir", default=os.path.join(REPO, "build", "extension"),
+                    help="staging folder (default build/extension/)")
+    ap.add_argument("--wheels-dir", default=os.path.join(REPO, "wheels"),
+                    help="wheel cache (default wheels/); missing wheels are downloaded here")
+    ap.add_argument("--no-download", action="store_true", help="fail instead of downloading missing wheels")
+    ap.add_argument("--wheels-only", action="store_true", help="only make sure the wheels are in --wheels-dir")
+    a = ap.parse_args(argv)
+    try:
+        if a.wheels_only:
+            _text, data = read_manifest()
+            names = [os.path.basename(w) for w in data.get("wheels", [])
+                     if not a.platform or set(a.platform) & set(wheel_platforms(os.path.basename(w),
+                                                                               data["platforms"]))]
+            ensure_wheels(names, a.wheels_dir, not a.no_download)
+            for n in names:
+                log(f"  {n}  {os.path.getsize(os.path.join(a.wheels_dir, n)):,} bytes")
+            return 0
+        platforms = a.platform or read_manifest()[1]["platforms"]
+        build(list(dict.fromkeys(platforms)), os.path.abspath(a.output_dir), os.path.abspath(a.build_dir),
+              os.path.abspath(a.wheels_dir), not a.no_download)
+    except BuildError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.status
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
