@@ -66,12 +66,16 @@ def test_slab_matches_brute_force(plane):
     assert np.allclose(slab.u, (xyz[slab.index] - plane.origin) @ plane.u, atol=1e-5)
 
 
-def test_slab_chunks_give_same_result():
+def test_slab_chunks_and_threads_give_same_result(monkeypatch):
+    import xsection_addon.core.plane as pl
     xyz = np.random.default_rng(4).random((10000, 3))
-    plane = Plane.axis("x", 0.5)
-    a = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1, chunk=10**6)
-    b = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1, chunk=777)
-    assert np.array_equal(a.index, b.index)
+    xyz[::97, 1] = np.nan
+    for plane in (Plane.axis("x", 0.5), Plane.from_normal([0.5, 0.5, 0.5], [1, 2, 3])):
+        a = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1, workers=1)
+        monkeypatch.setattr(pl, "SCAN_CHUNK", 777)
+        b = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1, workers=2)
+        monkeypatch.undo()
+        assert np.array_equal(a.index, b.index) and a.nonfinite == b.nonfinite > 0
 
 
 def test_slab_on_georeferenced_coordinates():

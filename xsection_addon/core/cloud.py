@@ -141,17 +141,37 @@ class CloudSource:
             stop = min(n, start + size)
             yield start, x[start:stop], y[start:stop], z[start:stop]
 
+    def columns(self):
+        """The (x, y, z) arrays in file coordinates and the file's dtype
+        (memory-mapped, possibly strided views: read them in chunks)."""
+        return self._columns()
+
+    def _gather_columns(self, index) -> tuple:
+        """(x, y, z) of the points ``index``, as arrays.  Sources whose points
+        are records (PLY) override this to copy whole records in one pass."""
+        return tuple(c[index] for c in self._columns())
+
     def local_xyz(self, index=None) -> np.ndarray:
         """(N, 3) float32 local coordinates (all points, or ``index``)."""
         s = self.shift
-        cols = self._columns()
-        n = self.count if index is None else len(index)
+        if index is None:
+            cols = self._columns()
+        else:
+            index = np.asarray(index, dtype=np.int64)
+            parts = np.array_split(index, 2) if len(index) > 200_000 else [index]
+            if len(parts) > 1:  # two threads: fancy indexing releases the GIL
+                from concurrent.futures import ThreadPoolExecutor
+                with ThreadPoolExecutor(2) as pool:
+                    got = list(pool.map(self._gather_columns, parts))
+                cols = tuple(np.concatenate([g[k] for g in got]) for k in range(3))
+            else:
+                cols = self._gather_columns(index)
+        n = len(cols[0])
         out = np.empty((n, 3), dtype=np.float32)
         for k, c in enumerate(cols):
-            vals = c if index is None else c[index]
             if s[k] != 0.0:
-                vals = np.asarray(vals, dtype=np.float64) - s[k]
-            out[:, k] = vals
+                c = np.asarray(c, dtype=np.float64) - s[k]
+            out[:, k] = c
         return out
 
     def load(self) -> PointCloud:

@@ -3,7 +3,7 @@
 ``DIR/mask.png``        8-bit, one channel, 255 = section, 0 = not
 ``DIR/section.png``     RGBA: the fill colour where the section is, transparent elsewhere
 ``DIR/section.json``    plane, geotransform, size, parameters, counts, timings
-``DIR/stage_<i>_<name>.png``  every pipeline stage (see ``pipeline.STAGES``)
+``DIR/stage_<i>_<name>.png``  every pipeline stage (see ``pipeline.STAGES``), 1-bit PNG
 
 Everything is written into a temporary directory beside ``DIR`` and then
 renamed into place, so a failure leaves no partial output.
@@ -24,12 +24,13 @@ import cv2
 import numpy as np
 
 from .. import __version__
+from . import png
 from .errors import XSectionError
 from .pipeline import STAGES, SectionResult, parse_color
 
 FORMAT = "xsection-section"
 FORMAT_VERSION = 1
-#: zlib level for PNGs: 1 is 3-5x faster than the default 3 on binary masks, a few % larger
+#: zlib level for PNGs (see png.py): level 1, filter none
 PNG_LEVEL = 1
 
 
@@ -38,11 +39,10 @@ def stage_filename(name: str) -> str:
 
 
 def section_rgba(mask: np.ndarray, color: str) -> np.ndarray:
-    """BGRA image (OpenCV order) of the mask in ``color``, transparent elsewhere."""
+    """RGBA image of the mask in ``color``, transparent elsewhere."""
     r, g, b = parse_color(color)
-    on = mask > 0
     out = np.zeros(mask.shape + (4,), dtype=np.uint8)
-    out[on] = (b, g, r, 255)
+    out[mask > 0] = (r, g, b, 255)
     return out
 
 
@@ -71,11 +71,13 @@ def section_metadata(result: SectionResult, files: Dict[str, str]) -> dict:
     }
 
 
-def _encode(img: np.ndarray, level: int = PNG_LEVEL) -> bytes:
-    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, level])
-    if not ok:  # pragma: no cover - OpenCV failure
-        raise XSectionError("PNG encoding failed")
-    return buf.tobytes()
+def _encode(item) -> bytes:
+    kind, img = item
+    if kind == "rgba":
+        return png.encode_rgba(img, PNG_LEVEL)
+    if kind == "bilevel":
+        return png.encode_bilevel(img, PNG_LEVEL)
+    return png.encode_gray(img, PNG_LEVEL)
 
 
 def write_section(result: SectionResult, out_dir: str, stages: bool = True,
@@ -85,11 +87,11 @@ def write_section(result: SectionResult, out_dir: str, stages: bool = True,
     out_dir = os.path.abspath(os.fspath(out_dir))
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise XSectionError(f"output path exists and is not a directory: {out_dir}")
-    images = {"mask.png": result.mask,
-              "section.png": section_rgba(result.mask, result.params.get("color", "#1e1e1e"))}
+    images = {"mask.png": ("gray", result.mask),
+              "section.png": ("rgba", section_rgba(result.mask, result.params.get("color", "#1e1e1e")))}
     if stages:
         for name, img in result.stages.items():
-            images[stage_filename(name)] = img
+            images[stage_filename(name)] = ("bilevel", img)
     parent = os.path.dirname(out_dir)
     try:
         os.makedirs(parent, exist_ok=True)

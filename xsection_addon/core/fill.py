@@ -47,12 +47,32 @@ class HoleReport:
                 "leaky_filled_area_m2": round(self.leaky_filled_area_m2, 4)}
 
 
+def dt_peaks(dist: np.ndarray):
+    """Rows, columns and values of the local maxima of a distance map
+    (3 × 3, plateaus included).  A connected part of any super-level set
+    {DT > h} attains its maximum at one of these, so per-component maxima
+    only need these few pixels, not the whole image."""
+    dil = cv2.dilate(dist, np.ones((3, 3), np.uint8))
+    m = cv2.compare(dist, dil, cv2.CMP_GE) & cv2.compare(dist, 0, cv2.CMP_GT)
+    r, c = np.nonzero(m)
+    return r, c, dist[r, c]
+
+
+def labels_of(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int) -> np.ndarray:
+    """Boolean per label: does any of the pixels (rows, cols) carry it?"""
+    return np.bincount(labels[rows, cols], minlength=n)[:n] > 0
+
+
+def border_labels(labels: np.ndarray, n: int) -> np.ndarray:
+    """Boolean per label: does the component touch the image edge?"""
+    edge = np.concatenate([labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1]])
+    return np.bincount(edge, minlength=n)[:n] > 0
+
+
 def _background_components(closed: np.ndarray):
-    bg = (closed == 0).astype(np.uint8)
+    bg = cv2.compare(closed, 0, cv2.CMP_EQ)          # 255 where background
     n, labels, stats, _ = cv2.connectedComponentsWithStats(bg, connectivity=4, ltype=cv2.CV_32S)
-    border = np.zeros(n, dtype=bool)
-    for edge in (labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1]):
-        border[np.unique(edge)] = True
+    border = border_labels(labels, n)
     border[0] = True  # label 0 is the foreground itself
     return bg, n, labels, stats, border
 
@@ -80,10 +100,11 @@ def find_holes(closed: np.ndarray, pixel: float, rule: str = "inscribed",
         if max_wall <= 0:
             raise XSectionError(f"--max-wall must be > 0 metres, got {max_wall}")
         dist = cv2.distanceTransform(bg, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        peaks = dt_peaks(dist)
         # keep a hole when its inscribed diameter (2·maxDT − 1) px reaches max_wall
         wide_level = (max_wall / pixel + 1.0) / 2.0
-        wide = np.zeros(n, dtype=bool)
-        wide[np.unique(labels[dist >= wide_level])] = True
+        w = peaks[2] >= wide_level
+        wide = labels_of(labels, peaks[0][w], peaks[1][w], n)
         fill = enclosed & ~wide
     report.filled = int(fill.sum())
     report.kept = report.enclosed - report.filled
@@ -91,7 +112,7 @@ def find_holes(closed: np.ndarray, pixel: float, rule: str = "inscribed",
     holes = lut[labels]
     report.filled_area_m2 = float(stats[fill, cv2.CC_STAT_AREA].sum() * pixel * pixel)
     if rule == "inscribed" and leak_gap > 0:
-        leaky = leaky_cavities(closed, pixel, max_wall, leak_gap, dist=dist)
+        leaky = leaky_cavities(closed, pixel, max_wall, leak_gap, dist=dist, peaks=peaks)
         add = (leaky > 0) & (holes == 0)
         report.leaky_filled_area_m2 = float(np.count_nonzero(add) * pixel * pixel)
         holes[add] = 255
@@ -99,49 +120,43 @@ def find_holes(closed: np.ndarray, pixel: float, rule: str = "inscribed",
 
 
 def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: float,
-                   prominence: float = 0.75, dist=None) -> np.ndarray:
+                   prominence: float = 0.75, dist=None, peaks=None) -> np.ndarray:
     """Cavities whose outline is broken by gaps narrower than ``leak_gap``.
 
-    An occlusion hole in one face of a wall joins the wall's cavity to the
-    room beside it, so the cavity is no longer an enclosed hole.  In the
-    distance map DT of the background such a cavity is still a *basin*: a
-    region whose DT peaks at half the wall thickness and that joins the room
-    only through a pass (saddle) of DT = gap / 2.  For levels h up to
-    ``leak_gap / 2`` the parts of {DT > h} that hold no wide pixel (DT ≥ half
-    of ``max_wall``), do not touch the frame, and peak at least ``h /
-    prominence`` are cavity cores; each core grown back by h (within the
+    An occlusion hole in one face of a wall (or a corner the scan did not
+    reach) joins the wall's cavity to the room beside it, so the cavity is
+    no longer an enclosed hole.  In the distance map DT of the background
+    such a cavity is still a *basin*: a region whose DT peaks at half the
+    wall thickness and that joins the room only through a pass (saddle) of
+    DT = gap / 2.  At levels h = 1, 2, 4, ... pixels up to ``leak_gap / 2``,
+    the parts of {DT > h} that hold no wide pixel (DT ≥ half of
+    ``max_wall``), do not touch the frame, and peak at ``h / prominence`` or
+    more are cavity cores; each core grown back by h (within the
     background) is filled.  Doorways, niches and room corners are not
     basins (DT rises from them into the room), so they stay open.
     """
-    bg = (closed == 0).astype(np.uint8)
+    bg = cv2.compare(closed, 0, cv2.CMP_EQ)
     if dist is None:
         dist = cv2.distanceTransform(bg, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    wide_level = (max_wall / pixel + 1.0) / 2.0
+    pr, pc, pv = dt_peaks(dist) if peaks is None else peaks
+    wide_peak = pv >= (max_wall / pixel + 1.0) / 2.0
     h_max = leak_gap / pixel / 2.0
     out = np.zeros_like(closed)
-    if h_max < 1.0:
-        return out
-    levels = np.unique(np.round(np.geomspace(1.0, h_max, num=max(2, int(np.log(h_max) / np.log(1.25)) + 2))))
-    for h in levels:
-        core = (dist > h).astype(np.uint8)
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=8, ltype=cv2.CV_32S)
-        if n <= 1:
-            continue
-        bad = np.zeros(n, dtype=bool)
-        bad[0] = True
-        bad[np.unique(lab[dist >= wide_level])] = True
-        for edge in (lab[0, :], lab[-1, :], lab[:, 0], lab[:, -1]):
-            bad[np.unique(edge)] = True
-        # prominence: the core must peak well above the level it was cut at
-        peak_ok = np.zeros(n, dtype=bool)
-        peak_ok[np.unique(lab[dist >= h / prominence])] = True
-        good = ~bad & peak_ok
-        if not good.any():
-            continue
-        cores = np.where(good, 255, 0).astype(np.uint8)[lab]
-        r = int(np.ceil(h))
-        grown = cv2.dilate(cores, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-        out |= grown & np.where(bg > 0, 255, 0).astype(np.uint8)
+    h = 1.0
+    while h <= h_max + 1e-9:
+        core = cv2.compare(dist, h, cv2.CMP_GT)
+        n, lab = cv2.connectedComponents(core, connectivity=8, ltype=cv2.CV_32S)
+        if n > 1:
+            bad = labels_of(lab, pr[wide_peak], pc[wide_peak], n) | border_labels(lab, n)
+            bad[0] = True
+            high = pv >= h / prominence
+            good = ~bad & labels_of(lab, pr[high], pc[high], n)
+            if good.any():
+                cores = np.where(good, 255, 0).astype(np.uint8)[lab]
+                r = int(np.ceil(h))
+                grown = cv2.dilate(cores, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+                out |= grown & bg
+        h *= 2.0
     return out
 
 

@@ -129,11 +129,13 @@ class _Clock:
 
 def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: SectionParams,
                    vertical: bool, u: Optional[np.ndarray] = None,
-                   v: Optional[np.ndarray] = None, timings: Optional[dict] = None):
+                   v: Optional[np.ndarray] = None, timings: Optional[dict] = None,
+                   col: Optional[np.ndarray] = None, row: Optional[np.ndarray] = None):
     """Stages 2–8 on a raw 0/255 raster.  Returns ``(stages, stats)``.
 
     ``u``/``v`` (the slab points' plane coordinates) enable the sub-pixel
     correction; without them the final stage equals the ground stage.
+    ``col``/``row`` are the points' pixels if already known.
     """
     timings = {} if timings is None else timings
     clock = _Clock(timings)
@@ -167,7 +169,7 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
         stats["ground_bridged_columns"] = int(bridged)
         clock.lap("ground")
     if params.subpixel and u is not None and len(u):
-        final, cleared = subpixel_trim(img, frame, u, v)
+        final, cleared = subpixel_trim(img, frame, u, v, col, row)
         stats["subpixel_cleared"] = cleared
     else:
         final = img.copy()
@@ -239,7 +241,7 @@ def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
     say(0.6, "closing")
     eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
     stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, slab.u, slab.v,
-                                   timings=timings)
+                                   timings=timings, col=col, row=row)
     stats["points_outside_frame"] = outside
     stats["nonfinite_dropped"] = slab.nonfinite
     say(1.0, "done")

@@ -30,7 +30,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .cloud import CHUNK, CloudSource, MemorySource, PointCloud
+from .cloud import CloudSource, MemorySource, PointCloud
 from .errors import XSectionError
 
 AXIS_NAMES = {"z": "top", "y": "front", "x": "side"}
@@ -207,61 +207,106 @@ def _as_source(cloud) -> CloudSource:
     raise TypeError(f"expected a CloudSource or PointCloud, got {type(cloud).__name__}")
 
 
-def select_points(cloud, plane: Plane, dmin: float, dmax: float,
-                  progress: ProgressFn = None, chunk: int = CHUNK) -> Slab:
-    """Points whose signed distance to ``plane`` lies in [dmin, dmax].
+#: points per work item when scanning a source (fits the CPU cache)
+SCAN_CHUNK = 1 << 18
 
-    Visits the source chunk by chunk; for an axis plane only one coordinate
-    column is read.  Distances are computed in local coordinates (the
-    source's float64 shift subtracted first), so UTM-sized numbers keep
-    their precision.  Points with NaN/inf coordinates are counted and left out.
-    """
-    src = _as_source(cloud)
-    shift = src.shift
-    o_loc = plane.origin - shift
+
+def _scan_range(cols, shift, plane: Plane, dmin: float, dmax: float, a: int, b: int):
+    """Indices in [a, b) whose signed distance lies in [dmin, dmax], and the
+    number of non-finite coordinates seen.  Each column chunk is first copied
+    into a small contiguous buffer: file records are often 15 or 27 bytes
+    long, and NumPy is 3-4x slower on such unaligned strided data."""
     n = plane.normal
+    o_loc = plane.origin - shift
     axis = plane.axis_index
-    total = src.count
-    nonfinite = 0
+    used = [axis] if axis is not None else [k for k in range(3) if n[k] != 0.0]
+    bufs = {}
     picked = []
-    for start, x, y, z in src.chunks(chunk):
-        cols = (x, y, z)
-        finite = np.isfinite(x)
-        finite &= np.isfinite(y)
-        finite &= np.isfinite(z)
-        bad = len(x) - int(np.count_nonzero(finite))
-        nonfinite += bad
+    bad = 0
+    for s0 in range(a, b, SCAN_CHUNK):
+        e = min(b, s0 + SCAN_CHUNK)
+        vals = {}
+        for k in used:
+            c = cols[k]
+            dt = np.float64 if (c.dtype.itemsize > 4 or shift[k] != 0.0) else np.float32
+            buf = bufs.get(k)
+            if buf is None or buf.dtype != dt:
+                buf = bufs[k] = np.empty(SCAN_CHUNK, dtype=dt)
+            v = buf[:e - s0]
+            np.copyto(v, c[s0:e], casting="unsafe")
+            if shift[k] != 0.0:
+                v -= shift[k]
+            vals[k] = v
         if axis is not None:
-            c = cols[axis]
-            if shift[axis] != 0.0:
-                c = np.asarray(c, dtype=np.float64) - shift[axis]
+            v = vals[axis]
             # signed distance = sign * (c - o); the window in c:
             lo_c = o_loc[axis] + (dmin if n[axis] > 0 else -dmax)
             hi_c = o_loc[axis] + (dmax if n[axis] > 0 else -dmin)
-            m = (c >= lo_c) & (c <= hi_c)
+            m = v >= lo_c
+            m &= v <= hi_c
+            bad += (e - s0) - int(np.count_nonzero(np.isfinite(v)))
         else:
             dist = None
-            for k in range(3):
-                if n[k] == 0.0:
-                    continue
-                ck = cols[k]
-                if shift[k] != 0.0 or ck.dtype != np.float64:
-                    ck = np.asarray(ck, dtype=np.float64) - shift[k]
-                term = ck * n[k]
+            for k in used:
+                term = vals[k] * n[k]
                 dist = term if dist is None else dist + term
             dist -= float(np.dot(o_loc, n))
-            m = (dist >= dmin) & (dist <= dmax)
-        if bad:
-            m &= finite
+            m = dist >= dmin
+            m &= dist <= dmax
+            bad += (e - s0) - int(np.count_nonzero(np.isfinite(dist)))
         idx = np.flatnonzero(m)
         if len(idx):
-            picked.append(idx + start)
-        if progress is not None:
-            progress(min(1.0, (start + len(x)) / max(total, 1)), "selecting slab")
+            idx += s0
+            picked.append(idx)
+    return picked, bad
+
+
+def select_points(cloud, plane: Plane, dmin: float, dmax: float,
+                  progress: ProgressFn = None, workers: int = 2) -> Slab:
+    """Points whose signed distance to ``plane`` lies in [dmin, dmax].
+
+    The source is scanned in cache-sized chunks by ``workers`` threads (NumPy
+    releases the GIL); for an axis plane only one coordinate column is read.
+    Distances are computed in local coordinates (the source's float64 shift
+    subtracted first), so UTM-sized numbers keep their precision.
+
+    Points with a NaN/inf coordinate are left out and counted: every point's
+    coordinates along the normal are checked, and for axis planes the other
+    two coordinates of the points inside the slab window.
+    """
+    src = _as_source(cloud)
+    shift = src.shift
+    cols = src.columns()
+    total = len(cols[0])
+    parts = max(1, min(4 * workers, total // SCAN_CHUNK + 1))
+    bounds = np.linspace(0, total, parts + 1).astype(np.int64)
+    ranges = [(int(bounds[i]), int(bounds[i + 1])) for i in range(parts)]
+    results = []
+    if workers > 1 and parts > 1:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(workers) as pool:
+            futs = [pool.submit(_scan_range, cols, shift, plane, dmin, dmax, a, b) for a, b in ranges]
+            for k, f in enumerate(futs):
+                results.append(f.result())
+                if progress is not None:
+                    progress((k + 1) / parts, "selecting slab")
+    else:
+        for k, (a, b) in enumerate(ranges):
+            results.append(_scan_range(cols, shift, plane, dmin, dmax, a, b))
+            if progress is not None:
+                progress((k + 1) / parts, "selecting slab")
+    picked = [i for r in results for i in r[0]]
+    nonfinite = sum(r[1] for r in results)
     index = np.concatenate(picked) if picked else np.zeros(0, dtype=np.int64)
-    loc = src.local_xyz(index).astype(np.float64)
-    loc -= o_loc
-    u, v, d = loc @ plane.u, loc @ plane.v, (loc @ n).astype(np.float32)
+    loc = src.local_xyz(index)
+    if plane.axis_index is not None and len(loc):
+        finite = np.isfinite(loc).all(axis=1)
+        if not finite.all():
+            nonfinite += int(len(finite) - finite.sum())
+            index, loc = index[finite], loc[finite]
+    loc = loc.astype(np.float64)
+    loc -= plane.origin - shift
+    u, v, d = loc @ plane.u, loc @ plane.v, (loc @ plane.normal).astype(np.float32)
     return Slab(plane, float(dmin), float(dmax), u, v, d, index, total, nonfinite)
 
 

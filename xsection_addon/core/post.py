@@ -96,53 +96,62 @@ def ground_base(img: np.ndarray, rows: np.ndarray) -> np.ndarray:
 
 
 # -- sub-pixel correction ----------------------------------------------------------
-def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray) -> tuple:
+def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
+                  col: np.ndarray = None, row: np.ndarray = None) -> tuple:
     """Undo the half-pixel outward bias of the one-pixel-per-point splat.
 
     A point on a surface marks its whole pixel, so a boundary pixel is on even
     when the surface passes between its centre and the interior: on average
-    every boundary sits half a pixel too far out.  For each boundary pixel that
-    holds points, the points' mean offset from the pixel centre along the
-    outward normal (from the mask's smoothed gradient) says on which side of
-    the surface the centre lies; pixels whose centre lies outside are cleared.
-    Offsets are pooled over the 3 × 3 (else 7 × 7) neighbourhood along the
-    boundary, so rows without a point of their own follow their neighbours.
-    Returns ``(image, pixels_cleared)``.
+    every boundary sits half a pixel too far out.  For each boundary pixel,
+    the mean offset of the points in the boundary pixels of its 5 × 5
+    neighbourhood (so rows without a point follow their neighbours and
+    range noise averages out) from their pixel centres along the outward
+    normal (minus the 5 × 5 Sobel gradient of the mask) says on which side of
+    the surface the pixel centre lies; pixels whose centre lies outside are
+    cleared.  ``col``/``row`` (the points' pixels, from :func:`rasterize`)
+    save recomputing them.  Returns ``(image, pixels_cleared)``.
     """
-    fg = (img > 0).astype(np.uint8)
+    fg = cv2.compare(img, 0, cv2.CMP_GT)
     interior = cv2.erode(fg, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
-    boundary = (fg > 0) & (interior == 0)
-    if not boundary.any() or len(u) == 0:
+    boundary = cv2.subtract(fg, interior)
+    if len(u) == 0 or not boundary.any():
         return img.copy(), 0
-    col, row, inside = frame.pixel_of(u, v)
-    flat = row[inside] * frame.width + col[inside]
-    on_b = boundary.reshape(-1)[flat]
-    if not on_b.any():
+    if col is None or row is None:
+        col, row, inside = frame.pixel_of(u, v)
+    else:
+        inside = (col >= 0) & (col < frame.width) & (row >= 0) & (row < frame.height)
+    w, h = frame.width, frame.height
+    by, bx = np.nonzero(boundary)
+    nb = len(by)
+    ids = np.full(h * w, -1, dtype=np.int32)
+    ids[by * w + bx] = np.arange(nb, dtype=np.int32)
+    sel = np.flatnonzero(inside)
+    pid = ids[row[sel] * w + col[sel]]
+    on_b = pid >= 0          # only points in boundary pixels speak for the surface
+    sel, pid = sel[on_b], pid[on_b]
+    if len(sel) == 0:
         return img.copy(), 0
-    sel = np.flatnonzero(inside)[on_b]
-    flat = flat[on_b]
-    # outward normal: minus the gradient of the smoothed mask
-    f = cv2.GaussianBlur(fg.astype(np.float32), (0, 0), 1.5)
-    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3).reshape(-1)[flat]
-    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3).reshape(-1)[flat]
-    norm = np.hypot(gx, gy)
-    ok = norm > 1e-3
-    # point offset from its pixel centre, in pixels, image axes (x right, y down)
+    # mean offset of each boundary pixel's points from its centre (pixels, x right, y down);
+    # the offset along the normal is linear, so averaging first is exact
     dx = (u[sel] - frame.u0) / frame.pixel - (col[sel] + 0.5)
     dy = (frame.v0 - v[sel]) / frame.pixel - (row[sel] + 0.5)
-    s = np.where(ok, -(dx * gx + dy * gy) / np.where(ok, norm, 1.0), 0.0)
-    n = frame.width * frame.height
-    shape = (frame.height, frame.width)
-    sums = np.bincount(flat[ok], weights=s[ok], minlength=n).reshape(shape).astype(np.float32)
-    counts = np.bincount(flat[ok], minlength=n).reshape(shape).astype(np.float32)
-    # pool along the boundary: a boundary pixel without points of its own takes the
-    # verdict of its neighbours (3x3, else 7x7), which also averages out range noise
-    s3 = cv2.boxFilter(sums, -1, (3, 3), normalize=False)
-    c3 = cv2.boxFilter(counts, -1, (3, 3), normalize=False)
-    s7 = cv2.boxFilter(sums, -1, (7, 7), normalize=False)
-    c7 = cv2.boxFilter(counts, -1, (7, 7), normalize=False)
-    mean = np.where(c3 > 0, s3 / np.maximum(c3, 1), np.where(c7 > 0, s7 / np.maximum(c7, 1), 0.0))
-    clear = boundary & ((c3 > 0) | (c7 > 0)) & (mean < 0)
+    cnt = np.bincount(pid, minlength=nb).astype(np.float32)
+    sx = np.bincount(pid, weights=dx, minlength=nb)
+    sy = np.bincount(pid, weights=dy, minlength=nb)
+    gx = cv2.Sobel(fg, cv2.CV_32F, 1, 0, ksize=5)[by, bx]
+    gy = cv2.Sobel(fg, cv2.CV_32F, 0, 1, ksize=5)[by, bx]
+    norm = np.hypot(gx, gy)
+    ok = norm > 1e-3
+    # summed outward offsets per pixel: -(d . grad) / |grad|
+    soff = np.where(ok, -(sx * gx + sy * gy) / np.where(ok, norm, 1.0), 0.0).astype(np.float32)
+    cnt = np.where(ok, cnt, 0).astype(np.float32)
+    sums = np.zeros((h, w), np.float32)
+    counts = np.zeros((h, w), np.float32)
+    sums[by, bx] = soff
+    counts[by, bx] = cnt
+    sums = cv2.boxFilter(sums, -1, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)[by, bx]
+    counts = cv2.boxFilter(counts, -1, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)[by, bx]
+    clear = (counts > 0) & (sums < 0)
     out = img.copy()
-    out[clear] = 0
+    out[by[clear], bx[clear]] = 0
     return out, int(clear.sum())

@@ -89,6 +89,8 @@ def robust_bounds(a: np.ndarray) -> Tuple[float, float]:
     lo, hi = float(a.min()), float(a.max())
     if len(a) < 200:
         return lo, hi
+    if len(a) > 200_000:  # quantiles of an even subsample are as good and 20x cheaper
+        a = a[:: len(a) // 100_000]
     k = max(1, int(len(a) * EXTENT_TRIM))
     part = np.partition(a, (k, len(a) - 1 - k))
     qlo, qhi = float(part[k]), float(part[len(a) - 1 - k])

@@ -189,6 +189,10 @@ class PlySource(CloudSource):
     def _columns(self):
         return self._cols
 
+    def _gather_columns(self, index):
+        rec = np.take(self._vertex, index)  # whole records: one pass over the file
+        return rec["x"], rec["y"], rec["z"]
+
     def attribute_names(self):
         return tuple(self._attr_map)
 
