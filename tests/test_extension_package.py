@@ -269,6 +269,14 @@ _INSTALL_SCRIPT = textwrap.dedent(r'''
         props = {p.identifier: p for p in ops.section.get_rna_type().properties if p.identifier != "rna_type"}
         res["section_props"] = sorted(props)
         out_dir = args["out_dir"]
+        # The output folder: the section plane's "Output Folder" setting
+        # (Object.xsection.section.directory) and/or an operator property.
+        planes = [ob for ob in bpy.data.objects
+                  if getattr(getattr(ob, "xsection", None), "role", None) == "PLANE"]
+        res["planes"] = [ob.name for ob in planes]
+        for ob in planes:
+            if hasattr(ob.xsection.section, "directory"):
+                ob.xsection.section.directory = out_dir
         kw = {}
         for name in ("directory", "output_dir", "out_dir", "output_directory", "outdir", "folder", "output"):
             if name in props:
@@ -278,8 +286,9 @@ _INSTALL_SCRIPT = textwrap.dedent(r'''
             dirs = [n for n, p in props.items() if getattr(p, "subtype", "") == "DIR_PATH"]
             if dirs:
                 kw[dirs[0]] = out_dir
-            else:
-                raise RuntimeError("section operator has no output-folder property: %r" % sorted(props))
+            elif not planes:
+                raise RuntimeError("no way to set the section output folder: operator properties %r, "
+                                   "no object with xsection.role == 'PLANE'" % sorted(props))
         res["section_kwargs"] = kw
         before = set(bpy.data.objects.keys())
         res["section"] = sorted(ops.section(**kw))
@@ -300,6 +309,9 @@ _INSTALL_SCRIPT = textwrap.dedent(r'''
                     if any(n.type == "TEX_IMAGE" and n.image is not None for n in mat.node_tree.nodes):
                         textured.append(ob.name)
         res["textured_objects"] = sorted(set(textured))
+        res["section_role_objects"] = sorted(
+            ob.name for ob in bpy.data.objects
+            if getattr(getattr(ob, "xsection", None), "role", None) == "SECTION")
 
         res["render"] = sorted(ops.render(filepath=args["render_png"]))
         res["steps"].append("render")
