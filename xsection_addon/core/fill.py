@@ -30,6 +30,8 @@ import numpy as np
 from .errors import XSectionError
 
 FILL_RULES = ("inscribed", "area", "none")
+#: ratio between successive levels of the leaky-cavity sweep
+LEVEL_STEP = 1.3
 
 
 @dataclass
@@ -128,7 +130,7 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
     no longer an enclosed hole.  In the distance map DT of the background
     such a cavity is still a *basin*: a region whose DT peaks at half the
     wall thickness and that joins the room only through a pass (saddle) of
-    DT = gap / 2.  At levels h = 1, 2, 4, ... pixels up to ``leak_gap / 2``,
+    DT = gap / 2.  At levels h = 1, 1.3, 1.69, ... pixels up to ``leak_gap / 2``,
     the parts of {DT > h} that hold no wide pixel (DT ≥ half of
     ``max_wall``), do not touch the frame, and peak at ``h / prominence`` or
     more are cavity cores; each core grown back by h (within the
@@ -156,7 +158,7 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
                 r = int(np.ceil(h))
                 grown = cv2.dilate(cores, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
                 out |= grown & bg
-        h *= 2.0
+        h *= LEVEL_STEP
     return out
 
 

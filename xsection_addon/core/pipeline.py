@@ -8,7 +8,8 @@ Stages (each a pure function of the previous image, see the modules named):
 4. ``holes``     enclosed background holes that are cavities   (fill)
 5. ``filled``    closed ∪ holes                                (fill)
 6. ``denoised``  specks below the minimum area removed         (post)
-7. ``ground``    vertical sections: ground gaps bridged, base  (post)
+7. ``ground``    vertical sections: ground gaps bridged, base,  (post, fill)
+                 and the cavities the base closes filled
 8. ``final``     half-pixel splat bias removed                 (post)
 
 :func:`run_section` does the whole job from a file or cloud;
@@ -130,12 +131,14 @@ class _Clock:
 def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: SectionParams,
                    vertical: bool, u: Optional[np.ndarray] = None,
                    v: Optional[np.ndarray] = None, timings: Optional[dict] = None,
-                   col: Optional[np.ndarray] = None, row: Optional[np.ndarray] = None):
+                   col: Optional[np.ndarray] = None, row: Optional[np.ndarray] = None,
+                   d: Optional[np.ndarray] = None, thickness: Optional[float] = None):
     """Stages 2–8 on a raw 0/255 raster.  Returns ``(stages, stats)``.
 
     ``u``/``v`` (the slab points' plane coordinates) enable the sub-pixel
     correction; without them the final stage equals the ground stage.
-    ``col``/``row`` are the points' pixels if already known.
+    ``col``/``row`` are the points' pixels if already known; ``d`` (their signed
+    distances) and ``thickness`` enable the oblique-surface correction.
     """
     timings = {} if timings is None else timings
     clock = _Clock(timings)
@@ -164,12 +167,18 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
     if use_ground:
         rows, bridged = ground_profile(img, p, params.ground_gap)
         img = ground_base(img, rows)
+        # walls and columns standing on the ground are open at their feet (no ground was
+        # scanned under them) until the base closes them: fill the cavities that closes
+        holes2, report2 = find_holes(img, p, params.fill_rule, params.max_wall,
+                                     params.max_hole_area, params.leak_gap)
+        img = fill_holes(img, holes2)
         stages["ground"] = img
         stats["ground_columns"] = int((rows >= 0).sum())
         stats["ground_bridged_columns"] = int(bridged)
+        stats["ground_holes"] = report2.to_dict()
         clock.lap("ground")
     if params.subpixel and u is not None and len(u):
-        final, cleared = subpixel_trim(img, frame, u, v, col, row)
+        final, cleared = subpixel_trim(img, frame, u, v, col, row, d, thickness, band=closed)
         stats["subpixel_cleared"] = cleared
     else:
         final = img.copy()
@@ -241,7 +250,8 @@ def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
     say(0.6, "closing")
     eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
     stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, slab.u, slab.v,
-                                   timings=timings, col=col, row=row)
+                                   timings=timings, col=col, row=row, d=slab.d,
+                                   thickness=thickness)
     stats["points_outside_frame"] = outside
     stats["nonfinite_dropped"] = slab.nonfinite
     say(1.0, "done")

@@ -96,20 +96,40 @@ def ground_base(img: np.ndarray, rows: np.ndarray) -> np.ndarray:
 
 
 # -- sub-pixel correction ----------------------------------------------------------
-def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
-                  col: np.ndarray = None, row: np.ndarray = None) -> tuple:
-    """Undo the half-pixel outward bias of the one-pixel-per-point splat.
+#: oblique-surface correction: the widest band walked (metres), the shortest run of
+#: pixels with points (pixels) and the least change of d along it (share of the slab)
+BAND_MAX, BAND_MIN_RUN, BAND_MIN_SPAN, BAND_MIN_R2 = 0.3, 3, 0.25, 0.8
 
-    A point on a surface marks its whole pixel, so a boundary pixel is on even
-    when the surface passes between its centre and the interior: on average
-    every boundary sits half a pixel too far out.  For each boundary pixel,
-    the mean offset of the points in the boundary pixels of its 5 × 5
-    neighbourhood (so rows without a point follow their neighbours and
-    range noise averages out) from their pixel centres along the outward
-    normal (minus the 5 × 5 Sobel gradient of the mask) says on which side of
-    the surface the pixel centre lies; pixels whose centre lies outside are
-    cleared.  ``col``/``row`` (the points' pixels, from :func:`rasterize`)
-    save recomputing them.  Returns ``(image, pixels_cleared)``.
+
+def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
+                  col: np.ndarray = None, row: np.ndarray = None, d: np.ndarray = None,
+                  thickness: float = None, band: np.ndarray = None) -> tuple:
+    """Move the boundary to where the surfaces cross the plane itself.
+
+    *Splat bias.*  A point on a surface marks its whole pixel, so a boundary
+    pixel is on even when the surface passes between its centre and the
+    interior: on average every boundary sits half a pixel too far out.  For
+    each boundary pixel, the points in the boundary pixels of its 5 × 5
+    neighbourhood give the mean offset s0 of the surface from the pixel
+    centres along the outward normal (minus the 5 × 5 Sobel gradient of the
+    mask); the pixel is cleared when s0 < 0 (its centre lies outside).  Rows
+    without a point of their own follow their neighbours.
+
+    *Slab bias* (needs ``d``, the points' signed distances, and
+    ``thickness``).  A surface crossing the slab obliquely (a curved apse, a
+    sloping ground, a splayed reveal) projects as a band of points as wide as
+    its excursion over the slab, and only the place where its points have
+    d = 0 is the section at the plane.  From each boundary pixel the band is
+    walked inward along the normal (up to 0.3 m) while it stays on the band
+    (``band``: the closed raster before hole filling; without it, while pixels
+    hold points); when the mean d of the band's pixels with points changes by
+    at least a quarter of the slab thickness over three or more pixels and a
+    line fits it (R² ≥ 0.8), the line gives k*, the distance at which d = 0
+    (smoothed over 5 × 5 neighbouring boundary pixels), and every pixel
+    closer than k* to that boundary pixel is cleared.
+
+    ``col``/``row`` (the points' pixels, from :func:`rasterize`) save
+    recomputing them.  Returns ``(image, pixels_cleared)``.
     """
     fg = cv2.compare(img, 0, cv2.CMP_GT)
     interior = cv2.erode(fg, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
@@ -125,33 +145,98 @@ def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
     nb = len(by)
     ids = np.full(h * w, -1, dtype=np.int32)
     ids[by * w + bx] = np.arange(nb, dtype=np.int32)
-    sel = np.flatnonzero(inside)
-    pid = ids[row[sel] * w + col[sel]]
-    on_b = pid >= 0          # only points in boundary pixels speak for the surface
-    sel, pid = sel[on_b], pid[on_b]
+    sel_all = np.flatnonzero(inside)
+    flat_all = row[sel_all] * w + col[sel_all]
+    pid = ids[flat_all]
+    on_b = pid >= 0          # only points in boundary pixels speak for the splat offset
+    sel, pid = sel_all[on_b], pid[on_b]
     if len(sel) == 0:
         return img.copy(), 0
-    # mean offset of each boundary pixel's points from its centre (pixels, x right, y down);
-    # the offset along the normal is linear, so averaging first is exact
-    dx = (u[sel] - frame.u0) / frame.pixel - (col[sel] + 0.5)
-    dy = (frame.v0 - v[sel]) / frame.pixel - (row[sel] + 0.5)
-    cnt = np.bincount(pid, minlength=nb).astype(np.float32)
-    sx = np.bincount(pid, weights=dx, minlength=nb)
-    sy = np.bincount(pid, weights=dy, minlength=nb)
     gx = cv2.Sobel(fg, cv2.CV_32F, 1, 0, ksize=5)[by, bx]
     gy = cv2.Sobel(fg, cv2.CV_32F, 0, 1, ksize=5)[by, bx]
     norm = np.hypot(gx, gy)
     ok = norm > 1e-3
-    # summed outward offsets per pixel: -(d . grad) / |grad|
-    soff = np.where(ok, -(sx * gx + sy * gy) / np.where(ok, norm, 1.0), 0.0).astype(np.float32)
-    cnt = np.where(ok, cnt, 0).astype(np.float32)
-    sums = np.zeros((h, w), np.float32)
-    counts = np.zeros((h, w), np.float32)
-    sums[by, bx] = soff
-    counts[by, bx] = cnt
-    sums = cv2.boxFilter(sums, -1, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)[by, bx]
-    counts = cv2.boxFilter(counts, -1, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)[by, bx]
-    clear = (counts > 0) & (sums < 0)
+    nx = np.where(ok, -gx / np.where(ok, norm, 1.0), 0.0)   # outward normal, image axes
+    ny = np.where(ok, -gy / np.where(ok, norm, 1.0), 0.0)
+    keep = ok[pid]
+    sel, pid = sel[keep], pid[keep]
+    # splat: each point's offset from its pixel centre along that pixel's outward normal
+    dx = (u[sel] - frame.u0) / frame.pixel - (col[sel] + 0.5)
+    dy = (frame.v0 - v[sel]) / frame.pixel - (row[sel] + 0.5)
+    soff = dx * nx[pid] + dy * ny[pid]
+    n_b = _pool(np.bincount(pid, minlength=nb), by, bx, h, w)
+    s_b = _pool(np.bincount(pid, weights=soff, minlength=nb), by, bx, h, w)
+    depth = np.where(n_b > 0, -s_b / np.maximum(n_b, 1.0), -1.0)   # centre-to-surface, inward (px)
+    if d is not None and thickness:
+        kstar = _band_crossing(flat_all, d[sel_all], by, bx, nx, ny, h, w, frame.pixel, thickness,
+                               band)
+        depth = np.where(np.isfinite(kstar), np.maximum(kstar, depth), depth)
+    depth = np.minimum(depth, BAND_MAX / frame.pixel)
     out = img.copy()
-    out[by[clear], bx[clear]] = 0
-    return out, int(clear.sum())
+    deep = depth > 1.0
+    shallow = (depth > 0) & ~deep
+    out[by[shallow], bx[shallow]] = 0
+    cleared = int(shallow.sum())
+    if deep.any():
+        # a pixel within distance D of a boundary pixel whose surface lies D pixels inward is
+        # outside the section: one distance transform to the deep boundary pixels, each
+        # pixel labelled with its nearest one (labels count zero pixels in raster order)
+        sites = np.full((h, w), 255, np.uint8)
+        sites[by[deep], bx[deep]] = 0
+        dist, lab = cv2.distanceTransformWithLabels(sites, cv2.DIST_L2, 5,
+                                                    labelType=cv2.DIST_LABEL_PIXEL)
+        site_depth = np.concatenate([[0.0], depth[deep]]).astype(np.float32)
+        peel = (dist < site_depth[lab]) & (out > 0)
+        cleared += int(np.count_nonzero(peel))
+        out[peel] = 0
+    return out, cleared
+
+
+def _pool(values, by, bx, h, w, size=5):
+    """Sum of per-boundary-pixel ``values`` over each one's size × size neighbourhood."""
+    im = np.zeros((h, w), np.float32)
+    im[by, bx] = values
+    return cv2.boxFilter(im, -1, (size, size), normalize=False,
+                         borderType=cv2.BORDER_CONSTANT)[by, bx].astype(np.float64)
+
+
+def _band_crossing(flat, d, by, bx, nx, ny, h, w, pixel, thickness, band=None):
+    """Per boundary pixel: pixels inward to where an oblique band's d crosses 0 (NaN = none)."""
+    cnt = np.bincount(flat, minlength=h * w).reshape(h, w)
+    sumd = np.bincount(flat, weights=d, minlength=h * w).reshape(h, w)
+    kmax = max(BAND_MIN_RUN, int(BAND_MAX / pixel))
+    ks = np.arange(kmax + 1)
+    ry = np.clip(np.round(by[:, None] - ks[None, :] * ny[:, None]).astype(np.int64), 0, h - 1)
+    rx = np.clip(np.round(bx[:, None] - ks[None, :] * nx[:, None]).astype(np.int64), 0, w - 1)
+    c = cnt[ry, rx]
+    md = np.where(c > 0, sumd[ry, rx] / np.maximum(c, 1), 0.0)
+    # the run of band pixels that starts at the boundary pixel; its pixels with points fit
+    on = (band[ry, rx] > 0) if band is not None else (c > 0)
+    run = np.argmin(np.c_[on, np.zeros(len(c), bool)], axis=1)
+    use = (ks[None, :] < run[:, None]) & (c > 0)
+    nk = use.sum(axis=1).astype(np.float64)
+    sk = (ks[None, :] * use).sum(axis=1)
+    skk = (ks[None, :] ** 2 * use).sum(axis=1)
+    sd = (md * use).sum(axis=1)
+    skd = (ks[None, :] * md * use).sum(axis=1)
+    den = nk * skk - sk * sk
+    valid = (run >= BAND_MIN_RUN) & (nk >= BAND_MIN_RUN) & (den > 0)
+    beta = np.where(valid, (nk * skd - sk * sd) / np.where(valid, den, 1.0), 0.0)
+    alpha = np.where(valid, (sd - beta * sk) / np.maximum(nk, 1.0), 0.0)
+    span = np.abs(beta) * np.maximum(run - 1, 0)
+    valid &= span >= BAND_MIN_SPAN * thickness
+    # and d must follow the line (R² >= 0.8): a band whose d does not change steadily
+    # (both sides of a thin column, a step) is no single oblique surface
+    sdd = (md * md * use).sum(axis=1)
+    var_d = sdd / np.maximum(nk, 1.0) - (sd / np.maximum(nk, 1.0)) ** 2
+    var_fit = beta ** 2 * (skk / np.maximum(nk, 1.0) - (sk / np.maximum(nk, 1.0)) ** 2)
+    valid &= var_fit >= BAND_MIN_R2 * np.maximum(var_d, 1e-12)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kstar = np.where(valid & (beta != 0), -alpha / beta, np.nan)
+    # the crossing must lie on the band (between its first pixel and one past its last)
+    kstar = np.where((kstar >= 0) & (kstar <= run), kstar, np.nan)
+    # smooth over neighbouring boundary pixels (mean of the valid estimates around)
+    good = np.isfinite(kstar)
+    tot = _pool(np.where(good, kstar, 0.0), by, bx, h, w)
+    num = _pool(good.astype(np.float64), by, bx, h, w)
+    return np.where(good & (num > 0), tot / np.maximum(num, 1.0), np.nan)
