@@ -190,6 +190,32 @@ def cmd_demo(a) -> int:
     return run_demo(a.out, render=not a.no_render, quiet=a.quiet)
 
 
+def cmd_render(a) -> int:
+    """Section CLOUD and render the cut model with Blender (bpy is imported here, lazily).
+
+    Registers the add-on, builds the scene in an empty file, sections,
+    renders and unregisters again before returning (an operator left
+    registered at exit hangs bpy 5.0).
+    """
+    t0 = time.perf_counter()
+    plane = plane_from_args(a)
+    params = params_from_args(a)
+    try:
+        from .blender import scene as bscene
+    except ImportError as exc:
+        raise XSectionError(f"the render command needs Blender as a Python module "
+                            f"(pip install bpy==5.0.1): {exc}")
+    written = bscene.render_demo(a.cloud, [plane], a.out, view=a.view.upper(),
+                                 engine=a.engine.upper(), params=params,
+                                 section_dir=a.sections, resolution=a.resolution,
+                                 samples=a.samples, method=a.raster.upper(),
+                                 blend_path=a.blend, quiet=a.quiet)
+    if not a.quiet:
+        print(f"rendered {plane.name} ({a.view}, {a.engine}) -> {written[0]} "
+              f"({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m xsection_addon",
                                  description="Architectural sections straight from point clouds.")
@@ -216,6 +242,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", type=int, default=None, help="target point count (sets the spacing)")
     p.add_argument("--out", "-o", required=True, help="output .ply")
     p.set_defaults(func=cmd_sample)
+
+    p = sub.add_parser("render", help="section a cloud and render the cut model with Blender (needs bpy)")
+    p.add_argument("cloud", help="point file (.ply, .obj)")
+    add_plane_args(p)
+    add_section_args(p)
+    p.add_argument("--out", "-o", required=True, help="PNG to write")
+    p.add_argument("--view", choices=("ortho", "perspective"), default="ortho",
+                   help="ortho: the drawing, looking at the cut; perspective: the cut model in context")
+    p.add_argument("--engine", choices=("workbench", "cycles"), default="workbench",
+                   help="workbench (default, fast) or cycles (CPU path tracing, slow)")
+    p.add_argument("--resolution", type=int, default=1600, help="longest image side in pixels (default 1600)")
+    p.add_argument("--samples", type=int, default=32, help="cycles samples (default 32)")
+    p.add_argument("--raster", choices=("core", "camera", "render"), default="core",
+                   help="raw raster: core (default), camera (projected through the section camera), "
+                        "render (Workbench render of the slab)")
+    p.add_argument("--sections", metavar="DIR", help="section files folder (default: <out>_sections/)")
+    p.add_argument("--blend", metavar="FILE", help="also save the scene as a .blend")
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("demo", help="sample ruin -> sections -> presentation render, into --out")
     p.add_argument("--out", "-o", default="out")

@@ -1,0 +1,224 @@
+"""Automatic orientation of a cloud: level the ground, square the walls.
+
+Pure NumPy + OpenCV (no bpy), applied by the operator to the cloud
+*object's* transform, never to its data, so it is undoable and the file
+coordinates stay untouched.
+
+1. **Up**: the normal of the dominant near-horizontal plane.  The starting
+   guess is the smallest-variance axis of the points (PCA) unless the
+   current +Z is already within 30° of some strong plane; a RANSAC search
+   among the candidate planes whose normal is within 30° of the guess keeps
+   the one with most inliers (the ground or a floor), refined by a
+   least-squares fit of its inliers.  The sign puts most points above it.
+2. **Walls**: the rotation about up that aligns the dominant wall direction
+   with X/Y.  With normals: the magnitude-weighted histogram of horizontal
+   normal angles modulo 90°.  Without: the same histogram of the gradient
+   directions of the points' plan-view density image (walls are dense lines
+   in plan); the principal axis of the xy covariance as the last resort.
+   The angle is then sharpened to a few hundredths of a degree by the turn
+   that stacks the points into the fewest X and Y histogram bins.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+_RNG_SEED = 0
+
+
+@dataclass
+class Orientation:
+    rotation: np.ndarray       # 3x3: world = rotation @ local
+    up_local: np.ndarray       # the up direction found, in local coordinates
+    wall_angle_deg: float      # rotation applied about up
+    ground_inliers: float      # share of the sample on the ground plane
+    method: str
+
+
+def _sample(xyz: np.ndarray, n: int, seed: int = _RNG_SEED) -> np.ndarray:
+    xyz = np.asarray(xyz)
+    if len(xyz) > n:
+        idx = np.random.default_rng(seed).choice(len(xyz), size=n, replace=False)
+        xyz = xyz[np.sort(idx)]
+    s = np.asarray(xyz, dtype=np.float64)
+    return s[np.isfinite(s).all(axis=1)]
+
+
+def _unit(a):
+    a = np.asarray(a, dtype=np.float64)
+    return a / max(np.linalg.norm(a), 1e-300)
+
+
+def pca_axes(pts: np.ndarray):
+    """Eigenvalues (ascending) and eigenvectors (columns) of the covariance."""
+    c = pts - pts.mean(axis=0)
+    w, v = np.linalg.eigh(c.T @ c / max(len(c) - 1, 1))
+    return w, v
+
+
+def find_up(pts: np.ndarray, tol: Optional[float] = None, iters: int = 400,
+            max_angle_deg: float = 30.0, seed: int = _RNG_SEED):
+    """Up vector and ground inlier share from RANSAC over near-horizontal planes."""
+    ext = pts.max(axis=0) - pts.min(axis=0)
+    tol = tol if tol is not None else max(0.01, 0.005 * float(np.linalg.norm(ext)))
+    _, vecs = pca_axes(pts)
+    guesses = [vecs[:, 0]]
+    if abs(vecs[2, 0]) < np.cos(np.radians(max_angle_deg)):
+        guesses.append(np.array([0.0, 0.0, 1.0]))
+    rng = np.random.default_rng(seed)
+    cos_max = np.cos(np.radians(max_angle_deg))
+    best = (None, -1, None)
+    n = len(pts)
+    for guess in guesses:
+        for _ in range(iters):
+            a, b, c = pts[rng.integers(0, n, 3)]
+            nrm = np.cross(b - a, c - a)
+            ln = np.linalg.norm(nrm)
+            if ln < 1e-12:
+                continue
+            nrm /= ln
+            if abs(np.dot(nrm, guess)) < cos_max:
+                continue
+            count = int(np.count_nonzero(np.abs((pts - a) @ nrm) < tol))
+            if count > best[1]:
+                best = (nrm, count, a)
+    if best[0] is None:
+        up = vecs[:, 0]
+        share = 0.0
+    else:
+        nrm, _, a = best
+        inl = pts[np.abs((pts - a) @ nrm) < tol]
+        if len(inl) >= 3:
+            w, v = pca_axes(inl)
+            nrm = v[:, 0] if abs(np.dot(v[:, 0], nrm)) > 0.9 else nrm
+        up = _unit(nrm)
+        share = len(inl) / n
+        centre = inl.mean(axis=0)
+        above = np.count_nonzero((pts - centre) @ up > tol)
+        below = np.count_nonzero((pts - centre) @ up < -tol)
+        if below > above:
+            up = -up
+    return _unit(up), float(share)
+
+
+def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a onto unit vector b."""
+    a, b = _unit(a), _unit(b)
+    v = np.cross(a, b)
+    c = float(np.dot(a, b))
+    if c < -1 + 1e-12:
+        axis = _unit(np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0]))
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1 + c)
+
+
+def _dominant_angle(angles: np.ndarray, weights: np.ndarray) -> float:
+    """Peak of a 90°-periodic angle histogram (radians), by circular mean near the peak."""
+    a4 = np.mod(angles * 4.0, 2 * np.pi)
+    hist, edges = np.histogram(a4, bins=180, range=(0, 2 * np.pi), weights=weights)
+    hist = np.convolve(np.r_[hist[-3:], hist, hist[:3]], np.ones(5) / 5, mode="same")[3:-3]
+    peak = (edges[np.argmax(hist)] + edges[1] / 2)
+    near = np.abs(np.angle(np.exp(1j * (a4 - peak)))) < np.radians(20)
+    if near.any():
+        peak = np.angle(np.sum(weights[near] * np.exp(1j * a4[near])))
+    return float(peak / 4.0)
+
+
+def wall_angle(xy: np.ndarray, normals_xy: Optional[np.ndarray] = None, cell: Optional[float] = None):
+    """Angle (radians) of the dominant wall direction in the plane, modulo 90°."""
+    if normals_xy is not None and len(normals_xy):
+        mag = np.linalg.norm(normals_xy, axis=1)
+        keep = mag > 0.7                       # near-horizontal normals: walls
+        if np.count_nonzero(keep) > 50:
+            ang = np.arctan2(normals_xy[keep, 1], normals_xy[keep, 0])
+            return _dominant_angle(ang, mag[keep]), "normals"
+    import cv2
+    lo = xy.min(axis=0)
+    ext = xy.max(axis=0) - lo
+    cell = cell or max(float(ext.max()) / 400.0, 0.01)
+    w, h = (np.ceil(ext / cell).astype(int) + 3)
+    if w * h > 4_000_000 or len(xy) < 50:
+        return _pca_angle(xy), "xy-pca"
+    img = np.zeros((h, w), np.float32)
+    ij = np.floor((xy - lo) / cell).astype(int) + 1
+    np.add.at(img, (ij[:, 1], ij[:, 0]), 1.0)
+    img = np.log1p(img)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.hypot(gx, gy).ravel()
+    keep = mag > np.percentile(mag, 90)
+    if np.count_nonzero(keep) < 20:
+        return _pca_angle(xy), "xy-pca"
+    ang = np.arctan2(gy.ravel()[keep], gx.ravel()[keep])
+    return _dominant_angle(ang, mag[keep]), "density-gradients"
+
+
+def refine_angle(xy: np.ndarray, angle: float, span_deg: float = 3.0) -> float:
+    """Sharpen a wall angle: the turn that stacks the points into the fewest X and Y bins.
+
+    Walls parallel to the axes put their points into a few narrow bins of
+    the x (or y) histogram, so the sum of squared bin counts peaks at the
+    right angle; searched coarse to fine around ``angle`` (radians, mod 90°).
+    """
+    c = xy - xy.mean(axis=0)
+    ext = float(np.sqrt((c * c).sum(axis=1)).max()) or 1.0
+    b = max(ext / 1500.0, 0.004)
+    nb = int(2 * ext / b) + 3
+
+    def score(a):
+        ca, sa = np.cos(-a), np.sin(-a)
+        x = c[:, 0] * ca - c[:, 1] * sa
+        y = c[:, 0] * sa + c[:, 1] * ca
+        hx = np.bincount(((x + ext) / b).astype(np.int64), minlength=nb)
+        hy = np.bincount(((y + ext) / b).astype(np.int64), minlength=nb)
+        return float(hx @ hx + hy @ hy)
+
+    best = angle
+    for span, step in ((span_deg, 0.25), (0.3, 0.02)):
+        cands = best + np.radians(np.arange(-span, span + step / 2, step))
+        best = float(cands[int(np.argmax([score(a) for a in cands]))])
+    return best
+
+
+def _pca_angle(xy: np.ndarray) -> float:
+    c = xy - xy.mean(axis=0)
+    w, v = np.linalg.eigh(c.T @ c)
+    major = v[:, 1]
+    return float(np.arctan2(major[1], major[0]))
+
+
+def auto_orient(xyz: np.ndarray, normals: Optional[np.ndarray] = None, level: bool = True,
+                align_walls: bool = True, sample: int = 60_000) -> Orientation:
+    """The rotation that levels the cloud and squares its walls to X/Y."""
+    pts = _sample(xyz, sample)
+    if len(pts) < 10:
+        return Orientation(np.eye(3), np.array([0, 0, 1.0]), 0.0, 0.0, "too few points")
+    nrm = None
+    if normals is not None:
+        nrm = _sample(normals, sample)
+        if len(nrm) != len(pts):
+            nrm = None
+    rot = np.eye(3)
+    up = np.array([0.0, 0.0, 1.0])
+    share = 0.0
+    if level:
+        up, share = find_up(pts)
+        rot = _rotation_to(up, [0.0, 0.0, 1.0])
+    angle = 0.0
+    method = "level" if level else ""
+    if align_walls:
+        p = pts @ rot.T
+        nxy = (nrm @ rot.T)[:, :2] if nrm is not None else None
+        ang, how = wall_angle(p[:, :2], nxy)
+        ang = refine_angle(p[:, :2], ang)
+        ang = (ang + np.pi / 4) % (np.pi / 2) - np.pi / 4   # smallest turn, |ang| <= 45°
+        c, s = np.cos(-ang), np.sin(-ang)
+        rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        rot = rz @ rot
+        angle = float(np.degrees(-ang))
+        method = (method + "+" if method else "") + how
+    return Orientation(rot, up, angle, share, method)

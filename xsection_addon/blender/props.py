@@ -1,0 +1,208 @@
+"""Property groups: every panel setting lives here (or on an operator).
+
+``Object.xsection`` (:class:`XSECTION_PG_object`) holds the role of an
+object (cloud, section plane, section) and, by role, the cloud's display
+settings (:class:`XSECTION_PG_cloud`) or the section plane's section
+settings (:class:`XSECTION_PG_section`, one field per
+:class:`~xsection_addon.core.pipeline.SectionParams` parameter).
+``Scene.xsection`` (:class:`XSECTION_PG_scene`) holds the render settings.
+"""
+
+import bpy
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty, StringProperty)
+from bpy.types import PropertyGroup
+
+from ..core.pipeline import SectionParams
+from . import nodes
+from .util import clean_float, hex_color
+
+_D = SectionParams()
+
+ROLES = (('NONE', "None", ""), ('CLOUD', "Cloud", "a point cloud"),
+         ('PLANE', "Section Plane", "a section plane (local +Z is the normal)"),
+         ('SECTION', "Section", "a filled section placed at its cut"))
+DISPLAY_MODES = (('ALL', "All Points", "show every point"),
+                 ('SLAB', "Slab", "highlight the points in the section slab (key 1)"),
+                 ('BEHIND', "Behind", "show only the points behind the plane: the cut model (key 2)"))
+METHODS = (('CORE', "Core", "section the cloud (its source file at full resolution when it has one)"),
+           ('CAMERA', "Camera Projection",
+            "project the points with the section camera's own matrices, then close and fill"),
+           ('RENDER', "Workbench Render",
+            "render the slab through the section camera (the thesis's way), threshold, close and fill"))
+
+
+def _is_cloud(_self, obj):
+    return obj.xsection.role == 'CLOUD'
+
+
+def _is_plane(_self, obj):
+    return obj.xsection.role == 'PLANE'
+
+
+# -- update callbacks: keep the points modifier in step ------------------------------------------
+def _cloud_update(self, context):
+    obj = self.id_data
+    if not isinstance(obj, bpy.types.Object) or nodes.get_modifier(obj) is None:
+        return
+    plane = self.plane
+    values = {"Radius": float(self.point_radius), "Display Ratio": float(self.display_ratio),
+              "Mode": nodes.MODES[self.display_mode], "Plane": plane}
+    if plane is not None:
+        values["Thickness"] = float(plane.xsection.section.thickness)
+    nodes.set_inputs(obj, **values)
+
+
+def _thickness_update(self, context):
+    plane = self.id_data
+    cloud = self.cloud
+    if cloud is not None and cloud.xsection.cloud.plane == plane:
+        nodes.set_inputs(cloud, Thickness=float(self.thickness))
+
+
+class XSECTION_PG_cloud(PropertyGroup):
+    point_radius: FloatProperty(
+        name="Point Radius", description="Radius of the points in the viewport and in renders",
+        default=0.01, min=0.0001, soft_max=0.1, precision=4, unit='LENGTH', update=_cloud_update)
+    display_mode: EnumProperty(name="Display", items=DISPLAY_MODES, default='ALL', update=_cloud_update)
+    display_ratio: FloatProperty(
+        name="Display Ratio", description="Share of the points drawn (viewport and renders; "
+        "sections always use every point)", default=1.0, min=0.0, max=1.0, subtype='FACTOR',
+        update=_cloud_update)
+    plane: PointerProperty(name="Section Plane", type=bpy.types.Object, poll=_is_plane,
+                           description="The plane the preview modes refer to", update=_cloud_update)
+    use_source: BoolProperty(
+        name="Use Source File", default=True,
+        description="Section the source file at full resolution when it is still there "
+                    "(otherwise the mesh's vertices)")
+
+
+class XSECTION_PG_section(PropertyGroup):
+    thickness: FloatProperty(name="Thickness t", description="Slab thickness t",
+                             default=0.5, min=0.001, soft_max=2.0, precision=3, unit='LENGTH',
+                             update=_thickness_update)
+    auto_thickness: BoolProperty(
+        name="Auto Thickness", default=True,
+        description="With Auto, let the point spacing choose t (otherwise t is kept)")
+    pixel: FloatProperty(name="Pixel Size", description="Metres per raster pixel",
+                         default=_D.pixel, min=0.0005, soft_max=0.2, precision=4, unit='LENGTH')
+    k: IntProperty(name="K", description="Structuring element half-size: a (2K+1)² square",
+                   default=_D.k, min=0, soft_max=10)
+    depth: IntProperty(name="n", description="n dilations, then n erosions",
+                       default=_D.depth, min=0, soft_max=20)
+    extra_closing: BoolProperty(name="Extra Closing", default=_D.extra_closing,
+                                description="One more closing of depth 1 (the thesis's Shift+C)")
+    auto: BoolProperty(name="Auto", default=_D.auto,
+                       description="Choose K and n (and t) from the slab's point spacing")
+    fill_rule: EnumProperty(name="Fill Rule", default='INSCRIBED', items=(
+        ('INSCRIBED', "Inscribed", "fill cavities narrower than the maximum wall thickness"),
+        ('AREA', "Area", "the thesis's rule: fill holes below an area"),
+        ('NONE', "None", "no hole filling")))
+    max_wall: FloatProperty(name="Max Wall Thickness", default=_D.max_wall, min=0.0, unit='LENGTH',
+                            description="Widest wall cavity filled (inscribed rule)")
+    max_hole_area: FloatProperty(name="Max Hole Area", default=_D.max_hole_area, min=0.0,
+                                 unit='AREA', description="Largest hole filled (area rule)")
+    leak_gap: FloatProperty(name="Leak Gap", default=_D.leak_gap, min=0.0, unit='LENGTH',
+                            description="Fill cavities whose outline has gaps up to this width")
+    denoise_area: FloatProperty(name="Denoise Area", default=_D.denoise_area, min=0.0, unit='AREA',
+                                precision=4, description="Specks below this area are removed (0 = off)")
+    thesis_erosion: BoolProperty(name="Thesis Erosion", default=_D.thesis_erosion,
+                                 description="The thesis's denoise: one erosion of depth 1")
+    ground: EnumProperty(name="Ground", default='AUTO', items=(
+        ('AUTO', "Auto", "ground line and base for vertical planes only"),
+        ('ON', "On", "always bridge ground gaps and form the base"),
+        ('OFF', "Off", "never")))
+    ground_gap: FloatProperty(name="Ground Gap", default=_D.ground_gap, min=0.0, unit='LENGTH',
+                              description="Widest ground gap bridged")
+    subpixel: BoolProperty(name="Sub-pixel", default=_D.subpixel,
+                           description="Remove the half-pixel outward bias of the point splat")
+    margin: FloatProperty(name="Margin", default=_D.margin, min=0.0, unit='LENGTH',
+                          description="Frame margin around the slab")
+    color: FloatVectorProperty(name="Colour", subtype='COLOR_GAMMA', size=3, min=0.0, max=1.0,
+                               default=tuple(int(_D.color[i:i + 2], 16) / 255 for i in (1, 3, 5)),
+                               description="Fill colour of the section (poché)")
+    step: FloatProperty(name="Step", default=0.1, min=0.0001, unit='LENGTH',
+                        description="Distance moved by Step Forward / Step Back")
+    method: EnumProperty(name="Raster", items=METHODS, default='CORE')
+    directory: StringProperty(
+        name="Output Folder", subtype='DIR_PATH', default="",
+        description="Where the section files go (empty: an 'xsection' folder next to the .blend)")
+    pack_image: BoolProperty(name="Pack Image", default=False,
+                             description="Pack the section image into the .blend")
+    show_cut: BoolProperty(name="Show Cut Model", default=True,
+                           description="After sectioning, show only the points behind the plane")
+    cloud: PointerProperty(name="Cloud", type=bpy.types.Object, poll=_is_cloud)
+    camera: PointerProperty(name="Section Camera", type=bpy.types.Object)
+    section_object: PointerProperty(name="Section", type=bpy.types.Object)
+    last_output: StringProperty(name="Last Output", subtype='DIR_PATH', default="")
+
+    def to_params(self) -> SectionParams:
+        """The core parameters (floats cleaned of their float32 noise)."""
+        thickness = None if (self.auto and self.auto_thickness) else clean_float(self.thickness)
+        ground = {'AUTO': None, 'ON': True, 'OFF': False}[self.ground]
+        return SectionParams(
+            thickness=thickness, pixel=clean_float(self.pixel), k=int(self.k), depth=int(self.depth),
+            extra_closing=bool(self.extra_closing), fill_rule=self.fill_rule.lower(),
+            max_wall=clean_float(self.max_wall), max_hole_area=clean_float(self.max_hole_area),
+            leak_gap=clean_float(self.leak_gap), denoise_area=clean_float(self.denoise_area),
+            thesis_erosion=bool(self.thesis_erosion), ground=ground,
+            ground_gap=clean_float(self.ground_gap), subpixel=bool(self.subpixel),
+            margin=clean_float(self.margin), auto=bool(self.auto), color=hex_color(self.color))
+
+    def from_params(self, p: SectionParams) -> None:
+        if p.thickness is not None:
+            self.thickness = p.thickness
+        self.auto_thickness = p.thickness is None
+        self.pixel, self.k, self.depth = p.pixel, p.k, p.depth
+        self.extra_closing, self.fill_rule = p.extra_closing, p.fill_rule.upper()
+        self.max_wall, self.max_hole_area, self.leak_gap = p.max_wall, p.max_hole_area, p.leak_gap
+        self.denoise_area, self.thesis_erosion = p.denoise_area, p.thesis_erosion
+        self.ground = {None: 'AUTO', True: 'ON', False: 'OFF'}[p.ground]
+        self.ground_gap, self.subpixel, self.margin, self.auto = p.ground_gap, p.subpixel, p.margin, p.auto
+        c = p.color.lstrip("#")
+        self.color = tuple(int(c[i:i + 2], 16) / 255 for i in (0, 2, 4))
+
+
+class XSECTION_PG_object(PropertyGroup):
+    role: EnumProperty(name="Role", items=ROLES, default='NONE')
+    cloud: PointerProperty(type=XSECTION_PG_cloud)
+    section: PointerProperty(type=XSECTION_PG_section)
+
+
+def _keys_update(self, context):
+    from . import keymaps
+    keymaps.set_thesis_keys(self.xsection_thesis_keys)
+
+
+class XSECTION_PG_scene(PropertyGroup):
+    render_view: EnumProperty(name="View", default='ORTHO', items=(
+        ('ORTHO', "Orthographic", "the drawing: looking straight at the cut"),
+        ('PERSPECTIVE', "Perspective", "the context: the cut model seen at an angle")))
+    render_engine: EnumProperty(name="Engine", default='WORKBENCH', items=(
+        ('WORKBENCH', "Workbench", "fast, flat studio shading"),
+        ('CYCLES', "Cycles", "path traced (slow on a CPU)")))
+    render_resolution: IntProperty(name="Resolution", default=1600, min=64, max=16384,
+                                   description="Longest side of the render in pixels")
+    render_path: StringProperty(name="Render File", subtype='FILE_PATH', default="//xsection_render.png")
+
+
+classes = (XSECTION_PG_cloud, XSECTION_PG_section, XSECTION_PG_object, XSECTION_PG_scene)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.xsection = PointerProperty(type=XSECTION_PG_object)
+    bpy.types.Scene.xsection = PointerProperty(type=XSECTION_PG_scene)
+    bpy.types.WindowManager.xsection_thesis_keys = BoolProperty(
+        name="Thesis Shortcuts", default=False, update=_keys_update,
+        description="Ctrl+Z / Ctrl+Y / Ctrl+X for the top / front / side views and 1 / 2 for the "
+                    "slab / behind display in the 3D view (they override Undo, Redo and Delete there)")
+
+
+def unregister():
+    del bpy.types.WindowManager.xsection_thesis_keys
+    del bpy.types.Scene.xsection
+    del bpy.types.Object.xsection
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

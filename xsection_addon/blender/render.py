@@ -1,0 +1,312 @@
+"""Presentation renders: the cut model with its section.
+
+:func:`render_section` renders one section plane's cut model: the points
+behind the plane (coloured, studio-shaded) and the filled section at the
+cut, on a light background, through
+
+* ``ORTHO``: an orthographic camera looking straight at the cut, framing the
+  section (the drawing), or
+* ``PERSPECTIVE``: a 35 mm camera looking at the cut from in front, above
+  and to the side (the context).
+
+Workbench (default) draws point clouds in one material colour, so the
+cloud's colours go through an adaptive palette (see :mod:`.nodes`); Cycles
+reads the colour attribute directly.  Every scene setting touched is put
+back afterwards; the cameras stay (``XS Ortho <plane>`` / ``XS Perspective
+<plane>``) so the render can be repeated or adjusted by hand.
+"""
+from __future__ import annotations
+
+import math
+import os
+from typing import Optional
+
+import bpy
+import numpy as np
+
+from ..core.errors import XSectionError
+from . import cloud as cloud_mod
+from . import coords, nodes
+from .camera import ensure_camera
+from .util import Log, collection_of
+
+BACKGROUND = (0.93, 0.93, 0.91)     # linear; a warm paper white
+PALETTE_KEY = "xsection_palette"
+#: points drawn at most in a presentation render (display ratio lowered above)
+MAX_RENDER_POINTS = 1_500_000
+
+
+class _Restore:
+    """Remember attributes and put them back on exit."""
+
+    def __init__(self):
+        self.saved = []
+
+    def set(self, owner, attr, value):
+        self.saved.append((owner, attr, getattr(owner, attr)))
+        setattr(owner, attr, value)
+
+    def restore(self):
+        for owner, attr, value in reversed(self.saved):
+            try:
+                setattr(owner, attr, value)
+            except (ReferenceError, AttributeError, TypeError):  # pragma: no cover
+                pass
+        self.saved.clear()
+
+
+def ensure_palette(cloud_obj, size: int = 48, log: Optional[Log] = None) -> None:
+    """Palette index attribute + materials for Workbench colour renders (cached)."""
+    me = cloud_obj.data
+    if PALETTE_KEY in cloud_obj and cloud_mod.PALETTE_ATTR in me.attributes:
+        if not nodes.has_palette_branch(cloud_obj):
+            centres = np.array(cloud_obj[PALETTE_KEY], dtype=np.float64).reshape(-1, 3)
+            nodes.apply_palette(cloud_obj, centres.astype(np.uint8))
+        return
+    rgb = cloud_mod.read_byte_colors(me)
+    if rgb is None:
+        return
+    centres, index = cloud_mod.compute_palette(rgb, size)
+    cloud_mod.set_int_attribute(me, cloud_mod.PALETTE_ATTR, index)
+    cloud_obj[PALETTE_KEY] = [int(x) for x in centres.reshape(-1)]
+    nodes.apply_palette(cloud_obj, centres)
+
+
+def _presentation_world():
+    w = bpy.data.worlds.get("XS Presentation World")
+    if w is None:
+        w = bpy.data.worlds.new("XS Presentation World")
+    w.color = BACKGROUND
+    nt = w.node_tree
+    if nt is not None:
+        bg = next((n for n in nt.nodes if n.type == 'BACKGROUND'), None)
+        if bg is not None:
+            bg.inputs["Color"].default_value = (*BACKGROUND, 1.0)
+            bg.inputs["Strength"].default_value = 1.0
+    return w
+
+
+def _look_at(cam_pos, target, up_hint):
+    f = coords._unit(np.asarray(target, float) - np.asarray(cam_pos, float))
+    up = np.asarray(up_hint, float)
+    if abs(np.dot(f, coords._unit(up))) > 0.98:
+        up = np.array([0.0, 1.0, 0.0]) if abs(f[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    right = coords._unit(np.cross(f, up))
+    cam_up = np.cross(right, f)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, cam_up, -f, cam_pos
+    return m
+
+
+def fit_presentation_camera(cam_obj, corners_world: np.ndarray, u, v, n, view: str,
+                            depth: float, aspect: float, content: Optional[np.ndarray] = None) -> None:
+    """Frame the section rectangle (world corners TL TR BR BL) for an ortho or perspective view.
+
+    ``content`` (world points, e.g. the cut model's bounding box) is also
+    kept in a perspective view, which is framed tightly by its lens and shift
+    from a fixed viewpoint.
+    """
+    centre = corners_world.mean(axis=0)
+    width = float(np.linalg.norm(corners_world[1] - corners_world[0]))
+    height = float(np.linalg.norm(corners_world[3] - corners_world[0]))
+    cam = cam_obj.data
+    cam.shift_x = cam.shift_y = 0.0
+    if view == 'ORTHO':
+        cam.type = 'ORTHO'
+        cam.sensor_fit = 'AUTO'
+        # ortho_scale spans the larger image side
+        if aspect >= 1:
+            cam.ortho_scale = 1.04 * max(width, height * aspect)
+        else:
+            cam.ortho_scale = 1.04 * max(height, width / aspect)
+        standoff = max(1.0, 0.02 * depth)
+        cam.clip_start = 0.05
+        cam.clip_end = standoff + 2.5 * depth
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, centre + standoff * n
+        cam_obj.matrix_world = coords.matrix_bl(m)
+        return
+    cam.type = 'PERSP'
+    cam.sensor_fit = 'AUTO'
+    cam.sensor_width = 36.0
+    if abs(n[2]) < 0.5:                        # a section: from the front, right and above
+        az, el = math.radians(32.0), math.radians(24.0)
+        up = np.array([0.0, 0.0, 1.0])
+        d = math.cos(el) * (math.cos(az) * n + math.sin(az) * u) + math.sin(el) * up
+    else:                                      # a plan: from above, tilted towards -v
+        tilt, az = math.radians(40.0), math.radians(25.0)
+        d = math.cos(tilt) * n + math.sin(tilt) * (-math.cos(az) * v + math.sin(az) * u)
+        up = v
+    d = coords._unit(d)
+    pts = corners_world if content is None else np.vstack([corners_world, content])
+    radius = float(np.linalg.norm(pts - pts.mean(axis=0), axis=1).max())
+    target = pts.mean(axis=0)
+    pos = target + 1.7 * radius * d
+    m = _look_at(pos, target, up)
+    inv = np.linalg.inv(m)
+    q = pts @ inv[:3, :3].T + inv[:3, 3]
+    z = np.minimum(q[:, 2], -1e-3)
+    tx, ty = q[:, 0] / -z, q[:, 1] / -z
+    cx, cy = (tx.min() + tx.max()) / 2, (ty.min() + ty.max()) / 2
+    hx, hy = (tx.max() - tx.min()) / 2, (ty.max() - ty.min()) / 2
+    if aspect >= 1:
+        tan_big = 1.05 * max(hx, hy * aspect)
+    else:
+        tan_big = 1.05 * max(hy, hx / aspect)
+    cam.lens = float(np.clip(18.0 / max(tan_big, 1e-6), 8.0, 300.0))
+    tan_big = 18.0 / cam.lens
+    cam.shift_x = float(cx / (2 * tan_big))
+    cam.shift_y = float(cy / (2 * tan_big))
+    cam.clip_start = max(0.01, 0.002 * radius)
+    cam.clip_end = 4.0 * radius + 2.0 * depth
+    cam_obj.matrix_world = coords.matrix_bl(m)
+
+
+def cut_model_box(cloud_obj, plane_origin, n) -> np.ndarray:
+    """Corners of the cloud's bounding box with the part in front of the plane cut away."""
+    bb = coords.object_bounds_world(cloud_obj)
+    d = (bb - plane_origin) @ n
+    return bb - np.maximum(d, 0.0)[:, None] * n
+
+
+def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
+                   engine: str = 'WORKBENCH', resolution: int = 1600, samples: int = 32,
+                   point_scale: float = 1.4, antialias: str = 'FXAA',
+                   log: Optional[Log] = None) -> str:
+    """Render one plane's cut model and section to ``filepath`` (PNG); returns the path.
+
+    ``point_scale`` enlarges the points for the render (closed surfaces from
+    the display radius); ``antialias`` is Workbench's ``render_aa`` ('FXAA'
+    is fast; '8' or '16' are smoother and several times slower here).
+    """
+    log = log or Log()
+    scene = context.scene
+    if plane_obj is None or plane_obj.xsection.role != 'PLANE':
+        raise XSectionError("no section plane to render")
+    s = plane_obj.xsection.section
+    cloud_obj = s.cloud
+    if cloud_obj is None:
+        raise XSectionError(f"section plane '{plane_obj.name}' has no cloud")
+    section_obj = s.section_object
+    if section_obj is None or section_obj.name not in bpy.data.objects:
+        section_obj = None
+        log.warning(f"'{plane_obj.name}' has no section yet: rendering the cut model only "
+                    f"(run Section first)")
+    view = view.upper()
+    engine = engine.upper()
+    if view not in ('ORTHO', 'PERSPECTIVE'):
+        raise XSectionError(f"unknown view '{view}' (use ORTHO or PERSPECTIVE)")
+    if engine not in ('WORKBENCH', 'CYCLES'):
+        raise XSectionError(f"unknown engine '{engine}' (use WORKBENCH or CYCLES)")
+    path = os.path.abspath(bpy.path.abspath(filepath))
+    folder = os.path.dirname(path)
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise XSectionError(f"cannot write to {folder}: {exc.strerror or exc}")
+    if not os.access(folder, os.W_OK):
+        raise XSectionError(f"cannot write to {folder}")
+    context.view_layer.update()      # matrices of objects created since the last evaluation
+    # geometry of the view
+    plane = coords.plane_from_object(plane_obj, cloud_obj)
+    u, v, n = coords.plane_world_axes(plane, cloud_obj)
+    if section_obj is not None:
+        mw = coords.matrix_np(section_obj.matrix_world)
+        vl = np.array([list(vt.co) for vt in section_obj.data.vertices], dtype=np.float64)
+        w = vl @ mw[:3, :3].T + mw[:3, 3]
+        corners = np.array([w[3], w[2], w[1], w[0]])     # TL TR BR BL
+    else:
+        bb = coords.object_bounds_world(cloud_obj)
+        o = coords.matrix_np(plane_obj.matrix_world)[:3, 3]
+        pu, pv = (bb - o) @ u, (bb - o) @ v
+        corners = np.array([o + pu.min() * u + pv.max() * v, o + pu.max() * u + pv.max() * v,
+                            o + pu.max() * u + pv.min() * v, o + pu.min() * u + pv.min() * v])
+    bb = coords.object_bounds_world(cloud_obj)
+    depth = float(np.linalg.norm(bb.max(axis=0) - bb.min(axis=0)))
+    width = float(np.linalg.norm(corners[1] - corners[0]))
+    height = float(np.linalg.norm(corners[3] - corners[0]))
+    aspect = (4.0 / 3.0) if view == 'PERSPECTIVE' else max(0.25, min(4.0, width / max(height, 1e-9)))
+    if aspect >= 1:
+        res_x, res_y = int(resolution), max(16, int(round(resolution / aspect)))
+    else:
+        res_x, res_y = max(16, int(round(resolution * aspect))), int(resolution)
+    label = "Ortho" if view == 'ORTHO' else "Perspective"
+    cam_obj = ensure_camera(f"XS {label} {plane_obj.name}", collection_of(plane_obj, scene))
+    o = coords.matrix_np(plane_obj.matrix_world)[:3, 3]
+    fit_presentation_camera(cam_obj, corners, u, v, n, view, depth, res_x / res_y,
+                            content=cut_model_box(cloud_obj, o, n))
+    if engine == 'WORKBENCH':
+        ensure_palette(cloud_obj, log=log)
+    keep = _Restore()
+    c = cloud_obj.xsection.cloud
+    old_inputs = {k: nodes.get_input(cloud_obj, k) for k in
+                  ("Plane", "Mode", "Palette", "Display Ratio", "Radius", "Thickness")}
+    made = []
+    try:
+        # the cut model: only the points behind this plane; other sections hidden
+        npts = len(cloud_obj.data.vertices)
+        ratio = min(float(c.display_ratio), MAX_RENDER_POINTS / max(npts, 1))
+        px = (cam_obj.data.ortho_scale / max(res_x, res_y)) if view == 'ORTHO' else 0.0
+        radius = max(float(c.point_radius) * point_scale, 0.75 * px)
+        nodes.set_inputs(cloud_obj, Plane=plane_obj, Mode=nodes.MODES['BEHIND'],
+                         Palette=(engine == 'WORKBENCH'), **{"Display Ratio": ratio, "Radius": radius})
+        for ob in scene.objects:
+            role = ob.xsection.role
+            if (role == 'SECTION' and ob != section_obj) or role == 'PLANE':
+                keep.set(ob, "hide_render", True)
+        keep.set(scene, "camera", cam_obj)
+        keep.set(scene, "world", _presentation_world())
+        r = scene.render
+        keep.set(r, "resolution_x", res_x)
+        keep.set(r, "resolution_y", res_y)
+        keep.set(r, "resolution_percentage", 100)
+        keep.set(r, "film_transparent", False)
+        keep.set(r, "filepath", path)
+        keep.set(r, "use_compositing", False)
+        keep.set(r.image_settings, "file_format", 'PNG')
+        keep.set(r.image_settings, "color_mode", 'RGB')
+        keep.set(r.image_settings, "color_depth", '8')
+        vs = scene.view_settings
+        keep.set(vs, "view_transform", 'Standard')
+        keep.set(vs, "look", 'None')
+        keep.set(vs, "exposure", 0.0)
+        keep.set(vs, "gamma", 1.0)
+        if engine == 'WORKBENCH':
+            keep.set(r, "engine", 'BLENDER_WORKBENCH')
+            keep.set(scene.display, "render_aa", antialias)
+            sh = scene.display.shading
+            keep.set(sh, "light", 'STUDIO')
+            keep.set(sh, "color_type", 'TEXTURE')
+            keep.set(sh, "show_cavity", True)
+            keep.set(sh, "cavity_type", 'WORLD')
+            keep.set(sh, "show_shadows", False)
+            keep.set(sh, "show_object_outline", False)
+            keep.set(sh, "show_specular_highlight", False)
+            keep.set(sh, "show_xray", False)
+        else:
+            keep.set(r, "engine", 'CYCLES')
+            keep.set(scene.cycles, "device", 'CPU')
+            keep.set(scene.cycles, "samples", int(samples))
+            keep.set(scene.cycles, "use_denoising", False)
+            sun_data = bpy.data.lights.new("XS Sun", 'SUN')
+            sun_data.energy = 3.0
+            sun_data.angle = math.radians(8.0)
+            sun = bpy.data.objects.new("XS Sun", sun_data)
+            made.append(sun)
+            scene.collection.objects.link(sun)
+            light_dir = coords._unit(0.6 * n + 0.5 * u + 0.8 * np.array([0.0, 0.0, 1.0]))
+            sun.matrix_world = coords.matrix_bl(_look_at(light_dir * 10.0, np.zeros(3), [0, 0, 1]))
+        bpy.ops.render.render(write_still=True)
+    finally:
+        keep.restore()
+        for ob in made:
+            data = ob.data
+            bpy.data.objects.remove(ob, do_unlink=True)
+            if data is not None and data.users == 0:
+                bpy.data.lights.remove(data)
+        restore = {k: v for k, v in old_inputs.items() if v is not None or k == "Plane"}
+        nodes.set_inputs(cloud_obj, **restore)
+    if not os.path.isfile(path):
+        raise XSectionError(f"the render did not write {path}")
+    log.info(f"rendered {plane_obj.name} ({view.lower()}, {engine.lower()}, {res_x}x{res_y}) -> {path}")
+    return path

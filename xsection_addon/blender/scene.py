@@ -1,0 +1,474 @@
+"""The scene-level API behind the operators (and the headless entry points).
+
+Every function takes the context (or objects) and plain values, raises
+:class:`~xsection_addon.core.errors.XSectionError` with a one-line message
+for anything the user can fix, and writes its messages into a
+:class:`~.util.Log` for the operator to replay.  The operators in
+:mod:`.operators` only gather settings, call these inside
+:func:`~.util.transaction` and report.
+
+Headless use (see docs/scripting.md)::
+
+    from xsection_addon.blender import scene
+    scene.render_demo("ruin.ply", ["z=1.0", "y=2.0"], "out/ruin.png")
+
+:func:`render_demo` registers the add-on if needed, builds the scene in an
+empty file, sections, renders and unregisters again before returning.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from typing import List, Optional, Sequence, Union
+
+import bpy
+import numpy as np
+
+from ..core.cloud import PointCloud
+from ..core.errors import XSectionError
+from ..core.pipeline import SectionParams
+from ..core.plane import AXIS_NAMES, Plane, parse_plane
+from ..core.raster import make_frame
+from ..core.readers import open_cloud
+from . import camera as cam_mod
+from . import cloud as cloud_mod
+from . import coords, nodes, orient
+from . import render as render_mod
+from . import section as section_mod
+from .util import Log, collection_of
+
+VIEWS = {"TOP": "z", "FRONT": "y", "SIDE": "x"}
+#: world axes of the thesis views: columns u, v, n
+_VIEW_AXES = {
+    "TOP": ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+    "FRONT": ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
+    "SIDE": ((0, 1, 0), (0, 0, 1), (1, 0, 0)),
+}
+
+
+# -- finding things ---------------------------------------------------------------------------
+def find_cloud(context, name: str = ""):
+    """A cloud object by name, else the active object's cloud."""
+    if name:
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            raise XSectionError(f"no object named '{name}'")
+    else:
+        obj = context.active_object
+    if obj is not None:
+        role = obj.xsection.role
+        if role == 'CLOUD':
+            return obj
+        if role == 'PLANE' and obj.xsection.section.cloud is not None:
+            return obj.xsection.section.cloud
+        if role == 'SECTION' and obj.parent is not None:
+            return obj.parent.xsection.section.cloud
+    if not name:
+        clouds = [o for o in context.scene.objects if o.xsection.role == 'CLOUD']
+        if len(clouds) == 1:
+            return clouds[0]
+    raise XSectionError("no point cloud: import one (File > Import > Point Cloud) or select it")
+
+
+def find_plane(context, name: str = "", create: bool = False):
+    """A section plane by name, else the active one, else the active cloud's."""
+    if name:
+        obj = bpy.data.objects.get(name)
+        if obj is None or obj.xsection.role != 'PLANE':
+            raise XSectionError(f"no section plane named '{name}'")
+        return obj
+    obj = context.active_object
+    if obj is not None:
+        if obj.xsection.role == 'PLANE':
+            return obj
+        if obj.xsection.role == 'SECTION' and obj.parent is not None:
+            return obj.parent
+        if obj.xsection.role == 'CLOUD' and obj.xsection.cloud.plane is not None:
+            return obj.xsection.cloud.plane
+    planes = [o for o in context.scene.objects if o.xsection.role == 'PLANE']
+    if len(planes) == 1:
+        return planes[0]
+    if create:
+        return add_section_plane(context, find_cloud(context), "TOP")
+    raise XSectionError("no section plane: add one (Section tab > Add Section Plane) or select it")
+
+
+def _select_only(context, obj) -> None:
+    for o in context.view_layer.objects:
+        if o.select_get():
+            o.select_set(False)
+    try:
+        obj.select_set(True)
+        context.view_layer.objects.active = obj
+    except RuntimeError:  # not in this view layer
+        pass
+
+
+# -- import ---------------------------------------------------------------------------------------
+def read_points(src) -> PointCloud:
+    """``src.load()`` without faces, with a fast path for the usual all-finite cloud.
+
+    ``CloudSource.load`` checks finiteness row by row (``isfinite(xyz).all(axis=1)``,
+    about 0.1 s on 5 M points) and triangulates faces the points-only import
+    does not use; one flat ``isfinite(...).all()`` decides whether that check
+    is needed at all.
+    """
+    xyz = src.local_xyz()
+    if not np.isfinite(xyz.reshape(-1)).all():
+        cloud = src.load()
+        cloud.faces = None
+        return cloud
+    attrs = {name: src.attribute(name) for name in src.attribute_names()}
+    return PointCloud(xyz=xyz, shift=src.shift, attributes=attrs, source=src.path)
+
+
+def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: float = 1.0,
+                 auto_orient: bool = False, translate_to_origin: bool = False,
+                 log: Optional[Log] = None, progress=None):
+    """A cloud object from a point file; returns the object."""
+    log = log or Log()
+    say = progress or (lambda f, m="": None)
+    t0 = time.perf_counter()
+    path = os.path.abspath(bpy.path.abspath(filepath))
+    say(0.02, "opening")
+    src = open_cloud(path)
+    say(0.1, "reading")
+    cloud = read_points(src)
+    if len(cloud) == 0:
+        raise XSectionError(f"{os.path.basename(path)} holds no points")
+    say(0.5, "building the mesh")
+    name = os.path.splitext(os.path.basename(path))[0] or "cloud"
+    me = cloud_mod.build_mesh(name, cloud)
+    obj = bpy.data.objects.new(name, me)
+    coll = getattr(context, "collection", None) or context.scene.collection
+    coll.objects.link(obj)
+    coords.set_shift(obj, cloud.shift)
+    obj[coords.SOURCE_KEY] = path
+    obj.xsection.role = 'CLOUD'
+    r = float(radius) if radius > 0 else cloud_mod.auto_radius(cloud.xyz)
+    nodes.ensure_modifier(obj, r)
+    c = obj.xsection.cloud
+    c.point_radius = r
+    c.display_ratio = display_ratio
+    _select_only(context, obj)
+    say(0.9, "done")
+    if cloud.dropped_nonfinite:
+        log.warning(f"dropped {cloud.dropped_nonfinite} points with NaN/inf coordinates")
+    if src.faces() is not None:
+        log.info("the file's faces were left out (points only)")
+    if auto_orient:
+        auto_orient_object(obj, translate_to_origin=translate_to_origin, log=log)
+    shift = "" if not np.any(cloud.shift) else f", shift {[round(x, 3) for x in cloud.shift]}"
+    log.info(f"imported {len(cloud)} points from {os.path.basename(path)} "
+             f"({src.format}{shift}, attributes: {', '.join(cloud.attributes) or 'none'}) "
+             f"in {time.perf_counter() - t0:.2f} s")
+    say(1.0, "done")
+    return obj
+
+
+# -- orientation -------------------------------------------------------------------------------------
+def auto_orient_object(cloud_obj, level: bool = True, align_walls: bool = True,
+                       translate_to_origin: bool = False, log: Optional[Log] = None):
+    """Level and square a cloud by its object transform (not its data)."""
+    log = log or Log()
+    me = cloud_obj.data
+    xyz = cloud_mod.mesh_points(me)
+    if len(xyz) < 10:
+        raise XSectionError("auto-orient needs at least 10 points")
+    normals = None
+    if "normal" in me.attributes and me.attributes["normal"].data_type == 'FLOAT_VECTOR':
+        normals = np.empty(len(xyz) * 3, np.float32)
+        me.attributes["normal"].data.foreach_get("vector", normals)
+        normals = normals.reshape(-1, 3)
+    ori = orient.auto_orient(xyz, normals, level=level, align_walls=align_walls)
+    rot = ori.rotation
+    lo, hi = xyz.min(axis=0).astype(np.float64), xyz.max(axis=0).astype(np.float64)
+    centre_local = (lo + hi) / 2.0
+    m_old = coords.matrix_np(cloud_obj.matrix_world)
+    m = np.eye(4)
+    m[:3, :3] = rot
+    if translate_to_origin:
+        step = max(1, len(xyz) // 200_000)
+        p = xyz[::step].astype(np.float64) @ rot.T
+        ground = float(np.percentile(p[:, 2], 1.0))
+        cxy = (p[:, :2].min(axis=0) + p[:, :2].max(axis=0)) / 2.0
+        m[:3, 3] = -np.array([cxy[0], cxy[1], ground])
+    else:
+        centre_world = m_old[:3, :3] @ centre_local + m_old[:3, 3]
+        m[:3, 3] = centre_world - rot @ centre_local
+    cloud_obj.matrix_world = coords.matrix_bl(m)
+    tilt = float(np.degrees(np.arccos(np.clip(abs(ori.up_local[2]), -1, 1))))
+    log.info(f"auto-orient ({ori.method}): ground tilted {tilt:.2f}° levelled, walls turned "
+             f"{ori.wall_angle_deg:.2f}°, {100 * ori.ground_inliers:.0f}% of points on the ground plane")
+    return ori
+
+
+# -- section planes -----------------------------------------------------------------------------------
+def _plane_mesh(name: str, plane_obj_matrix: np.ndarray, cloud_obj):
+    """A quad covering the cloud's bounds on the plane (in the plane object's local space)."""
+    bb = coords.object_bounds_world(cloud_obj)
+    inv = np.linalg.inv(plane_obj_matrix)
+    loc = bb @ inv[:3, :3].T + inv[:3, 3]
+    pad = 0.05 * max(float(np.ptp(loc[:, 0])), float(np.ptp(loc[:, 1])), 0.1)
+    x0, x1 = loc[:, 0].min() - pad, loc[:, 0].max() + pad
+    y0, y1 = loc[:, 1].min() - pad, loc[:, 1].max() + pad
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([(x0, y0, 0), (x1, y0, 0), (x1, y1, 0), (x0, y1, 0)], [], [(0, 1, 2, 3)])
+    me.update()
+    return me
+
+
+def _refresh_plane_mesh(plane_obj, cloud_obj) -> None:
+    old = plane_obj.data
+    plane_obj.data = _plane_mesh(old.name, coords.matrix_np(plane_obj.matrix_world), cloud_obj)
+    if old.users == 0:
+        bpy.data.meshes.remove(old)
+
+
+def preview_frame(plane: Plane, cloud_obj, pixel: float, margin: float):
+    """A frame on the plane covering the cloud's bounding box (no points read)."""
+    bb = coords.world_to_file(cloud_obj, coords.object_bounds_world(cloud_obj))
+    u, v, _ = plane.project(bb)
+    return make_frame(u, v, pixel, bounds=(u.min() - margin, v.min() - margin,
+                                           u.max() + margin, v.max() + margin), force=True)
+
+
+def fit_camera(context, plane_obj, set_scene_camera: bool = False) -> object:
+    """Fit the plane's section camera to the cloud's extent on the plane (preview)."""
+    cloud_obj = section_mod.plane_cloud(plane_obj)
+    s = plane_obj.xsection.section
+    plane = coords.plane_from_object(plane_obj, cloud_obj)
+    frame = preview_frame(plane, cloud_obj, s.pixel, s.margin)
+    cam = section_mod.ensure_section_camera(plane_obj)
+    cam_mod.fit_section_camera(cam, plane, frame, float(s.thickness), cloud_obj,
+                               scene=context.scene if set_scene_camera else None)
+    if set_scene_camera:
+        context.scene.camera = cam
+    return cam
+
+
+def add_plane_object(context, cloud_obj, plane: Plane, name: str = ""):
+    """A section plane object for a core plane (file coordinates) on a cloud."""
+    centre = coords.object_bounds_world(cloud_obj).mean(axis=0)
+    m = coords.plane_matrix_world(plane, cloud_obj, near_world=centre)
+    name = name or f"{cloud_obj.name} {plane.name}"
+    me = _plane_mesh(name, m, cloud_obj)
+    obj = bpy.data.objects.new(name, me)
+    collection_of(cloud_obj, context.scene).objects.link(obj)
+    obj.matrix_world = coords.matrix_bl(m)
+    obj.display_type = 'WIRE'
+    obj.show_axis = True
+    obj.show_in_front = True
+    obj.hide_render = True
+    obj.xsection.role = 'PLANE'
+    s = obj.xsection.section
+    s.cloud = cloud_obj
+    c = cloud_obj.xsection.cloud
+    c.plane = obj
+    fit_camera(context, obj)
+    return obj
+
+
+def add_section_plane(context, cloud_obj, axis: str = "TOP", value: Optional[float] = None,
+                      space: str = "FILE", origin=None, normal=None, up=None, name: str = "",
+                      spec: str = "", log: Optional[Log] = None):
+    """A section plane on a cloud; see ``XSECTION_OT_add_section_plane``.
+
+    ``spec`` is a CLI plane (``"z=1.0"``, file coordinates, float64);
+    otherwise ``axis`` (TOP/FRONT/SIDE) at ``value`` (file coordinates, or
+    world with ``space='WORLD'``; default through the cloud's centre), or
+    ``CUSTOM`` with ``origin``/``normal``/``up``.
+    """
+    axis = axis.upper()
+    centre_w = coords.object_bounds_world(cloud_obj).mean(axis=0)
+    if spec:
+        plane = parse_plane(spec)
+    elif axis in VIEWS:
+        if space == 'WORLD':
+            u, v, n = (np.array(a, float) for a in _VIEW_AXES[axis])
+            o = centre_w.copy()
+            if value is not None:
+                o = o - np.dot(o, n) * n + float(value) * n
+            m = np.eye(4)
+            m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, o
+            plane = _plane_from_matrix(m, cloud_obj)
+        else:
+            k = "xyz".index(VIEWS[axis])
+            if value is None:
+                value = float(coords.world_to_file(cloud_obj, centre_w[None])[0][k])
+            plane = Plane.axis(VIEWS[axis], float(value))
+    elif axis == "CUSTOM":
+        if normal is None:
+            raise XSectionError("a custom plane needs a normal")
+        if origin is None:
+            origin = coords.world_to_file(cloud_obj, centre_w[None])[0]
+        if space == 'WORLD':
+            o = np.asarray(origin, float)
+            nn = np.asarray(normal, float)
+            up_w = np.asarray(up, float) if up is not None else None
+            tmp = Plane.from_normal(o, nn, up_w)
+            m = np.eye(4)
+            m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = tmp.u, tmp.v, tmp.normal, tmp.origin
+            plane = _plane_from_matrix(m, cloud_obj)
+        else:
+            plane = Plane.from_normal(origin, normal, up)
+    else:
+        raise XSectionError(f"unknown plane axis '{axis}' (use TOP, FRONT, SIDE or CUSTOM)")
+    obj = add_plane_object(context, cloud_obj, plane, name)
+    _select_only(context, obj)
+    if log is not None:
+        log.info(f"added section plane {obj.name} ({_describe(plane)})")
+    return obj
+
+
+class _FakeObj:
+    def __init__(self, m):
+        self.matrix_world = coords.matrix_bl(m)
+
+
+def _plane_from_matrix(m: np.ndarray, cloud_obj) -> Plane:
+    return coords.plane_from_object(_FakeObj(m), cloud_obj)
+
+
+def _describe(plane: Plane) -> str:
+    k = plane.axis_index
+    if k is not None and plane.name in AXIS_NAMES.values():
+        return f"{'xyz'[k]} = {plane.origin[k]:g}"
+    return f"origin {np.round(plane.origin, 3).tolist()}, normal {np.round(plane.normal, 3).tolist()}"
+
+
+def view_preset(context, view: str, obj=None, log: Optional[Log] = None):
+    """Thesis views: put the plane (and its camera) on the world axis plane for ``view``."""
+    view = view.upper()
+    if view not in VIEWS:
+        raise XSectionError(f"unknown view '{view}' (use TOP, FRONT or SIDE)")
+    obj = obj or context.active_object
+    cloud_obj = find_cloud(context, obj.name if obj is not None and obj.xsection.role == 'CLOUD' else "")
+    plane_obj = None
+    if obj is not None and obj.xsection.role == 'PLANE':
+        plane_obj = obj
+    elif cloud_obj.xsection.cloud.plane is not None:
+        plane_obj = cloud_obj.xsection.cloud.plane
+    u, v, n = (np.array(a, float) for a in _VIEW_AXES[view])
+    centre = coords.object_bounds_world(cloud_obj).mean(axis=0)
+    if plane_obj is None:
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, centre
+        plane_obj = add_plane_object(context, cloud_obj, _plane_from_matrix(m, cloud_obj))
+    else:
+        cur = coords.matrix_np(plane_obj.matrix_world)
+        o = centre.copy()
+        if np.allclose(coords._unit(cur[:3, 2]), n, atol=1e-4):
+            o = centre + np.dot(cur[:3, 3] - centre, n) * n     # keep the cut height
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, o
+        plane_obj.matrix_world = coords.matrix_bl(m)
+        _refresh_plane_mesh(plane_obj, cloud_obj)
+    context.view_layer.update()
+    cam = fit_camera(context, plane_obj, set_scene_camera=True)
+    space = getattr(context, "space_data", None)
+    if space is not None and getattr(space, "type", "") == 'VIEW_3D':
+        space.region_3d.view_perspective = 'CAMERA'
+    _select_only(context, plane_obj)
+    if log is not None:
+        log.info(f"{view.lower()} view: {plane_obj.name} through camera {cam.name}")
+    return plane_obj
+
+
+def step_plane(plane_obj, direction: int = 1, distance: float = 0.0) -> float:
+    """Move a plane along its normal by ``direction`` steps; returns the move (m)."""
+    d = float(distance) if distance > 0 else float(plane_obj.xsection.section.step)
+    m = coords.matrix_np(plane_obj.matrix_world)
+    n = coords._unit(m[:3, 2])
+    delta = d * (1 if direction >= 0 else -1)
+    m[:3, 3] += delta * n
+    plane_obj.matrix_world = coords.matrix_bl(m)
+    return delta
+
+
+def set_display(cloud_obj, mode: str, plane_obj=None) -> None:
+    c = cloud_obj.xsection.cloud
+    if plane_obj is not None:
+        c.plane = plane_obj
+    if mode != 'ALL' and c.plane is None:
+        raise XSectionError("the slab and behind displays need a section plane")
+    c.display_mode = mode
+
+
+# -- headless session ------------------------------------------------------------------------------
+def is_registered() -> bool:
+    return hasattr(bpy.types, "XSECTION_OT_section")
+
+
+@contextlib.contextmanager
+def addon_session(reset: bool = True):
+    """Register the add-on if needed (and unregister on exit); optionally start an empty file.
+
+    ``reset`` loads factory settings with an empty scene: only for headless
+    use, it replaces the open file.
+    """
+    from .. import register, unregister
+    was = is_registered()
+    if not was:
+        register()
+    try:
+        if reset:
+            bpy.ops.wm.read_factory_settings(use_empty=True)
+        yield bpy.context
+    finally:
+        if not was:
+            unregister()
+
+
+def render_demo(cloud_path: str, planes: Sequence[Union[str, Plane]], out_png: str,
+                view: str = "ORTHO", engine: str = "WORKBENCH",
+                params: Optional[SectionParams] = None, section_dir: Optional[str] = None,
+                resolution: int = 1600, views: Optional[Sequence[str]] = None,
+                blend_path: Optional[str] = None, method: str = "CORE", samples: int = 32,
+                quiet: bool = True) -> List[str]:
+    """Cloud file -> sections -> presentation renders, headless; returns the PNGs written.
+
+    ``planes`` are CLI plane specs (``"z=1.0"``, ``"y=2.5"``) or core
+    planes.  One plane and one view write ``out_png``; otherwise
+    ``<stem>_<plane>[_<view>].png`` beside it.  Section files go to
+    ``section_dir/<plane>`` (default ``<stem>_sections/<plane>`` beside
+    ``out_png``).  ``views`` renders several views (e.g. ``["ORTHO",
+    "PERSPECTIVE"]``) instead of ``view``.  ``blend_path`` also saves the
+    scene.  ``params`` (all of :class:`SectionParams`, including ``frame``
+    and ``force``) are used as given and also shown on the planes' panels.
+    ``method`` is the raster: CORE, CAMERA or RENDER.  Registers and
+    unregisters the add-on around the work.
+    """
+    planes = [parse_plane(p) if isinstance(p, str) else p for p in planes]
+    if not planes:
+        raise XSectionError("render_demo needs at least one plane")
+    views = [v.upper() for v in (views or [view])]
+    out_png = os.path.abspath(out_png)
+    stem, _ = os.path.splitext(out_png)
+    section_dir = os.path.abspath(section_dir) if section_dir else stem + "_sections"
+    written: List[str] = []
+    with addon_session(reset=True) as ctx:
+        log = Log()
+        cloud_obj = import_cloud(ctx, cloud_path, log=log)
+        for plane in planes:
+            plane_obj = add_plane_object(ctx, cloud_obj, plane)
+            if params is not None:
+                plane_obj.xsection.section.from_params(params)
+            out_dir = os.path.join(section_dir, section_mod.safe_name(plane_obj.name))
+            section_mod.run(ctx, plane_obj, method=method, directory=out_dir, log=log, params=params)
+            for vw in views:
+                if len(planes) == 1 and len(views) == 1:
+                    png = out_png
+                else:
+                    tag = f"_{plane.name}" if len(planes) > 1 else ""
+                    tag += f"_{vw.lower()}" if len(views) > 1 else ""
+                    png = f"{stem}{tag}.png"
+                written.append(render_mod.render_section(ctx, plane_obj, png, vw, engine,
+                                                         resolution, samples, log=log))
+        if blend_path:
+            bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(blend_path), check_existing=False)
+        if not quiet:
+            for level, msg in log.messages:
+                print(("warning: " if level == "WARNING" else "") + msg)
+    return written

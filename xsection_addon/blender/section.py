@@ -1,0 +1,343 @@
+"""Sections in the scene: run the core, write the files, place the textured cut.
+
+:func:`run` is what ``bpy.ops.xsection.section`` does:
+
+1. the core plane of the section plane object (file coordinates, see
+   :mod:`.coords`) and the core parameters from its settings;
+2. the raster: ``CORE`` runs :func:`core.pipeline.run_section` on the source
+   file at full resolution (or the mesh's vertices when there is no file);
+   ``CAMERA`` projects every point with the fitted section camera's matrices
+   and ``RENDER`` renders the slab through it with Workbench, both then
+   going through :func:`core.pipeline.process_raster`;
+3. :func:`core.export.write_section` writes the CLI's files;
+4. the filled section comes back as a plane mesh textured with
+   ``section.png`` (alpha), exactly at the cut, parented to the plane object.
+"""
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from typing import Dict, Optional
+
+import bpy
+import numpy as np
+
+from ..core import auto as auto_mod
+from ..core.cloud import CloudSource, MemorySource
+from ..core.errors import XSectionError
+from ..core.export import write_section
+from ..core.pipeline import (DEFAULT_THICKNESS, SectionParams, SectionResult, process_raster,
+                             run_section)
+from ..core.plane import Plane, select_points, select_slab
+from ..core.raster import make_frame
+from ..core.readers import open_cloud
+from . import camera as cam_mod
+from . import cloud as cloud_mod
+from . import coords
+from .util import Log, collection_of, remove_object
+
+SECTION_PREFIX = "Section "
+CAMERA_PREFIX = "XS Camera "
+
+
+@dataclass
+class Outcome:
+    result: SectionResult
+    files: Dict[str, str]
+    section_obj: object
+    directory: str
+
+
+def safe_name(name: str) -> str:
+    return re.sub(r"[^0-9A-Za-z._-]+", "_", name).strip("._") or "section"
+
+
+def plane_cloud(plane_obj):
+    if plane_obj is None or plane_obj.xsection.role != 'PLANE':
+        raise XSectionError("no section plane: select a Section Plane (or add one to a cloud)")
+    cloud_obj = plane_obj.xsection.section.cloud
+    if cloud_obj is None or cloud_obj.xsection.role != 'CLOUD':
+        raise XSectionError(f"section plane '{plane_obj.name}' has no cloud")
+    return cloud_obj
+
+
+def source_for(cloud_obj, log: Optional[Log] = None) -> CloudSource:
+    """The cloud's source file when it is there (and wanted), else its mesh's points."""
+    path = coords.source_of(cloud_obj)
+    if cloud_obj.xsection.cloud.use_source and path:
+        full = bpy.path.abspath(path)
+        if os.path.isfile(full):
+            src = open_cloud(full)
+            if log is not None and src.count != len(cloud_obj.data.vertices):
+                log.warning(f"the source file has {src.count} points, the mesh "
+                            f"{len(cloud_obj.data.vertices)}: sectioning the file")
+            return src
+        if log is not None:
+            log.warning(f"source file {full} not found: sectioning the mesh's points")
+    if len(cloud_obj.data.vertices) == 0:
+        raise XSectionError(f"cloud '{cloud_obj.name}' has no points")
+    return MemorySource(cloud_mod.cloud_from_object(cloud_obj))
+
+
+def output_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
+    """The folder the section files go into (see ``XSECTION_PG_section.directory``)."""
+    d = directory or plane_obj.xsection.section.directory
+    if d:
+        return os.path.abspath(bpy.path.abspath(d))
+    if bpy.data.filepath:
+        base = os.path.join(os.path.dirname(bpy.data.filepath), "xsection")
+    else:
+        base = os.path.join(tempfile.gettempdir(), "xsection")
+        if log is not None:
+            log.warning(f"the .blend is not saved: section files go to {base}")
+    return os.path.join(base, safe_name(plane_obj.name))
+
+
+def ensure_section_camera(plane_obj):
+    s = plane_obj.xsection.section
+    cam = s.camera
+    if cam is None or cam.type != 'CAMERA' or cam.name not in bpy.data.objects:
+        cam = cam_mod.ensure_camera(CAMERA_PREFIX + plane_obj.name,
+                                    collection_of(plane_obj, bpy.context.scene), parent=plane_obj)
+        s.camera = cam
+    return cam
+
+
+def _frame_for(src, plane: Plane, params: SectionParams, thickness: float):
+    slab = select_slab(src, plane, thickness)
+    if len(slab) == 0:
+        raise XSectionError(f"empty slab: no points within ±{thickness / 2:g} m of the plane "
+                            f"(the cloud has {slab.total_points} points)")
+    r_margin = (auto_mod.MAX_BRIDGE / params.pixel / 2.0 + 3) if params.auto else (params.k * params.depth + 3)
+    margin = max(params.margin, r_margin * params.pixel)
+    frame = make_frame(slab.u, slab.v, params.pixel, margin, bounds=params.frame,
+                       pixel_budget=params.pixel_budget, force=params.force)
+    return slab, frame
+
+
+def _world_chunks(src: CloudSource, cloud_obj):
+    for _, x, y, z in src.chunks():
+        xyz = np.empty((len(x), 3), dtype=np.float64)
+        xyz[:, 0], xyz[:, 1], xyz[:, 2] = x, y, z
+        yield coords.file_to_world(cloud_obj, xyz)
+
+
+def camera_section(src: CloudSource, plane: Plane, params: SectionParams, cloud_obj, cam_obj,
+                   method: str = 'CAMERA', progress=None) -> SectionResult:
+    """A section whose raw raster comes through the section camera (see module docstring)."""
+    import time
+    say = progress or (lambda f, m="": None)
+    params.validate()
+    timings: dict = {}
+    t0 = time.perf_counter()
+    thickness = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
+    say(0.05, "selecting slab")
+    slab, frame = _frame_for(src, plane, params, thickness)
+    timings["slab"] = round(time.perf_counter() - t0, 6)
+    cam_mod.fit_section_camera(cam_obj, plane, frame, thickness, cloud_obj)
+    bpy.context.view_layer.update()
+    say(0.3, "rasterizing through the camera")
+    t1 = time.perf_counter()
+    w, h, p = frame.width, frame.height, frame.pixel
+    if method == 'CAMERA':
+        raw, ndc, col, row = cam_mod.projection_raster(cam_obj, w, h, _world_chunks(src, cloud_obj))
+        # plane coordinates of the points, back from the camera's normalised device coordinates
+        # (orthographic: x, y linear over the frame; z from +t/2 at clip_start to -t/2 at clip_end)
+        u = frame.u0 + (ndc[:, 0] + 1.0) * 0.5 * w * p
+        v = frame.v0 - (1.0 - ndc[:, 1]) * 0.5 * h * p
+        d = (-ndc[:, 2] * thickness / 2.0).astype(np.float32)
+        label = "camera-projection"
+    elif method == 'RENDER':
+        near = select_points(src, plane, -thickness / 2 - p, thickness / 2 + p)
+        local = src.local_xyz(near.index).astype(np.float64) + (src.shift - coords.shift_of(cloud_obj))
+        raw = cam_mod.render_raster(cloud_obj, cam_obj, w, h, p, local_points=local)
+        # the rendered slab points, for the sub-pixel and oblique-surface stages
+        col, row, inside = frame.pixel_of(slab.u, slab.v)
+        u, v, d, col, row = slab.u[inside], slab.v[inside], slab.d[inside], col[inside], row[inside]
+        label = "workbench-render"
+    else:
+        raise XSectionError(f"unknown raster method '{method}' (use CORE, CAMERA or RENDER)")
+    timings["raster"] = round(time.perf_counter() - t1, 6)
+    warnings = []
+    k, n = params.k, params.depth
+    auto_info = None
+    if params.auto:
+        col, row, inside = frame.pixel_of(slab.u, slab.v)
+        choice = auto_mod.calibrate(raw, col, row, inside, p, thickness, w, user_thickness=thickness)
+        k, n = choice.k, choice.n
+        auto_info = choice.to_dict()
+        warnings.extend(choice.warnings)
+    if not raw.any():
+        raise XSectionError("no slab points fall inside the section camera's view")
+    say(0.6, "closing")
+    eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
+    stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, u, v, timings=timings,
+                                   **_optional_kwargs(col=col, row=row, d=d, thickness=thickness))
+    stats["raster"] = label
+    say(1.0, "done")
+    src_info = {"path": getattr(src, "path", ""), "format": getattr(src, "format", ""),
+                "points": int(slab.total_points), "shift": [float(x) for x in src.shift],
+                "raster": label}
+    return SectionResult(plane=plane, frame=frame, params=eff.as_dict(), stages=stages,
+                         slab_points=len(slab), stats=stats, timings=timings, warnings=warnings,
+                         auto=auto_info, source=src_info)
+
+
+def _optional_kwargs(**kw):
+    """The keyword arguments this core's ``process_raster`` accepts."""
+    import inspect
+    names = inspect.signature(process_raster).parameters
+    return {k: v for k, v in kw.items() if k in names}
+
+
+# -- the textured section in the scene ----------------------------------------------------------
+def _section_material(name: str, image, color_hex: str):
+    mat = bpy.data.materials.get(name)
+    if mat is None:
+        mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    out.location = (400, 0)
+    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.location = (100, 0)
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.location = (-300, 0)
+    tex.image = image
+    tex.interpolation = 'Closest'
+    tex.extension = 'CLIP'
+    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    nt.links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
+    nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
+    bsdf.inputs["Roughness"].default_value = 1.0
+    if "Specular IOR Level" in bsdf.inputs:
+        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    c = color_hex.lstrip("#")
+    from .util import srgb_to_linear
+    lin = srgb_to_linear([int(c[i:i + 2], 16) / 255 for i in (0, 2, 4)])
+    mat.diffuse_color = (*map(float, lin), 1.0)
+    for attr, val in (("blend_method", 'CLIP'), ("surface_render_method", 'DITHERED')):
+        try:
+            setattr(mat, attr, val)
+        except (AttributeError, TypeError):  # pragma: no cover - API differences
+            pass
+    return mat
+
+
+def place_section(plane_obj, cloud_obj, result: SectionResult, png_path: str, pack: bool = False):
+    """The textured section quad at the cut, parented to the plane object."""
+    name = SECTION_PREFIX + plane_obj.name
+    s = plane_obj.xsection.section
+    old = s.section_object
+    corners = coords.frame_corners_world(result.plane, result.frame, cloud_obj)   # TL TR BR BL
+    inv = np.linalg.inv(coords.matrix_np(plane_obj.matrix_world))
+    local = corners @ inv[:3, :3].T + inv[:3, 3]
+    bl, br, tr, tl = local[3], local[2], local[1], local[0]
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([tuple(bl), tuple(br), tuple(tr), tuple(tl)], [], [(0, 1, 2, 3)])
+    uv = me.uv_layers.new(name="UVMap")
+    uv.data.foreach_set("uv", [0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 1.0])
+    me.update()
+    image = bpy.data.images.load(png_path, check_existing=False)
+    image.name = name
+    image.alpha_mode = 'STRAIGHT'
+    if bpy.data.filepath:
+        try:
+            image.filepath = bpy.path.relpath(png_path)
+        except ValueError:  # pragma: no cover - other drive on Windows
+            pass
+    if pack:
+        image.pack()
+    mat = _section_material(name + " (new)", image, result.params.get("color", "#1e1e1e"))
+    me.materials.append(mat)
+    obj = bpy.data.objects.new(name + " (new)", me)
+    collection_of(plane_obj, bpy.context.scene).objects.link(obj)
+    obj.parent = plane_obj
+    obj.matrix_parent_inverse.identity()
+    obj.xsection.role = 'SECTION'
+    obj["xsection_section_json"] = os.path.join(os.path.dirname(png_path), "section.json")
+    # swap in the new section only now that everything is built
+    if old is not None and old.name in bpy.data.objects:
+        old_mats = [m for m in old.data.materials if m is not None] if old.data else []
+        old_imgs = [n.image for m in old_mats for n in m.node_tree.nodes
+                    if n.type == 'TEX_IMAGE' and n.image is not None]
+        remove_object(old)
+        for m in old_mats:
+            if m.users == 0:
+                bpy.data.materials.remove(m)
+        for im in old_imgs:
+            if im.users == 0:
+                bpy.data.images.remove(im)
+    for idb in (obj, me, mat, image):
+        idb.name = name
+    s.section_object = obj
+    return obj
+
+
+_CAMERA_FIELDS = ("type", "sensor_fit", "ortho_scale", "shift_x", "shift_y", "clip_start", "clip_end")
+
+
+def _camera_state(cam):
+    return cam.matrix_world.copy(), {k: getattr(cam.data, k) for k in _CAMERA_FIELDS}
+
+
+def _restore_camera(cam, state) -> None:
+    try:
+        cam.matrix_world = state[0]
+        for k, v in state[1].items():
+            setattr(cam.data, k, v)
+    except ReferenceError:  # removed with the failed transaction
+        pass
+
+
+def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
+        pack: Optional[bool] = None, show_cut: Optional[bool] = None, stages: bool = True,
+        log: Optional[Log] = None, progress=None, params: Optional[SectionParams] = None) -> Outcome:
+    """Section a plane object's cloud; see the module docstring.
+
+    ``params`` overrides the plane's settings (headless use: every core
+    parameter, including the ones the panel has no field for).
+    """
+    log = log or Log()
+    cloud_obj = plane_cloud(plane_obj)
+    s = plane_obj.xsection.section
+    method = method or s.method
+    pack = s.pack_image if pack is None else pack
+    show_cut = s.show_cut if show_cut is None else show_cut
+    plane = coords.plane_from_object(plane_obj, cloud_obj)
+    params = s.to_params() if params is None else SectionParams(**params.as_dict())
+    say = progress or (lambda f, m="": None)
+    src = source_for(cloud_obj, log)
+    cam = ensure_section_camera(plane_obj)
+    saved = _camera_state(cam)
+    try:
+        if method == 'CORE':
+            result = run_section(src, plane, params, progress=lambda f, m: say(0.9 * f, m))
+        else:
+            result = camera_section(src, plane, params, cloud_obj, cam, method,
+                                    progress=lambda f, m="": say(0.9 * f, m))
+        cam_mod.fit_section_camera(cam, result.plane, result.frame,
+                                   float(result.params["thickness"]), cloud_obj)
+        for w in result.warnings:
+            log.warning(w)
+        out = output_dir(plane_obj, directory, log)
+        files = write_section(result, out, stages=stages)
+        say(0.95, "placing the section")
+        obj = place_section(plane_obj, cloud_obj, result, files["section.png"], pack)
+    except BaseException:
+        _restore_camera(cam, saved)
+        raise
+    s.last_output = out
+    if show_cut:
+        c = cloud_obj.xsection.cloud
+        c.plane = plane_obj
+        c.display_mode = 'BEHIND'
+    f = result.frame
+    log.info(f"section {plane_obj.name}: {f.width}x{f.height} px at {f.pixel:g} m, "
+             f"{result.slab_points} slab points, {result.stats['section_area_m2']:.2f} m² filled, "
+             f"K={result.params['k']} n={result.params['depth']} t={result.params['thickness']:g} "
+             f"-> {out}")
+    say(1.0, "done")
+    return Outcome(result, files, obj, out)

@@ -1,0 +1,171 @@
+"""Panels (3D View > N panel > "Section"), the import menu entry, the file handler."""
+
+import bpy
+from bpy.types import FileHandler, Panel
+from bpy_extras.io_utils import poll_file_object_drop
+
+from ..core.readers import supported_extensions
+from . import coords
+
+
+def _active(context, role):
+    obj = context.active_object
+    if obj is None:
+        return None
+    if obj.xsection.role == role:
+        return obj
+    if role == 'PLANE':
+        if obj.xsection.role == 'CLOUD':
+            return obj.xsection.cloud.plane
+        if obj.xsection.role == 'SECTION':
+            return obj.parent
+    if role == 'CLOUD':
+        if obj.xsection.role == 'PLANE':
+            return obj.xsection.section.cloud
+        if obj.xsection.role == 'SECTION' and obj.parent is not None:
+            return obj.parent.xsection.section.cloud
+    return None
+
+
+class _SectionTab:
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Section"
+
+
+class XSECTION_PT_cloud(_SectionTab, Panel):
+    bl_label = "Point Cloud"
+    bl_idname = "XSECTION_PT_cloud"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.operator("xsection.import_cloud", icon='IMPORT')
+        cloud = _active(context, 'CLOUD')
+        if cloud is None:
+            layout.label(text="Select or import a cloud", icon='INFO')
+            return
+        c = cloud.xsection.cloud
+        box = layout.box()
+        box.label(text=f"{cloud.name}: {len(cloud.data.vertices):,} points", icon='POINTCLOUD_DATA')
+        shift = coords.shift_of(cloud)
+        if shift.any():
+            box.label(text="shift " + ", ".join(f"{x:.1f}" for x in shift))
+        col = layout.column(align=True)
+        col.prop(c, "point_radius")
+        col.prop(c, "display_ratio")
+        col.prop(c, "use_source")
+        layout.prop(c, "plane")
+        row = layout.row(align=True)
+        row.prop(c, "display_mode", expand=True)
+        layout.operator("xsection.auto_orient", icon='ORIENTATION_GIMBAL')
+        layout.label(text="Views")
+        row = layout.row(align=True)
+        for view, icon in (('TOP', 'AXIS_TOP'), ('FRONT', 'AXIS_FRONT'), ('SIDE', 'AXIS_SIDE')):
+            row.operator("xsection.view_preset", text=view.title(), icon=icon).view = view
+        layout.operator("xsection.add_section_plane", icon='MESH_PLANE')
+
+
+class XSECTION_PT_plane(_SectionTab, Panel):
+    bl_label = "Section Plane"
+    bl_idname = "XSECTION_PT_plane"
+
+    @classmethod
+    def poll(cls, context):
+        return _active(context, 'PLANE') is not None
+
+    def draw(self, context):
+        layout = self.layout
+        plane = _active(context, 'PLANE')
+        s = plane.xsection.section
+        layout.label(text=plane.name, icon='MESH_PLANE')
+        row = layout.row(align=True)
+        row.operator("xsection.step_plane", text="Back", icon='TRIA_DOWN').direction = 'BACK'
+        row.prop(s, "step", text="")
+        row.operator("xsection.step_plane", text="Forward", icon='TRIA_UP').direction = 'FORWARD'
+        col = layout.column(align=True)
+        col.prop(s, "thickness")
+        col.prop(s, "pixel")
+        col = layout.column(align=True)
+        row = col.row(align=True)
+        row.prop(s, "k")
+        row.prop(s, "depth")
+        col.prop(s, "extra_closing")
+        row = col.row(align=True)
+        row.prop(s, "auto")
+        sub = row.row()
+        sub.active = s.auto
+        sub.prop(s, "auto_thickness")
+        col = layout.column(align=True)
+        col.prop(s, "fill_rule")
+        if s.fill_rule == 'INSCRIBED':
+            col.prop(s, "max_wall")
+            col.prop(s, "leak_gap")
+        elif s.fill_rule == 'AREA':
+            col.prop(s, "max_hole_area")
+        col = layout.column(align=True)
+        col.prop(s, "denoise_area")
+        col.prop(s, "thesis_erosion")
+        col.prop(s, "ground")
+        col.prop(s, "ground_gap")
+        col.prop(s, "subpixel")
+        col.prop(s, "margin")
+        layout.prop(s, "color")
+        layout.prop(s, "method")
+        layout.prop(s, "directory")
+        row = layout.row()
+        row.prop(s, "pack_image")
+        row.prop(s, "show_cut")
+        layout.operator("xsection.section", icon='MOD_BOOLEAN').plane = plane.name
+        layout.operator("xsection.fit_camera", icon='VIEW_CAMERA').plane = plane.name
+        if s.last_output:
+            layout.label(text=s.last_output, icon='FILE_FOLDER')
+
+
+class XSECTION_PT_render(_SectionTab, Panel):
+    bl_label = "Presentation Render"
+    bl_idname = "XSECTION_PT_render"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        ps = context.scene.xsection
+        layout.prop(ps, "render_view", expand=True)
+        layout.prop(ps, "render_engine", expand=True)
+        layout.prop(ps, "render_resolution")
+        layout.prop(ps, "render_path")
+        op = layout.operator("xsection.render", icon='RENDER_STILL')
+        op.view, op.engine, op.resolution = ps.render_view, ps.render_engine, ps.render_resolution
+        op.filepath = ps.render_path
+        layout.prop(context.window_manager, "xsection_thesis_keys")
+
+
+def menu_import(self, context):
+    self.layout.operator("xsection.import_cloud", text="Point Cloud (xsection)")
+
+
+class XSECTION_FH_import_cloud(FileHandler):
+    bl_idname = "XSECTION_FH_import_cloud"
+    bl_label = "Point Cloud (xsection)"
+    bl_import_operator = "xsection.import_cloud"
+    bl_file_extensions = ";".join("." + e for e in supported_extensions())
+
+    @classmethod
+    def poll_drop(cls, context):
+        return poll_file_object_drop(context)
+
+
+panels = (XSECTION_PT_cloud, XSECTION_PT_plane, XSECTION_PT_render)
+
+
+def register():
+    # formats come from the core readers at registration, so later readers plug in
+    XSECTION_FH_import_cloud.bl_file_extensions = ";".join("." + e for e in supported_extensions())
+    for cls in panels + (XSECTION_FH_import_cloud,):
+        bpy.utils.register_class(cls)
+    bpy.types.TOPBAR_MT_file_import.append(menu_import)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    for cls in reversed(panels + (XSECTION_FH_import_cloud,)):
+        bpy.utils.unregister_class(cls)

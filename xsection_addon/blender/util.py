@@ -1,0 +1,147 @@
+"""Small helpers shared by the Blender layer: logs, progress, transactions.
+
+Nothing here knows about sections; it is the glue that keeps operators thin:
+
+* :class:`Log` collects (level, message) pairs while the scene-level code
+  runs, so an operator can replay them through ``self.report`` (the way
+  glTF-Blender-IO replays its importer log).
+* :class:`Progress` drives ``window_manager.progress_*`` when there is a
+  window to draw it in, and does nothing headless.
+* :func:`transaction` removes every data-block created inside it when the
+  block raises, so a failed operator leaves the scene as it was.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+from typing import Iterator, List, Tuple
+
+import bpy
+import numpy as np
+
+logger = logging.getLogger("xsection")
+
+#: bpy.data collections whose new members a failed transaction removes (objects first)
+_TRACKED = ("objects", "cameras", "meshes", "materials", "images", "node_groups",
+            "collections", "lights", "worlds")
+
+
+class Log:
+    """Messages for the user, replayed by an operator as reports."""
+
+    def __init__(self):
+        self.messages: List[Tuple[str, str]] = []
+
+    def info(self, msg: str) -> None:
+        self.messages.append(("INFO", msg))
+        logger.info(msg)
+
+    def warning(self, msg: str) -> None:
+        self.messages.append(("WARNING", msg))
+        logger.warning(msg)
+
+    def replay(self, operator) -> None:
+        for level, msg in self.messages:
+            operator.report({level}, msg)
+
+
+class Progress:
+    """``window_manager.progress_begin/update/end``, guarded for headless runs."""
+
+    def __init__(self, context=None):
+        ctx = context or bpy.context
+        wm = getattr(ctx, "window_manager", None)
+        self.wm = wm if (wm is not None and not bpy.app.background
+                         and getattr(ctx, "window", None) is not None) else None
+        self.started = False
+
+    def __enter__(self):
+        if self.wm is not None:
+            try:
+                self.wm.progress_begin(0, 1000)
+                self.started = True
+            except Exception:  # pragma: no cover - UI without a progress cursor
+                self.wm = None
+        return self
+
+    def __call__(self, fraction: float, message: str = "") -> None:
+        if self.started:
+            self.wm.progress_update(int(1000 * min(max(fraction, 0.0), 1.0)))
+
+    def sub(self, lo: float, hi: float):
+        """A progress callback mapping 0..1 onto lo..hi of this bar."""
+        return lambda f, m="": self(lo + (hi - lo) * f, m)
+
+    def __exit__(self, *exc):
+        if self.started:
+            self.wm.progress_end()
+            self.started = False
+        return False
+
+
+def _snapshot():
+    return {name: {idb.session_uid for idb in getattr(bpy.data, name)} for name in _TRACKED}
+
+
+@contextlib.contextmanager
+def transaction() -> Iterator[None]:
+    """Undo the creations of the block if it raises (then re-raise)."""
+    before = _snapshot()
+    try:
+        yield
+    except BaseException:
+        for name in _TRACKED:
+            coll = getattr(bpy.data, name)
+            for idb in [i for i in coll if i.session_uid not in before[name]]:
+                try:
+                    coll.remove(idb)
+                except Exception:  # pragma: no cover - already freed with its owner
+                    pass
+        raise
+
+
+def clean_float(x: float) -> float:
+    """The float64 a user meant when Blender stored it as float32 (0.02, not 0.0199999996)."""
+    x = float(x)
+    if not math.isfinite(x):
+        return x
+    return float(np.format_float_positional(np.float32(x), unique=True, trim="-"))
+
+
+def hex_color(rgb) -> str:
+    """#RRGGBB of a Blender colour (sRGB floats 0..1)."""
+    vals = [int(round(min(max(float(c), 0.0), 1.0) * 255)) for c in list(rgb)[:3]]
+    return "#" + "".join(f"{v:02x}" for v in vals)
+
+
+def srgb_to_linear(c):
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def link_to(obj, collection) -> None:
+    if obj.name not in collection.objects:
+        collection.objects.link(obj)
+
+
+def collection_of(obj, scene):
+    """The first collection holding ``obj`` (its scene's master collection otherwise)."""
+    for coll in obj.users_collection:
+        return coll
+    return scene.collection
+
+
+def remove_object(obj) -> None:
+    """Remove an object and, when nothing else uses it, its data."""
+    if obj is None:
+        return
+    data = obj.data
+    bpy.data.objects.remove(obj, do_unlink=True)
+    if data is None or data.users:
+        return
+    for typ, coll in ((bpy.types.Mesh, bpy.data.meshes), (bpy.types.Camera, bpy.data.cameras),
+                      (bpy.types.Light, bpy.data.lights)):
+        if isinstance(data, typ):
+            coll.remove(data)
+            return
