@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT, SHARED_DATA, room_cloud
+from xs_testutil import ROOT, SHARED_DATA, room_cloud
 from xsection_addon.core.readers.ply import write_ply
 
 # Blocks bpy: any import of it inside the CLI fails loudly.

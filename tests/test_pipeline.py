@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import room_cloud
+from xs_testutil import room_cloud
 from xsection_addon.core.cloud import PointCloud
 from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.export import read_section, write_section

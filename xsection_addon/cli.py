@@ -59,7 +59,9 @@ def add_section_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-wall", type=float, default=1.2, help="widest wall cavity filled, metres (default 1.2)")
     g.add_argument("--max-hole-area", type=float, default=2.0, help="area rule: largest hole filled, m² (default 2)")
     g.add_argument("--leak-gap", type=float, default=None,
-                   help="also fill cavities whose outline has gaps up to this width, metres (default 0.3; 0 = off)")
+                   help="also fill cavities whose outline has gaps up to this width, metres (default 0.8; 0 = off)")
+    g.add_argument("--bridge-gap", type=float, default=2.5,
+                   help="join facing free ends of broken outlines up to this gap, metres (default 2.5; 0 = off)")
     g = p.add_argument_group("post-processing")
     g.add_argument("--denoise-area", type=float, default=0.01, help="remove specks below this area, m² (default 0.01; 0 = off)")
     g.add_argument("--thesis-erosion", action="store_true", help="the thesis's denoise: one erosion of depth 1")
@@ -77,7 +79,7 @@ def params_from_args(a) -> "SectionParams":
     from .core.raster import DEFAULT_PIXEL_BUDGET
     kw = dict(thickness=a.thickness, pixel=a.pixel, k=a.k, depth=a.depth,
               extra_closing=a.extra_closing, fill_rule=a.fill_rule, max_wall=a.max_wall,
-              max_hole_area=a.max_hole_area, denoise_area=a.denoise_area,
+              max_hole_area=a.max_hole_area, bridge_gap=a.bridge_gap, denoise_area=a.denoise_area,
               thesis_erosion=a.thesis_erosion, ground=a.ground, ground_gap=a.ground_gap,
               subpixel=not a.no_subpixel, margin=a.margin, auto=a.auto, force=a.force,
               color=a.color,

@@ -23,6 +23,7 @@ from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence
 
+import cv2
 import numpy as np
 
 from . import auto as auto_mod
@@ -30,7 +31,9 @@ from .cloud import CloudSource, MemorySource, PointCloud
 from .errors import XSectionError
 from .fill import FILL_RULES, fill_holes, find_holes
 from .morphology import dilate, erode, extra_closing
-from .plane import Plane, check_thickness, select_slab
+from .outline import bridges, supported
+from .outline import draw as draw_segments
+from .plane import Plane, check_thickness, select_points, select_slab
 from .post import denoise, ground_base, ground_profile, subpixel_trim
 from .raster import DEFAULT_PIXEL_BUDGET, Frame, make_frame, rasterize
 from .readers import open_cloud
@@ -54,7 +57,10 @@ class SectionParams:
     fill_rule: str = "inscribed"        # inscribed | area | none
     max_wall: float = 1.2               # inscribed rule: widest cavity (m)
     max_hole_area: float = 2.0          # area rule: largest hole filled (m²)
-    leak_gap: float = 0.3               # inscribed rule: tolerated outline gaps (m); 0 = off
+    leak_gap: float = 0.8               # inscribed rule: tolerated outline gaps (m); 0 = off
+    bridge_gap: float = 2.5             # join facing free ends of outlines up to this (m); 0 = off
+    context: bool = False               # fill cavities both neighbouring slabs agree on
+    context_offset: Optional[float] = None  # offset of those slabs (m); None = thickness
     denoise_area: float = 0.01          # specks below this (m²) removed; 0 = off
     thesis_erosion: bool = False        # the thesis's denoise (erosion of depth 1)
     ground: Optional[bool] = None       # ground line + base; None = vertical planes only
@@ -132,13 +138,17 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
                    vertical: bool, u: Optional[np.ndarray] = None,
                    v: Optional[np.ndarray] = None, timings: Optional[dict] = None,
                    col: Optional[np.ndarray] = None, row: Optional[np.ndarray] = None,
-                   d: Optional[np.ndarray] = None, thickness: Optional[float] = None):
+                   d: Optional[np.ndarray] = None, thickness: Optional[float] = None,
+                   context: Optional[Callable[[], Sequence[np.ndarray]]] = None):
     """Stages 2–8 on a raw 0/255 raster.  Returns ``(stages, stats)``.
 
     ``u``/``v`` (the slab points' plane coordinates) enable the sub-pixel
     correction; without them the final stage equals the ground stage.
     ``col``/``row`` are the points' pixels if already known; ``d`` (their signed
     distances) and ``thickness`` enable the oblique-surface correction.
+    ``context`` returns the filled sections of the slabs just in front of and
+    behind this one; it is called only when outlines stay broken (see
+    :func:`context_fill`).
     """
     timings = {} if timings is None else timings
     clock = _Clock(timings)
@@ -152,12 +162,34 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
         closed = extra_closing(closed, k)
     stages["closed"] = closed
     clock.lap("erode")
-    holes, report = find_holes(closed, p, params.fill_rule, params.max_wall,
+    outline = closed
+    loose = np.zeros((0, 2))
+    if params.bridge_gap > 0 and params.fill_rule != "none":
+        segments, loose = bridges(closed, p, params.bridge_gap, min(params.bridge_gap, params.max_wall / 2),
+                                  params.max_wall)
+        stats["bridges"] = len(segments)
+        stats["free_ends_left"] = int(len(loose))
+        if segments:
+            outline = np.maximum(closed, draw_segments(segments, closed.shape))
+        clock.lap("bridges")
+    holes, report = find_holes(outline, p, params.fill_rule, params.max_wall,
                                params.max_hole_area, params.leak_gap)
     stages["holes"] = holes
     stats["holes"] = report.to_dict()
     clock.lap("holes")
-    stages["filled"] = fill_holes(closed, holes)
+    filled = fill_holes(closed, holes)
+    if outline is not closed:
+        # keep only the extensions that close a filled cavity
+        used = supported(segments, holes)
+        stats["bridges_used_px"] = int(np.count_nonzero(used))
+        filled = np.maximum(filled, used)
+    if context is not None and len(loose):
+        clock.lap("fill")
+        added = context_fill(filled, context(), loose)
+        stats["context_filled_m2"] = round(float(np.count_nonzero(added)) * p * p, 4)
+        filled = np.maximum(filled, added)
+        clock.lap("context")
+    stages["filled"] = filled
     clock.lap("fill")
     img, specks = denoise(stages["filled"], p, params.denoise_area, params.thesis_erosion)
     stages["denoised"] = img
@@ -187,6 +219,37 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
     stats["section_pixels"] = int(np.count_nonzero(final))
     stats["section_area_m2"] = round(stats["section_pixels"] * p * p, 4)
     return stages, stats
+
+
+def context_fill(filled: np.ndarray, neighbours: Sequence[np.ndarray], loose: np.ndarray,
+                 reach: int = 3) -> np.ndarray:
+    """Cavity pixels that the slabs in front of and behind the cut agree on.
+
+    An occlusion can take a whole stretch of a wall's face out of the slab,
+    too long to bridge; the same face is usually there a little above and
+    below (or in front and behind).  A background pixel of the cut that both
+    neighbouring sections fill is taken as solid — but only in connected
+    pieces that touch a free end of a broken outline (within ``reach``
+    pixels), so an opening whose reveals were scanned (a window narrower than
+    the slab offset, say) stays open.
+    """
+    if len(neighbours) < 2 or not len(loose):
+        return np.zeros_like(filled)
+    both = neighbours[0].copy()
+    for other in neighbours[1:]:
+        both = cv2.bitwise_and(both, other)
+    cand = cv2.bitwise_and(both, cv2.compare(filled, 0, cv2.CMP_EQ))
+    n, lab = cv2.connectedComponents(cand, connectivity=8, ltype=cv2.CV_32S)
+    if n <= 1:
+        return np.zeros_like(filled)
+    h, w = filled.shape
+    ends = np.zeros((h, w), np.uint8)
+    xy = np.round(loose).astype(np.int64)
+    ends[np.clip(xy[:, 1], 0, h - 1), np.clip(xy[:, 0], 0, w - 1)] = 255
+    near = cv2.dilate(ends, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+    hit = np.bincount(lab[near > 0], minlength=n)[:n] > 0
+    hit[0] = False
+    return np.where(hit, 255, 0).astype(np.uint8)[lab]
 
 
 def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
@@ -249,9 +312,24 @@ def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
                         f"explicit --frame) and were left out")
     say(0.6, "closing")
     eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
+
+    def neighbours():
+        """Filled sections of the two slabs offset by ±context_offset (same frame)."""
+        off = eff.context_offset if eff.context_offset else thickness
+        quiet = SectionParams(**{**eff.as_dict(), "subpixel": False, "context": False})
+        out = []
+        for sign in (-1.0, 1.0):
+            lo, hi = sorted((sign * (off - thickness / 2), sign * (off + thickness / 2)))
+            nb = select_points(src, plane, lo, hi)
+            nraw = rasterize(frame, nb.u, nb.v)[0]
+            st, _ = process_raster(nraw, frame, k, n, quiet, plane.is_vertical)
+            out.append(st["ground"] if "ground" in st else st["filled"])
+        return out
+
     stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, slab.u, slab.v,
                                    timings=timings, col=col, row=row, d=slab.d,
-                                   thickness=thickness)
+                                   thickness=thickness,
+                                   context=neighbours if eff.context else None)
     stats["points_outside_frame"] = outside
     stats["nonfinite_dropped"] = slab.nonfinite
     say(1.0, "done")

@@ -998,7 +998,8 @@ class ScanSpec:
     occlusion_fraction: float   # fraction of wall/column surface area removed as holes
     occlusion_radius: tuple     # (min, max) radius of occlusion discs (m)
     vegetation: float           # bushes per 100 m² of open ground
-    big_holes: float = 0.0      # extra large holes (r 0.6-1.2 m) per 100 m² of structure
+    big_holes: float = 0.0      # extra large holes per 100 m² of structure
+    big_hole_radius: tuple = (0.4, 0.8)  # (min, max) radius of those (m)
 
 
 VARIANTS: Dict[str, ScanSpec] = {
@@ -1006,9 +1007,10 @@ VARIANTS: Dict[str, ScanSpec] = {
     "medium": ScanSpec(0.04, 0.003, 0.3, 0.03, (0.05, 0.2), 1.0),
     "sparse": ScanSpec(0.07, 0.004, 0.3, 0.03, (0.05, 0.2), 1.0),
     "patchy": ScanSpec(0.03, 0.003, 0.5, 0.15, (0.1, 0.4), 1.5, big_holes=1.0),
+    # a stress case outside the fidelity target: faces missing over up to 2.4 m
+    "occluded": ScanSpec(0.03, 0.003, 0.5, 0.15, (0.1, 0.4), 1.5, big_holes=1.0,
+                         big_hole_radius=(0.6, 1.2)),
 }
-#: radius range of the large holes (ScanSpec.big_holes)
-BIG_HOLE_RADIUS = (0.6, 1.2)
 #: grass tufts per bush
 TUFTS_PER_BUSH = 25
 
@@ -1090,7 +1092,7 @@ def _occlude(tiles: List[_Tile], spec: ScanSpec, seed: int, ruin: Ruin) -> None:
     removed = 0.0
     if spec.big_holes > 0:
         k = max(2, int(round(spec.big_holes * total / 100.0)))
-        r = rng.uniform(*BIG_HOLE_RADIUS, k)
+        r = rng.uniform(*spec.big_hole_radius, k)
         removed += apply(centres(k), r)
     r_lo, r_hi = spec.occlusion_radius
     mean_area = math.pi * (r_hi ** 3 - r_lo ** 3) / (3.0 * max(r_hi - r_lo, 1e-9)) if r_hi > r_lo \

@@ -1,0 +1,184 @@
+"""Outline completion: extend broken wall faces until they meet something.
+
+A wall scanned from both sides is, after closing, a closed outline around its
+cavity.  Where something hid part of a face (a bush, a ladder, the scanner's
+shadow) the outline breaks; the cavity then opens into the room or the
+outside and hole filling leaves the wall hollow.  A break shows as *free
+ends*: the face line simply stops.  A doorway or a window does not — there
+the face turns into the scanned reveal and the outline stays closed.
+
+The closed raster is thinned to a one-pixel skeleton (Zhang–Suen, from
+opencv-contrib), spurs of a few pixels are pruned, and each free end gets a
+direction from the last pixels of its skeleton line.  Every free end is then
+*extended* along its direction — as a draughtsman extends a line in CAD — up
+to ``max_gap``, stopping where it first meets the outline (a gap in a
+straight face) or another extension (a corner whose vertex was not scanned);
+extensions that meet nothing are dropped, but two such ends side by side (a
+wall's two faces whose end face was hidden) are joined by a cap.  Extensions
+only help find holes:
+the pipeline runs :func:`xsection_addon.core.fill.find_holes` on the extended
+outline and keeps just the extensions that border a filled cavity, so one
+that crosses, say, a doorway of a wall scanned from one side only (which
+encloses a room, not a cavity) is dropped again.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+#: spur length pruned from the skeleton, and skeleton pixels traced back from a
+#: free end for its direction (pixels)
+PRUNE, TAIL = 3, 10
+_OFFSETS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+def _neighbours(sk: np.ndarray) -> np.ndarray:
+    return cv2.filter2D((sk > 0).astype(np.uint8), cv2.CV_8U, np.ones((3, 3), np.uint8),
+                        borderType=cv2.BORDER_CONSTANT)
+
+
+def free_ends(closed: np.ndarray, min_length: int):
+    """Free ends of the outline skeleton: (x, y) positions and unit directions
+    pointing out of their line, for skeleton parts of ``min_length`` pixels or more."""
+    sk = cv2.ximgproc.thinning(closed)
+    for _ in range(PRUNE):          # prune spurs: remove end pixels a few times
+        sk[(sk > 0) & (_neighbours(sk) == 2)] = 0
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(sk, connectivity=8, ltype=cv2.CV_32S)
+    big = stats[:, cv2.CC_STAT_AREA] >= min_length
+    big[0] = False
+    ey, ex = np.nonzero((sk > 0) & (_neighbours(sk) == 2) & big[lab])
+    h, w = sk.shape
+    on = sk > 0
+    pos, dirs = [], []
+    for y0, x0 in zip(ey.tolist(), ex.tolist()):
+        # trace the skeleton back from the end, one pixel at a time, until a junction
+        path = [(y0, x0)]
+        prev = None
+        y, x = y0, x0
+        for _ in range(TAIL):
+            nxt = [(y + dy, x + dx) for dy, dx in _OFFSETS
+                   if 0 <= y + dy < h and 0 <= x + dx < w and on[y + dy, x + dx]
+                   and (y + dy, x + dx) != prev and (y + dy, x + dx) not in path]
+            if len(nxt) != 1:
+                break
+            prev = (y, x)
+            y, x = nxt[0]
+            path.append((y, x))
+        if len(path) < 4:
+            continue
+        py, px = np.array(path, dtype=np.float64).T
+        vec = np.array([x0 - px.mean(), y0 - py.mean()])
+        norm = np.hypot(*vec)
+        if norm > 1e-6:
+            pos.append((x0, y0))
+            dirs.append(vec / norm)
+    return np.array(pos, dtype=np.float64).reshape(-1, 2), np.array(dirs).reshape(-1, 2)
+
+
+def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: float = 0.6,
+            max_cap: float = 1.2, min_length: float = 0.3):
+    """Extensions of the free ends, as a list of segments ((x0, y0), (x1, y1)), and
+    the (x, y) of the free ends whose extension met nothing.
+
+    An extension may run up to ``max_gap`` when it continues into a line along
+    its own direction (the rest of a broken face); one that meets a line
+    side-on (a reveal, a wall) or another extension (a corner) may run only
+    ``max_side``, so a doorway whose reveal was missed is not closed off.
+    Two free ends left side by side, pointing the same way and less than
+    ``max_cap`` apart (a wall's two faces whose end was not scanned) are
+    joined by a cap.
+    """
+    if max_gap <= 0:
+        return [], np.zeros((0, 2))
+    pos, dirs = free_ends(closed, max(4, int(round(min_length / pixel))))
+    m = len(pos)
+    if m == 0:
+        return [], pos
+    h, w = closed.shape
+    L = max(2, int(round(max_gap / pixel)))
+    side = max(2, int(round(max_side / pixel)))
+    cap_px = max(2, int(round(max_cap / pixel)))
+    ks = np.arange(2, L + 6, dtype=np.float64)
+    # first outline pixel along each ray (a 3-pixel-wide probe, so a parallel offset of a
+    # pixel still counts as meeting the other piece of the face)
+    fg = cv2.dilate(closed, np.ones((3, 3), np.uint8)) > 0
+    xs = pos[:, None, 0] + ks[None, :] * dirs[:, None, 0]
+    ys = pos[:, None, 1] + ks[None, :] * dirs[:, None, 1]
+    xi, yi = np.round(xs).astype(np.int64), np.round(ys).astype(np.int64)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    hit = np.zeros_like(inside)
+    hit[inside] = fg[yi[inside], xi[inside]]
+    # the line's own pixels right behind the end are not a hit: require a miss first
+    miss_seen = np.cumsum(~hit, axis=1) > 0
+    hit &= miss_seen
+    k_first = np.argmax(hit, axis=1)
+    first = np.where(hit.any(axis=1), ks[k_first], np.inf)
+    # along-line hit: the next 4 samples past the hit are on the outline too
+    ahead = k_first[:, None] + np.arange(1, 5)[None, :]
+    ahead_on = np.take_along_axis(hit, np.minimum(ahead, hit.shape[1] - 1), axis=1).all(axis=1)
+    first = np.where(ahead_on | (first <= side), first, np.inf)
+    # crossings of two extensions: p_i + s d_i = p_j + t d_j with 0 < s, t
+    cross = dirs[:, None, 0] * dirs[None, :, 1] - dirs[:, None, 1] * dirs[None, :, 0]
+    rel = pos[None, :, :] - pos[:, None, :]
+    with np.errstate(all="ignore"):
+        s = (rel[..., 0] * dirs[None, :, 1] - rel[..., 1] * dirs[None, :, 0]) / cross
+        t = (rel[..., 0] * dirs[:, None, 1] - rel[..., 1] * dirs[:, None, 0]) / cross
+        meet = (np.abs(cross) > 0.5) & (s > 0) & (t > 0) & (s <= side) & (t <= side) & \
+               (s <= first[:, None]) & (t <= first[None, :])
+    np.fill_diagonal(meet, False)
+    s_meet = np.where(meet, s, np.inf).min(axis=1) if m > 1 else np.full(m, np.inf)
+    stop = np.minimum(first, s_meet)
+    ok = np.isfinite(stop) & (stop <= L)
+    segs = []
+    for i in np.flatnonzero(ok):
+        a = (int(round(pos[i, 0])), int(round(pos[i, 1])))
+        b = (int(round(pos[i, 0] + stop[i] * dirs[i, 0])), int(round(pos[i, 1] + stop[i] * dirs[i, 1])))
+        segs.append((a, b))
+    # wall ends: two faces that stop side by side, pointing the same way, less than a
+    # wall thickness apart, are capped (the end face or reveal that was not scanned)
+    rest = np.flatnonzero(~ok)
+    if len(rest) >= 2:
+        p, dd = pos[rest], dirs[rest]
+        same = dd @ dd.T >= np.cos(np.radians(20))
+        rel = p[None, :, :] - p[:, None, :]
+        dist = np.hypot(rel[..., 0], rel[..., 1])
+        along = np.einsum("ik,ijk->ij", dd, rel)        # how far j is ahead of i
+        lateral = np.sqrt(np.maximum(dist ** 2 - along ** 2, 0.0))
+        cap = same & (lateral >= 2) & (lateral <= cap_px) & (np.abs(along) <= cap_px)
+        taken = np.zeros(len(rest), bool)
+        for a_, b_ in zip(*np.unravel_index(np.argsort(np.where(cap, dist, np.inf), axis=None), dist.shape)):
+            if not cap[a_, b_]:
+                break
+            if taken[a_] or taken[b_] or a_ > b_:
+                continue
+            taken[a_] = taken[b_] = True
+            back, front = (a_, b_) if along[a_, b_] >= 0 else (b_, a_)
+            shift = abs(along[a_, b_])
+            q = p[back] + shift * dd[back]
+            pb, qq, pf = (tuple(int(round(c)) for c in v) for v in (p[back], q, p[front]))
+            segs.append((pb, qq))
+            segs.append((qq, pf))
+            ok[rest[a_]] = ok[rest[b_]] = True
+    return segs, pos[~ok]
+
+
+def draw(segments, shape) -> np.ndarray:
+    out = np.zeros(shape, np.uint8)
+    for a, b in segments:
+        cv2.line(out, a, b, 255, 1, cv2.LINE_8)
+    return out
+
+
+def supported(segments, holes: np.ndarray, share: float = 0.5) -> np.ndarray:
+    """The extensions with a filled cavity right behind at least ``share`` of
+    their length (0/255 image): an extension that closes a wall's face has
+    the cavity all along it; one that only grazes a hole does not."""
+    near = cv2.dilate(holes, np.ones((3, 3), np.uint8))
+    out = np.zeros_like(holes)
+    for a, b in segments:
+        one = np.zeros_like(holes)
+        cv2.line(one, a, b, 255, 1, cv2.LINE_8)
+        on = one > 0
+        if np.count_nonzero(near[on]) >= share * np.count_nonzero(on):
+            out |= one
+    return out
