@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("section", help="cut a filled section through a cloud")
-    p.add_argument("cloud", help="point file (.ply, .obj)")
+    p.add_argument("cloud", help="point file (see `info` for the formats)")
     add_plane_args(p)
     add_section_args(p)
     p.add_argument("--out", "-o", required=True, help="output directory")
@@ -238,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("sample", help="write a synthetic ruin (with exact ground truth) as PLY")
-    p.add_argument("--variant", default="medium", choices=("dense", "medium", "sparse", "patchy"))
+    p.add_argument("--variant", default="medium", choices=("dense", "medium", "sparse", "patchy", "occluded"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--size", type=float, default=1.0, help="horizontal scale of the ruin")
     p.add_argument("--points", type=int, default=None, help="target point count (sets the spacing)")
@@ -269,6 +269,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-render", action="store_true", help="skip the Blender render")
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=cmd_demo)
+
+    from .commands import command_modules
+    for mod in command_modules():
+        mod.register(sub)
     return ap
 
 

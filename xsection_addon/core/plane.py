@@ -273,8 +273,15 @@ def select_points(cloud, plane: Plane, dmin: float, dmax: float,
     Points with a NaN/inf coordinate are left out and counted: every point's
     coordinates along the normal are checked, and for axis planes the other
     two coordinates of the points inside the slab window.
+
+    A source with a ``select_points(plane, dmin, dmax, progress=None)`` method
+    (an indexed or streamed file) answers the query itself and must return the
+    same :class:`Slab`.
     """
     src = _as_source(cloud)
+    if hasattr(src, "select_points"):
+        # indexed / streamed sources answer slab queries themselves (reading only what they need)
+        return src.select_points(plane, dmin, dmax, progress=progress)
     shift = src.shift
     cols = src.columns()
     total = len(cols[0])
