@@ -62,6 +62,9 @@ def add_section_args(p: argparse.ArgumentParser) -> None:
                    help="also fill cavities whose outline has gaps up to this width, metres (default 0.8; 0 = off)")
     g.add_argument("--bridge-gap", type=float, default=2.5,
                    help="join facing free ends of broken outlines up to this gap, metres (default 2.5; 0 = off)")
+    g.add_argument("--context", action="store_true",
+                   help="also fill cavities that the slabs just in front of and behind agree on, next to "
+                        "broken outlines (for patchy scans; see docs/pipeline.md)")
     g = p.add_argument_group("post-processing")
     g.add_argument("--denoise-area", type=float, default=0.01, help="remove specks below this area, m² (default 0.01; 0 = off)")
     g.add_argument("--thesis-erosion", action="store_true", help="the thesis's denoise: one erosion of depth 1")
@@ -79,7 +82,8 @@ def params_from_args(a) -> "SectionParams":
     from .core.raster import DEFAULT_PIXEL_BUDGET
     kw = dict(thickness=a.thickness, pixel=a.pixel, k=a.k, depth=a.depth,
               extra_closing=a.extra_closing, fill_rule=a.fill_rule, max_wall=a.max_wall,
-              max_hole_area=a.max_hole_area, bridge_gap=a.bridge_gap, denoise_area=a.denoise_area,
+              max_hole_area=a.max_hole_area, bridge_gap=a.bridge_gap, context=a.context,
+              denoise_area=a.denoise_area,
               thesis_erosion=a.thesis_erosion, ground=a.ground, ground_gap=a.ground_gap,
               subpixel=not a.no_subpixel, margin=a.margin, auto=a.auto, force=a.force,
               color=a.color,

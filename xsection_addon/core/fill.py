@@ -31,7 +31,7 @@ from .errors import XSectionError
 
 FILL_RULES = ("inscribed", "area", "none")
 #: ratio between successive levels of the leaky-cavity sweep
-LEVEL_STEP = 1.3
+LEVEL_STEP = 2 ** 0.5
 
 
 @dataclass
@@ -130,7 +130,7 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
     no longer an enclosed hole.  In the distance map DT of the background
     such a cavity is still a *basin*: a region whose DT peaks at half the
     wall thickness and that joins the room only through a pass (saddle) of
-    DT = gap / 2.  At levels h = 1, 1.3, 1.69, ... pixels up to ``leak_gap / 2``,
+    DT = gap / 2.  At levels h = 1, √2, 2, ... pixels up to ``leak_gap / 2``,
     the parts of {DT > h} that hold no wide pixel (DT ≥ half of
     ``max_wall``), do not touch the frame, and peak at ``h / prominence`` or
     more are cavity cores; each core grown back by h (within the
@@ -143,9 +143,15 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
     pr, pc, pv = dt_peaks(dist) if peaks is None else peaks
     wide_peak = pv >= (max_wall / pixel + 1.0) / 2.0
     h_max = leak_gap / pixel / 2.0
-    out = np.zeros_like(closed)
+    # each core pixel remembers the lowest level it was found at: that is how far it grows
+    # (levels run from high to low, so a lower level overwrites)
+    radius = np.zeros(closed.shape, np.float32)
+    levels = []
     h = 1.0
     while h <= h_max + 1e-9:
+        levels.append(h)
+        h *= LEVEL_STEP
+    for h in reversed(levels):
         core = cv2.compare(dist, h, cv2.CMP_GT)
         n, lab = cv2.connectedComponents(core, connectivity=8, ltype=cv2.CV_32S)
         if n > 1:
@@ -154,11 +160,15 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
             high = pv >= h / prominence
             good = ~bad & labels_of(lab, pr[high], pc[high], n)
             if good.any():
-                cores = np.where(good, 255, 0).astype(np.uint8)[lab]
-                r = int(np.ceil(h))
-                grown = cv2.dilate(cores, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-                out |= grown & bg
-        h *= LEVEL_STEP
+                np.putmask(radius, np.take(good, lab), h)
+    out = np.zeros_like(closed)
+    if not radius.any():
+        return out
+    # grow every core by its level at once: distance to the nearest core pixel, labelled
+    seeds = np.where(radius > 0, 0, 255).astype(np.uint8)
+    d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    r_of = np.concatenate([[0.0], radius[radius > 0]]).astype(np.float32)
+    out[(d2 <= r_of[lab]) & (bg > 0)] = 255
     return out
 
 
