@@ -196,6 +196,8 @@ class XSECTION_OT_auto_orient(_XSOperator, Operator):
     bl_label = "Auto Orient"
 
     level: BoolProperty(name="Level", default=True, description="Make the ground horizontal")
+    plumb: BoolProperty(name="Plumb Walls", default=True,
+                        description="Refine the level so walls stand vertical (a site on a slope)")
     align_walls: BoolProperty(name="Align Walls", default=True, description="Turn the walls onto X/Y")
     translate_to_origin: BoolProperty(name="Move to Origin", default=False,
                                       description="Put the ground centre at the world origin")
@@ -203,7 +205,8 @@ class XSECTION_OT_auto_orient(_XSOperator, Operator):
 
     def run(self, context, log, progress):
         cloud_obj = xscene.find_cloud(context, self.cloud)
-        xscene.auto_orient_object(cloud_obj, self.level, self.align_walls, self.translate_to_origin, log)
+        xscene.auto_orient_object(cloud_obj, self.level, self.align_walls, self.translate_to_origin, log,
+                                  plumb=self.plumb)
 
 
 class XSECTION_OT_view_preset(_XSOperator, Operator):

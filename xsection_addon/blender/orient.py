@@ -1,6 +1,6 @@
 """Automatic orientation of a cloud: level the ground, square the walls.
 
-Pure NumPy + OpenCV (no bpy), applied by the operator to the cloud
+Pure NumPy (no bpy), applied by the operator to the cloud
 *object's* transform, never to its data, so it is undoable and the file
 coordinates stay untouched.
 
@@ -10,13 +10,17 @@ coordinates stay untouched.
    among the candidate planes whose normal is within 30° of the guess keeps
    the one with most inliers (the ground or a floor), refined by a
    least-squares fit of its inliers.  The sign puts most points above it.
+   Then **plumb**: the tilt (within 2°) that makes what stands above the
+   ground stack into the sharpest plan-view histogram, i.e. walls vertical,
+   is taken when it sharpens the plan by 3 % or more; on a sloping site the
+   walls stand plumb rather than the ground level.
 2. **Walls**: the rotation about up that aligns the dominant wall direction
    with X/Y.  With normals: the magnitude-weighted histogram of horizontal
-   normal angles modulo 90°.  Without: the same histogram of the gradient
-   directions of the points' plan-view density image (walls are dense lines
-   in plan); the principal axis of the xy covariance as the last resort.
-   The angle is then sharpened to a few hundredths of a degree by the turn
-   that stacks the points into the fewest X and Y histogram bins.
+   normal angles modulo 90°.  Without: the turn (searched over all 90°)
+   that stacks the standing points into the sharpest X and Y histograms,
+   since walls along the axes collapse onto a few bins.  Either way the
+   angle is then sharpened to a few thousandths of a degree by that same
+   histogram criterion, coarse to fine in angle and bin size together.
 """
 from __future__ import annotations
 
@@ -103,6 +107,60 @@ def find_up(pts: np.ndarray, tol: Optional[float] = None, iters: int = 400,
     return _unit(up), float(share)
 
 
+def _plan_sharpness(p: np.ndarray, cell: float) -> float:
+    """Sum of squared counts of the points' plan-view (x, y) histogram."""
+    ij = np.floor((p[:, :2] - p[:, :2].min(axis=0)) / cell).astype(np.int64)
+    key = np.sort(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1])
+    edges = np.flatnonzero(np.diff(key)) + 1
+    cnt = np.diff(np.concatenate(([0], edges, [len(key)])))
+    return float(cnt @ cnt)
+
+
+def _tilt(ax: float, ay: float) -> np.ndarray:
+    cx, sx, cy, sy = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    return rx @ ry
+
+
+def plumb_up(pts: np.ndarray, up: np.ndarray, span_deg: float = 2.0, min_gain: float = 0.03):
+    """Refine ``up`` so walls stand plumb: the small tilt that stacks the points above
+    the ground into the sharpest plan-view histogram (a vertical wall collapses onto
+    a line).  Returns ``(up, gain)``; ``up`` unchanged when the gain is under ``min_gain``
+    (no walls, or already plumb).  A site on a slope keeps vertical walls vertical.
+    Searched axis by axis, coarse to fine in angle and bin size together.
+    """
+    r0 = _rotation_to(up, [0.0, 0.0, 1.0])
+    p = pts @ r0.T
+    z0 = np.percentile(p[:, 2], 5.0)
+    p = p[p[:, 2] > z0 + 0.3]                     # above the ground: walls, columns
+    if len(p) < 200:
+        return up, 0.0
+    if len(p) > 20_000:
+        p = p[np.random.default_rng(_RNG_SEED).choice(len(p), 20_000, replace=False)]
+    p = p - p.mean(axis=0)
+    ext = float(np.abs(p).max()) or 1.0
+    fine = float(np.clip(ext / 1500.0, 0.004, 0.03))
+    best = [0.0, 0.0]
+    base = _plan_sharpness(p, fine)
+    for span, step, cell in ((span_deg, 0.2, 8 * fine), (0.4, 0.04, 3 * fine), (0.08, 0.01, fine)):
+        for _ in range(1):
+            for axis in (0, 1):
+                cands = best[axis] + np.radians(np.arange(-span, span + step / 2, step))
+                scores = []
+                for a in cands:
+                    t = list(best)
+                    t[axis] = a
+                    scores.append(_plan_sharpness(p @ _tilt(*t).T, cell))
+                best[axis] = float(cands[int(np.argmax(scores))])
+    gain = _plan_sharpness(p @ _tilt(*best).T, fine) / base - 1.0 if base > 0 else 0.0
+    if gain < min_gain:
+        return up, float(gain)
+    # the refined up in the original frame: the tilt's inverse applied to +Z
+    new_up = r0.T @ (_tilt(*best).T @ np.array([0.0, 0.0, 1.0]))
+    return _unit(new_up), float(gain)
+
+
 def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit vector a onto unit vector b."""
     a, b = _unit(a), _unit(b)
@@ -127,60 +185,48 @@ def _dominant_angle(angles: np.ndarray, weights: np.ndarray) -> float:
     return float(peak / 4.0)
 
 
-def wall_angle(xy: np.ndarray, normals_xy: Optional[np.ndarray] = None, cell: Optional[float] = None):
-    """Angle (radians) of the dominant wall direction in the plane, modulo 90°."""
+def wall_angle(xy: np.ndarray, normals_xy: Optional[np.ndarray] = None):
+    """Angle (radians) of the dominant wall direction in the plane, modulo 90°, and how."""
     if normals_xy is not None and len(normals_xy):
         mag = np.linalg.norm(normals_xy, axis=1)
         keep = mag > 0.7                       # near-horizontal normals: walls
         if np.count_nonzero(keep) > 50:
             ang = np.arctan2(normals_xy[keep, 1], normals_xy[keep, 0])
             return _dominant_angle(ang, mag[keep]), "normals"
-    import cv2
-    lo = xy.min(axis=0)
-    ext = xy.max(axis=0) - lo
-    cell = cell or max(float(ext.max()) / 400.0, 0.01)
-    w, h = (np.ceil(ext / cell).astype(int) + 3)
-    if w * h > 4_000_000 or len(xy) < 50:
+    if len(xy) < 50:
         return _pca_angle(xy), "xy-pca"
-    img = np.zeros((h, w), np.float32)
-    ij = np.floor((xy - lo) / cell).astype(int) + 1
-    np.add.at(img, (ij[:, 1], ij[:, 0]), 1.0)
-    img = np.log1p(img)
-    img = cv2.GaussianBlur(img, (0, 0), 1.0)
-    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
-    mag = np.hypot(gx, gy).ravel()
-    keep = mag > np.percentile(mag, 90)
-    if np.count_nonzero(keep) < 20:
-        return _pca_angle(xy), "xy-pca"
-    ang = np.arctan2(gy.ravel()[keep], gx.ravel()[keep])
-    return _dominant_angle(ang, mag[keep]), "density-gradients"
+    # no normals: the turn whose X / Y histograms are sharpest, over the whole 90°
+    return refine_angle(xy, 0.0, span_deg=45.0, coarse_step=0.5), "projection-histograms"
 
 
-def refine_angle(xy: np.ndarray, angle: float, span_deg: float = 3.0) -> float:
+def refine_angle(xy: np.ndarray, angle: float, span_deg: float = 3.0, coarse_step: float = 0.2) -> float:
     """Sharpen a wall angle: the turn that stacks the points into the fewest X and Y bins.
 
     Walls parallel to the axes put their points into a few narrow bins of
     the x (or y) histogram, so the sum of squared bin counts peaks at the
-    right angle; searched coarse to fine around ``angle`` (radians, mod 90°).
+    right angle.  The peak is about (bin / wall length) wide, so the search
+    goes coarse to fine in angle and in bin size together.
     """
     c = xy - xy.mean(axis=0)
+    if len(c) > 40_000:
+        c = c[np.random.default_rng(_RNG_SEED).choice(len(c), 40_000, replace=False)]
     ext = float(np.sqrt((c * c).sum(axis=1)).max()) or 1.0
-    b = max(ext / 1500.0, 0.004)
-    nb = int(2 * ext / b) + 3
 
-    def score(a):
+    def score(a, b):
         ca, sa = np.cos(-a), np.sin(-a)
         x = c[:, 0] * ca - c[:, 1] * sa
         y = c[:, 0] * sa + c[:, 1] * ca
-        hx = np.bincount(((x + ext) / b).astype(np.int64), minlength=nb)
-        hy = np.bincount(((y + ext) / b).astype(np.int64), minlength=nb)
+        hx = np.bincount(((x + ext) / b).astype(np.int64))
+        hy = np.bincount(((y + ext) / b).astype(np.int64))
         return float(hx @ hx + hy @ hy)
 
+    fine = max(ext / 2000.0, 0.004)
     best = angle
-    for span, step in ((span_deg, 0.25), (0.3, 0.02)):
+    stages = ((span_deg, coarse_step, 16 * fine), (2.5 * coarse_step, 0.04, 4 * fine),
+              (0.1, 0.01, 1.5 * fine), (0.02, 0.002, fine))
+    for span, step, cell in stages:
         cands = best + np.radians(np.arange(-span, span + step / 2, step))
-        best = float(cands[int(np.argmax([score(a) for a in cands]))])
+        best = float(cands[int(np.argmax([score(a, cell) for a in cands]))])
     return best
 
 
@@ -192,8 +238,8 @@ def _pca_angle(xy: np.ndarray) -> float:
 
 
 def auto_orient(xyz: np.ndarray, normals: Optional[np.ndarray] = None, level: bool = True,
-                align_walls: bool = True, sample: int = 60_000) -> Orientation:
-    """The rotation that levels the cloud and squares its walls to X/Y."""
+                align_walls: bool = True, plumb: bool = True, sample: int = 60_000) -> Orientation:
+    """The rotation that levels the cloud (walls plumb) and squares its walls to X/Y."""
     pts = _sample(xyz, sample)
     if len(pts) < 10:
         return Orientation(np.eye(3), np.array([0, 0, 1.0]), 0.0, 0.0, "too few points")
@@ -205,14 +251,23 @@ def auto_orient(xyz: np.ndarray, normals: Optional[np.ndarray] = None, level: bo
     rot = np.eye(3)
     up = np.array([0.0, 0.0, 1.0])
     share = 0.0
+    method = ""
     if level:
         up, share = find_up(pts)
+        method = "level"
+        if plumb:
+            up, gain = plumb_up(pts, up)
+            if gain >= 0.03:
+                method = "plumb"
         rot = _rotation_to(up, [0.0, 0.0, 1.0])
     angle = 0.0
-    method = "level" if level else ""
     if align_walls:
         p = pts @ rot.T
         nxy = (nrm @ rot.T)[:, :2] if nrm is not None else None
+        standing = p[:, 2] > np.percentile(p[:, 2], 5.0) + 0.3     # walls, not the ground
+        if np.count_nonzero(standing) >= 200:
+            p = p[standing]
+            nxy = nxy[standing] if nxy is not None else None
         ang, how = wall_angle(p[:, :2], nxy)
         ang = refine_angle(p[:, :2], ang)
         ang = (ang + np.pi / 4) % (np.pi / 2) - np.pi / 4   # smallest turn, |ang| <= 45°

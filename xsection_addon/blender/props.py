@@ -8,6 +8,8 @@ settings (:class:`XSECTION_PG_section`, one field per
 ``Scene.xsection`` (:class:`XSECTION_PG_scene`) holds the render settings.
 """
 
+import dataclasses
+
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)
@@ -140,7 +142,17 @@ class XSECTION_PG_section(PropertyGroup):
         """The core parameters (floats cleaned of their float32 noise)."""
         thickness = None if (self.auto and self.auto_thickness) else clean_float(self.thickness)
         ground = {'AUTO': None, 'ON': True, 'OFF': False}[self.ground]
-        return SectionParams(
+        extra = {}
+        for name, default in EXTRA_PARAMS.items():
+            val = getattr(self, name)
+            if isinstance(default, bool):
+                extra[name] = bool(val)
+            elif isinstance(default, int):
+                extra[name] = int(val)
+            else:
+                val = clean_float(val)
+                extra[name] = None if (default is None and val == 0.0) else val
+        return SectionParams(**extra,
             thickness=thickness, pixel=clean_float(self.pixel), k=int(self.k), depth=int(self.depth),
             extra_closing=bool(self.extra_closing), fill_rule=self.fill_rule.lower(),
             max_wall=clean_float(self.max_wall), max_hole_area=clean_float(self.max_hole_area),
@@ -161,6 +173,47 @@ class XSECTION_PG_section(PropertyGroup):
         self.ground_gap, self.subpixel, self.margin, self.auto = p.ground_gap, p.subpixel, p.margin, p.auto
         c = p.color.lstrip("#")
         self.color = tuple(int(c[i:i + 2], 16) / 255 for i in (0, 2, 4))
+        for name in EXTRA_PARAMS:
+            val = getattr(p, name)
+            setattr(self, name, 0.0 if val is None else val)
+
+
+#: SectionParams fields with a hand-made property above, and those without a panel field
+_PANEL_PARAMS = {"thickness", "pixel", "k", "depth", "extra_closing", "fill_rule", "max_wall",
+                 "max_hole_area", "leak_gap", "denoise_area", "thesis_erosion", "ground",
+                 "ground_gap", "subpixel", "margin", "auto", "color"}
+_HEADLESS_PARAMS = {"frame", "pixel_budget", "force"}
+
+
+def _extra_params() -> dict:
+    """Core parameters added since this panel was written: name -> default.
+
+    Each gets a generated property (bool, int or float; a ``None`` default
+    becomes a float where 0 means None), so a new core parameter is on the
+    panel and in scripts without a change here.
+    """
+    out = {}
+    for f in dataclasses.fields(SectionParams):
+        if f.name in _PANEL_PARAMS or f.name in _HEADLESS_PARAMS:
+            continue
+        default = getattr(_D, f.name)
+        if default is None or isinstance(default, (bool, int, float)):
+            out[f.name] = default
+    return out
+
+
+EXTRA_PARAMS = _extra_params()
+for _name, _default in EXTRA_PARAMS.items():
+    _label = _name.replace("_", " ").title()
+    if isinstance(_default, bool):
+        _prop = BoolProperty(name=_label, default=_default)
+    elif isinstance(_default, int):
+        _prop = IntProperty(name=_label, default=_default)
+    elif _default is None:
+        _prop = FloatProperty(name=_label, default=0.0, min=0.0, description="0: automatic")
+    else:
+        _prop = FloatProperty(name=_label, default=float(_default), min=0.0 if _default >= 0 else -1e9)
+    XSECTION_PG_section.__annotations__[_name] = _prop
 
 
 class XSECTION_PG_object(PropertyGroup):

@@ -289,7 +289,7 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
             keep.set(scene.cycles, "samples", int(samples))
             keep.set(scene.cycles, "use_denoising", False)
             sun_data = bpy.data.lights.new("XS Sun", 'SUN')
-            sun_data.energy = 3.0
+            sun_data.energy = 2.2
             sun_data.angle = math.radians(8.0)
             sun = bpy.data.objects.new("XS Sun", sun_data)
             made.append(sun)

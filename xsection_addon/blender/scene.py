@@ -169,8 +169,9 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
 
 # -- orientation -------------------------------------------------------------------------------------
 def auto_orient_object(cloud_obj, level: bool = True, align_walls: bool = True,
-                       translate_to_origin: bool = False, log: Optional[Log] = None):
-    """Level and square a cloud by its object transform (not its data)."""
+                       translate_to_origin: bool = False, log: Optional[Log] = None,
+                       plumb: bool = True):
+    """Level (walls plumb) and square a cloud by its object transform (not its data)."""
     log = log or Log()
     me = cloud_obj.data
     xyz = cloud_mod.mesh_points(me)
@@ -181,7 +182,7 @@ def auto_orient_object(cloud_obj, level: bool = True, align_walls: bool = True,
         normals = np.empty(len(xyz) * 3, np.float32)
         me.attributes["normal"].data.foreach_get("vector", normals)
         normals = normals.reshape(-1, 3)
-    ori = orient.auto_orient(xyz, normals, level=level, align_walls=align_walls)
+    ori = orient.auto_orient(xyz, normals, level=level, align_walls=align_walls, plumb=plumb)
     rot = ori.rotation
     lo, hi = xyz.min(axis=0).astype(np.float64), xyz.max(axis=0).astype(np.float64)
     centre_local = (lo + hi) / 2.0
@@ -199,7 +200,7 @@ def auto_orient_object(cloud_obj, level: bool = True, align_walls: bool = True,
         m[:3, 3] = centre_world - rot @ centre_local
     cloud_obj.matrix_world = coords.matrix_bl(m)
     tilt = float(np.degrees(np.arccos(np.clip(abs(ori.up_local[2]), -1, 1))))
-    log.info(f"auto-orient ({ori.method}): ground tilted {tilt:.2f}° levelled, walls turned "
+    log.info(f"auto-orient ({ori.method}): up was {tilt:.2f}° off vertical, walls turned "
              f"{ori.wall_angle_deg:.2f}°, {100 * ori.ground_inliers:.0f}% of points on the ground plane")
     return ori
 

@@ -5,7 +5,7 @@ from bpy.types import FileHandler, Panel
 from bpy_extras.io_utils import poll_file_object_drop
 
 from ..core.readers import supported_extensions
-from . import coords
+from . import coords, props
 
 
 def _active(context, role):
@@ -109,6 +109,10 @@ class XSECTION_PT_plane(_SectionTab, Panel):
         col.prop(s, "ground_gap")
         col.prop(s, "subpixel")
         col.prop(s, "margin")
+        if props.EXTRA_PARAMS:
+            col = layout.column(align=True)
+            for name in props.EXTRA_PARAMS:
+                col.prop(s, name)
         layout.prop(s, "color")
         layout.prop(s, "method")
         layout.prop(s, "directory")
