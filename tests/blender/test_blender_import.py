@@ -172,3 +172,55 @@ def test_section_json_keeps_millimetres_of_a_georeferenced_file(geo_room, tmp_pa
     res = run_section(path, Plane.axis("z", 251.234), plane.xsection.section.to_params())
     assert res.frame.geotransform == g
     assert np.array_equal(mask, res.mask)
+
+
+def test_obj_import_plugs_in_through_the_readers(tmp_path):
+    rng = np.random.default_rng(5)
+    xyz = rng.uniform(0, 3, (500, 3))
+    rgb = rng.uniform(0, 1, (500, 3))
+    path = tmp_path / "cloud.obj"
+    with open(path, "w") as fh:
+        for p, c in zip(xyz, rgb):
+            fh.write(f"v {p[0]:.6f} {p[1]:.6f} {p[2]:.6f} {c[0]:.4f} {c[1]:.4f} {c[2]:.4f}\n")
+    obj = _import(str(path))
+    assert len(obj.data.vertices) == 500
+    assert np.abs(cloud_mod.mesh_points(obj.data) - xyz).max() < 1e-5
+    src = open_cloud(str(path))
+    if "rgb" in src.attribute_names():
+        assert np.array_equal(cloud_mod.read_byte_colors(obj.data), src.attribute("rgb"))
+
+
+def test_nan_points_are_dropped_with_a_warning(tmp_path, room):
+    from xsection_addon.blender import scene as xscene
+    from xsection_addon.blender.util import Log
+    xyz = room[1][:2000].copy()
+    xyz[[3, 50, 700]] = np.nan
+    from xsection_addon.core.readers.ply import write_ply
+    path = tmp_path / "nan.ply"
+    write_ply(str(path), xyz, rgb=room[2][:2000])
+    log = Log()
+    obj = xscene.import_cloud(bpy.context, str(path), log=log)
+    assert len(obj.data.vertices) == 1997
+    assert any(level == "WARNING" and "3 points" in msg for level, msg in log.messages), log.messages
+    assert np.isfinite(cloud_mod.mesh_points(obj.data)).all()
+
+
+def test_saved_blend_reopens_and_sections_again(room, tmp_path):
+    obj = _import(room[0])
+    assert bpy.ops.xsection.add_section_plane(plane="z=1.0") == {'FINISHED'}
+    plane = bpy.context.active_object
+    plane.xsection.section.thickness = 0.35
+    assert bpy.ops.xsection.section(directory=str(tmp_path / "a")) == {'FINISHED'}
+    cloud_name, plane_name = obj.name, plane.name
+    blend = str(tmp_path / "scene.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    cloud = bpy.data.objects[cloud_name]
+    plane = bpy.data.objects[plane_name]
+    assert cloud.xsection.role == 'CLOUD' and list(cloud[coords.SHIFT_KEY]) == [0.0, 0.0, 0.0]
+    assert plane.xsection.section.thickness == pytest.approx(0.35)
+    assert plane.xsection.section.section_object.parent == plane
+    assert cloud.xsection.cloud.display_mode == 'BEHIND'
+    assert bpy.ops.xsection.section(plane=plane.name, directory=str(tmp_path / "b")) == {'FINISHED'}
+    assert json.load(open(tmp_path / "b" / "section.json"))["parameters"]["thickness"] == 0.35

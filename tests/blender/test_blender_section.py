@@ -296,3 +296,17 @@ def test_fit_camera_operator_frames_the_cloud(room):
     bb[:, 2] = 1.0                                    # on the plane, inside the clip range
     col, row, inside, _ = cam_mod.project_points(pv, bb, w, h)
     assert inside.all()
+
+
+@pytest.mark.parametrize("method", ["CORE", "CAMERA"])
+def test_auto_parameters_through_the_panel(ruin, tmp_path, method):
+    path, _ = ruin
+    cloud, plane = _cloud_and_plane(path, "z=1.0")
+    s = plane.xsection.section
+    s.auto = True
+    s.auto_thickness = method == "CORE"
+    mask, meta = _section(plane, tmp_path / method, method=method)
+    assert meta["auto"] is not None and meta["parameters"]["auto"] is True
+    assert meta["parameters"]["k"] >= 1 and mask.any()
+    if method == "CAMERA":
+        assert meta["parameters"]["thickness"] == pytest.approx(s.thickness)
