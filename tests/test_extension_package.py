@@ -68,10 +68,13 @@ def _blender_ext() -> str:
     pytest.fail(f"blender_ext.py not found under {bpy_dir}")
 
 
-def _run_build(out_dir: str, build_dir: str) -> subprocess.CompletedProcess:
+def _run_build(out_dir: str, build_dir: str, epoch: str = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    if epoch is not None:
+        env["SOURCE_DATE_EPOCH"] = epoch
     proc = subprocess.run(
         [sys.executable, BUILD, "--platform", PLATFORM, "--output-dir", out_dir, "--build-dir", build_dir],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=600)
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=600, env=env)
     if proc.returncode == 3:
         pytest.skip("PyPI unreachable for the wheel download (wheels/ lacks them):\n" + proc.stdout[-2000:])
     assert proc.returncode == 0, f"build_extension.py failed ({proc.returncode}):\n{proc.stdout}"
@@ -156,10 +159,11 @@ def test_zip_contents(built_zip):
 @needs_bpy
 def test_build_is_reproducible(built_zip, tmp_path):
     """Two builds give the same bytes (built back to back, so edits elsewhere in
-    the tree between the fixture's build and this one cannot interfere)."""
+    the tree between the fixture's build and this one cannot interfere; with one
+    SOURCE_DATE_EPOCH, so a commit landing in between cannot either)."""
     zips = []
     for i in (1, 2):
-        _run_build(str(tmp_path / f"dist{i}"), str(tmp_path / f"stage{i}"))
+        _run_build(str(tmp_path / f"dist{i}"), str(tmp_path / f"stage{i}"), epoch="1700000000")
         zips.append(str(tmp_path / f"dist{i}" / os.path.basename(built_zip)))
 
     def entries(p):

@@ -229,9 +229,9 @@ def context_fill(filled: np.ndarray, neighbours: Sequence[np.ndarray], loose: np
     too long to bridge; the same face is usually there a little above and
     below (or in front and behind).  A background pixel of the cut that both
     neighbouring sections fill is taken as solid — but only in connected
-    pieces that touch a free end of a broken outline (within ``reach``
-    pixels), so an opening whose reveals were scanned (a window narrower than
-    the slab offset, say) stays open.
+    pieces touched by two free ends of broken outlines (within ``reach``
+    pixels: the two ends of the broken face), so an opening whose reveals were
+    scanned (a window narrower than the slab offset, say) stays open.
     """
     if len(neighbours) < 2 or not len(loose):
         return np.zeros_like(filled)
@@ -243,12 +243,16 @@ def context_fill(filled: np.ndarray, neighbours: Sequence[np.ndarray], loose: np
     if n <= 1:
         return np.zeros_like(filled)
     h, w = filled.shape
-    ends = np.zeros((h, w), np.uint8)
     xy = np.round(loose).astype(np.int64)
-    ends[np.clip(xy[:, 1], 0, h - 1), np.clip(xy[:, 0], 0, w - 1)] = 255
-    near = cv2.dilate(ends, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
-    hit = np.bincount(lab[near > 0], minlength=n)[:n] > 0
-    hit[0] = False
+    xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
+    # which pieces each free end touches (its (2·reach+1)² neighbourhood)
+    touched = np.zeros(n, np.int64)
+    for x, y in zip(xs, ys):
+        win = lab[max(0, y - reach):y + reach + 1, max(0, x - reach):x + reach + 1]
+        ids = np.unique(win)
+        touched[ids[ids > 0]] += 1
+    # a face broken by an occlusion leaves two free ends on the piece behind it
+    hit = touched >= 2
     return np.where(hit, 255, 0).astype(np.uint8)[lab]
 
 
