@@ -77,7 +77,7 @@ def add_section_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--color", default="#1e1e1e", help="fill colour of section.png (default #1e1e1e)")
 
 
-def params_from_args(a) -> "SectionParams":
+def params_from_args(a):
     from .core.pipeline import SectionParams
     from .core.raster import DEFAULT_PIXEL_BUDGET
     kw = dict(thickness=a.thickness, pixel=a.pixel, k=a.k, depth=a.depth,

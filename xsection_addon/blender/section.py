@@ -28,10 +28,9 @@ from ..core import auto as auto_mod
 from ..core.cloud import CloudSource, MemorySource
 from ..core.errors import XSectionError
 from ..core.export import write_section
-from ..core.pipeline import (DEFAULT_THICKNESS, SectionParams, SectionResult, process_raster,
-                             run_section)
+from ..core.pipeline import (DEFAULT_THICKNESS, SectionParams, SectionResult, check_slab,
+                             frame_for_slab, run_section, section_from_raster)
 from ..core.plane import Plane, select_points, select_slab
-from ..core.raster import make_frame
 from ..core.readers import open_cloud
 from . import camera as cam_mod
 from . import cloud as cloud_mod
@@ -107,14 +106,8 @@ def ensure_section_camera(plane_obj):
 
 def _frame_for(src, plane: Plane, params: SectionParams, thickness: float):
     slab = select_slab(src, plane, thickness)
-    if len(slab) == 0:
-        raise XSectionError(f"empty slab: no points within ±{thickness / 2:g} m of the plane "
-                            f"(the cloud has {slab.total_points} points)")
-    r_margin = (auto_mod.MAX_BRIDGE / params.pixel / 2.0 + 3) if params.auto else (params.k * params.depth + 3)
-    margin = max(params.margin, r_margin * params.pixel)
-    frame = make_frame(slab.u, slab.v, params.pixel, margin, bounds=params.frame,
-                       pixel_budget=params.pixel_budget, force=params.force)
-    return slab, frame
+    check_slab(slab, plane, thickness)
+    return slab, frame_for_slab(slab, params)
 
 
 def _world_chunks(src: CloudSource, cloud_obj):
@@ -172,24 +165,13 @@ def camera_section(src: CloudSource, plane: Plane, params: SectionParams, cloud_
     if not raw.any():
         raise XSectionError("no slab points fall inside the section camera's view")
     say(0.6, "closing")
-    eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
-    stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, u, v, timings=timings,
-                                   **_optional_kwargs(col=col, row=row, d=d, thickness=thickness))
-    stats["raster"] = label
+    result = section_from_raster(src, plane, params, slab, frame, raw, thickness, k, n,
+                                 u=u, v=v, d=d, col=col, row=row, timings=timings,
+                                 warnings=warnings, auto_info=auto_info,
+                                 source_extra={"raster": label}, context=False)
+    result.stats["raster"] = label
     say(1.0, "done")
-    src_info = {"path": getattr(src, "path", ""), "format": getattr(src, "format", ""),
-                "points": int(slab.total_points), "shift": [float(x) for x in src.shift],
-                "raster": label}
-    return SectionResult(plane=plane, frame=frame, params=eff.as_dict(), stages=stages,
-                         slab_points=len(slab), stats=stats, timings=timings, warnings=warnings,
-                         auto=auto_info, source=src_info)
-
-
-def _optional_kwargs(**kw):
-    """The keyword arguments this core's ``process_raster`` accepts."""
-    import inspect
-    names = inspect.signature(process_raster).parameters
-    return {k: v for k, v in kw.items() if k in names}
+    return result
 
 
 # -- the textured section in the scene ----------------------------------------------------------

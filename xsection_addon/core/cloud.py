@@ -174,16 +174,20 @@ class CloudSource:
             out[:, k] = c
         return out
 
-    def load(self) -> PointCloud:
-        """Read everything into a :class:`PointCloud`; non-finite points dropped."""
+    def load(self, faces: bool = True) -> PointCloud:
+        """Read everything into a :class:`PointCloud`; non-finite points dropped.
+        ``faces=False`` skips reading and triangulating faces (imports of big meshes)."""
         xyz = self.local_xyz()
-        keep = np.isfinite(xyz).all(axis=1)
-        dropped = int(len(xyz) - np.count_nonzero(keep))
+        if np.isfinite(xyz).all():      # the common case: one flat pass, no per-row mask
+            keep, dropped = None, 0
+        else:
+            keep = np.isfinite(xyz).all(axis=1)
+            dropped = int(len(xyz) - np.count_nonzero(keep))
         attrs = {}
         for name in self.attribute_names():
             a = self.attribute(name)
             attrs[name] = a[keep] if dropped else a
-        faces = self.faces()
+        faces = self.faces() if faces else None
         if dropped:
             xyz = xyz[keep]
             if faces is not None:
@@ -223,5 +227,5 @@ class MemorySource(CloudSource):
     def faces(self):
         return self.cloud.faces
 
-    def load(self) -> PointCloud:
+    def load(self, faces: bool = True) -> PointCloud:
         return self.cloud

@@ -33,7 +33,7 @@ from .fill import FILL_RULES, fill_holes, find_holes
 from .morphology import dilate, erode, extra_closing
 from .outline import bridges, supported
 from .outline import draw as draw_segments
-from .plane import Plane, check_thickness, select_points, select_slab
+from .plane import Plane, Slab, check_thickness, select_points, select_slab
 from .post import denoise, ground_base, ground_profile, subpixel_trim
 from .raster import DEFAULT_PIXEL_BUDGET, Frame, make_frame, rasterize
 from .readers import open_cloud
@@ -256,65 +256,50 @@ def context_fill(filled: np.ndarray, neighbours: Sequence[np.ndarray], loose: np
     return np.where(hit, 255, 0).astype(np.uint8)[lab]
 
 
-def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
-                progress: ProgressFn = None) -> SectionResult:
-    """Section ``cloud`` (path, :class:`CloudSource` or :class:`PointCloud`) by ``plane``."""
-    params = params or SectionParams()
-    params.validate()
-    timings: Dict[str, float] = {}
-    clock = _Clock(timings)
-    say = progress or (lambda f, m: None)
-    say(0.0, "opening")
-    if isinstance(cloud, PointCloud):
-        src: CloudSource = MemorySource(cloud)
-    elif isinstance(cloud, CloudSource):
-        src = cloud
-    else:
-        src = open_cloud(cloud)
-    clock.lap("open")
-    t_given = params.thickness
-    t_select = t_given if t_given is not None else DEFAULT_THICKNESS
-    slab = select_slab(src, plane, t_select, progress=lambda f, m: say(0.05 + 0.45 * f, m))
-    clock.lap("slab")
-    warnings: List[str] = []
-    if slab.nonfinite:
-        warnings.append(f"dropped {slab.nonfinite} points with NaN/inf coordinates")
+def frame_for_slab(slab: Slab, params: SectionParams) -> Frame:
+    """The raster frame of a slab: its robust extent plus the margin, which is at
+    least the closing reach + 3 pixels (so closing never runs into the edge), or
+    ``params.frame``; refuses rasters over the pixel budget unless forced."""
+    reach = (auto_mod.MAX_BRIDGE / params.pixel / 2.0) if params.auto else params.k * params.depth
+    margin = max(params.margin, (reach + 3) * params.pixel)
+    return make_frame(slab.u, slab.v, params.pixel, margin, bounds=params.frame,
+                      pixel_budget=params.pixel_budget, force=params.force)
+
+
+def check_slab(slab: Slab, plane: Plane, thickness: float) -> None:
     if len(slab) == 0:
         raise XSectionError(
-            f"empty slab: no points within ±{t_select / 2:g} m of the plane "
+            f"empty slab: no points within ±{thickness / 2:g} m of the plane "
             f"({_describe_plane(plane)}; the cloud has {slab.total_points} points)")
-    say(0.5, "rasterizing")
-    r_margin = (auto_mod.MAX_BRIDGE / params.pixel / 2.0 + 3) if params.auto else (params.k * params.depth + 3)
-    margin = max(params.margin, r_margin * params.pixel)
-    frame = make_frame(slab.u, slab.v, params.pixel, margin, bounds=params.frame,
-                       pixel_budget=params.pixel_budget, force=params.force)
-    raw, col, row, inside = rasterize(frame, slab.u, slab.v)
-    clock.lap("raster")
-    k, n = params.k, params.depth
-    auto_info = None
-    thickness = t_select
-    if params.auto:
-        choice = auto_mod.calibrate(raw, col, row, inside, params.pixel, t_select, frame.width,
-                                    user_thickness=t_given)
-        if t_given is None and choice.thickness_advice[1] < t_select:
-            thickness = choice.thickness_advice[1]
-            slab = slab.subset(np.abs(slab.d) <= thickness / 2.0)
-            if len(slab) == 0:  # pragma: no cover - advice is derived from these points
-                raise XSectionError("empty slab after automatic thinning")
-            raw, col, row, inside = rasterize(frame, slab.u, slab.v)
-            choice = auto_mod.calibrate(raw, col, row, inside, params.pixel, thickness,
-                                        frame.width, user_thickness=thickness)
-        k, n = choice.k, choice.n
-        auto_info = choice.to_dict()
-        warnings.extend(choice.warnings)
-        clock.lap("auto")
-    outside = int(len(slab) - np.count_nonzero(inside))
-    if outside == len(slab):
+
+
+def section_from_raster(src: CloudSource, plane: Plane, params: SectionParams, slab: Slab,
+                        frame: Frame, raw: np.ndarray, thickness: float, k: int, n: int,
+                        u=None, v=None, d=None, col=None, row=None,
+                        timings: Optional[dict] = None, warnings: Optional[List[str]] = None,
+                        auto_info: Optional[dict] = None, source_extra: Optional[dict] = None,
+                        context: bool = True) -> SectionResult:
+    """Stages 2–8 on a raw raster of ``slab`` and the :class:`SectionResult`.
+
+    ``u``/``v``/``d``/``col``/``row`` are the points behind ``raw`` (default: the
+    slab's, rasterised on ``frame``).  The Blender layer passes the raster its
+    section camera produced.  ``context`` allows the neighbour-slab context
+    fill when ``params.context`` asks for it.
+    """
+    timings = {} if timings is None else timings
+    warnings = [] if warnings is None else warnings
+    if u is None:
+        u, v, d = slab.u, slab.v, slab.d
+    if col is None:
+        col, row, inside = frame.pixel_of(u, v)
+    else:
+        inside = (col >= 0) & (col < frame.width) & (row >= 0) & (row < frame.height)
+    outside = int(len(u) - np.count_nonzero(inside))
+    if outside == len(u):
         raise XSectionError("no slab points fall inside the frame")
     if outside:
         warnings.append(f"{outside} slab points lie outside the frame (far outliers or an "
                         f"explicit --frame) and were left out")
-    say(0.6, "closing")
     eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
 
     def neighbours():
@@ -330,18 +315,74 @@ def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
             out.append(st["ground"] if "ground" in st else st["filled"])
         return out
 
-    stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, slab.u, slab.v,
-                                   timings=timings, col=col, row=row, d=slab.d,
-                                   thickness=thickness,
-                                   context=neighbours if eff.context else None)
+    stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, u, v,
+                                   timings=timings, col=col, row=row, d=d, thickness=thickness,
+                                   context=neighbours if (eff.context and context) else None)
     stats["points_outside_frame"] = outside
     stats["nonfinite_dropped"] = slab.nonfinite
-    say(1.0, "done")
     src_info = {"path": getattr(src, "path", ""), "format": getattr(src, "format", ""),
                 "points": int(slab.total_points), "shift": [float(x) for x in src.shift]}
+    src_info.update(source_extra or {})
     return SectionResult(plane=plane, frame=frame, params=eff.as_dict(), stages=stages,
                          slab_points=len(slab), stats=stats, timings=timings,
                          warnings=warnings, auto=auto_info, source=src_info)
+
+
+def as_source(cloud) -> CloudSource:
+    """A :class:`CloudSource` for a path, a source or a :class:`PointCloud`."""
+    if isinstance(cloud, PointCloud):
+        return MemorySource(cloud)
+    if isinstance(cloud, CloudSource):
+        return cloud
+    return open_cloud(cloud)
+
+
+def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
+                progress: ProgressFn = None) -> SectionResult:
+    """Section ``cloud`` (path, :class:`CloudSource` or :class:`PointCloud`) by ``plane``."""
+    params = params or SectionParams()
+    params.validate()
+    timings: Dict[str, float] = {}
+    clock = _Clock(timings)
+    say = progress or (lambda f, m: None)
+    say(0.0, "opening")
+    src = as_source(cloud)
+    clock.lap("open")
+    t_given = params.thickness
+    t_select = t_given if t_given is not None else DEFAULT_THICKNESS
+    slab = select_slab(src, plane, t_select, progress=lambda f, m: say(0.05 + 0.45 * f, m))
+    clock.lap("slab")
+    warnings: List[str] = []
+    if slab.nonfinite:
+        warnings.append(f"dropped {slab.nonfinite} points with NaN/inf coordinates")
+    check_slab(slab, plane, t_select)
+    say(0.5, "rasterizing")
+    frame = frame_for_slab(slab, params)
+    raw, col, row, inside = rasterize(frame, slab.u, slab.v)
+    clock.lap("raster")
+    k, n = params.k, params.depth
+    auto_info = None
+    thickness = t_select
+    if params.auto:
+        choice = auto_mod.calibrate(raw, col, row, inside, params.pixel, t_select, frame.width,
+                                    user_thickness=t_given)
+        if t_given is None and choice.thickness_advice[1] < t_select:
+            thickness = choice.thickness_advice[1]
+            slab = slab.subset(np.abs(slab.d) <= thickness / 2.0)
+            check_slab(slab, plane, thickness)
+            raw, col, row, inside = rasterize(frame, slab.u, slab.v)
+            choice = auto_mod.calibrate(raw, col, row, inside, params.pixel, thickness,
+                                        frame.width, user_thickness=thickness)
+        k, n = choice.k, choice.n
+        auto_info = choice.to_dict()
+        warnings.extend(choice.warnings)
+        clock.lap("auto")
+    say(0.6, "closing")
+    result = section_from_raster(src, plane, params, slab, frame, raw, thickness, k, n,
+                                 col=col, row=row, timings=timings, warnings=warnings,
+                                 auto_info=auto_info)
+    say(1.0, "done")
+    return result
 
 
 def _describe_plane(plane: Plane) -> str:
