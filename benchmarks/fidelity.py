@@ -5,8 +5,9 @@ For every scan variant (dense 2 cm, medium 4 cm, sparse 7 cm, patchy) of the
 generated ruin, every suggested top/front/side section is cut with three
 configurations and compared with ``Ruin.section_truth`` on the same grid:
 
-* ``thesis``  the published method: K=1, n=3, t=0.5, area rule (< 2 m²), no
-              leak-tolerant fill, no sub-pixel correction
+* ``thesis``  the published method: K=1, n=3, t=0.5, area rule (best
+              threshold per section), no leak-tolerant fill, no outline
+              completion, no boundary correction
 * ``fixed``   this pipeline with the thesis's fixed K=1, n=3, t=0.5
 * ``auto``    this pipeline with ``--auto``
 
@@ -32,11 +33,15 @@ from xsection_addon.core.evaluate import compare_masks, overlay
 from xsection_addon.core.pipeline import SectionParams, run_section
 
 CONFIGS = {
-    "thesis": dict(k=1, depth=3, thickness=0.5, fill_rule="area", max_hole_area=2.0, leak_gap=0.0,
+    "thesis": dict(k=1, depth=3, thickness=0.5, fill_rule="area", leak_gap=0.0, bridge_gap=0.0,
                    subpixel=False),
     "fixed": dict(k=1, depth=3, thickness=0.5),
     "auto": dict(auto=True),
 }
+#: the thesis's area rule needs a threshold per section; it gets the best of these (m²) per case
+THESIS_AREAS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
+#: variants the fidelity target applies to; the others are stress tests reported beside them
+TARGET = ("dense", "medium", "sparse", "patchy")
 
 
 def run(variants, size, seed, pixel, out_dir, write_doc):
@@ -49,10 +54,18 @@ def run(variants, size, seed, pixel, out_dir, write_doc):
         ruin, cloud = synthetic.sample_ruin(variant, seed=seed, size=size)
         print(f"\n== {variant}: {len(cloud):,} points ({time.perf_counter() - t0:.1f} s to generate)")
         for name, plane in ruin.suggested_sections():
+            truth = None
             for cfg, kw in CONFIGS.items():
-                res = run_section(cloud, plane, SectionParams(pixel=pixel, **kw))
-                truth = ruin.section_truth(plane, res.frame)
-                m = compare_masks(res.mask, truth)
+                tries = [dict(kw, max_hole_area=a) for a in THESIS_AREAS] if cfg == "thesis" else [kw]
+                best = None
+                for kw_try in tries:
+                    res_try = run_section(cloud, plane, SectionParams(pixel=pixel, **kw_try))
+                    if truth is None or truth.shape != res_try.mask.shape:
+                        truth = ruin.section_truth(plane, res_try.frame)
+                    m_try = compare_masks(res_try.mask, truth)
+                    if best is None or m_try["iou"] > best[1]["iou"]:
+                        best = (res_try, m_try)
+                res, m = best
                 rows[cfg].append(dict(variant=variant, section=name, view=plane.name, **m,
                                       k=res.params["k"], n=res.params["depth"],
                                       t=res.params["thickness"]))
@@ -73,8 +86,9 @@ def run(variants, size, seed, pixel, out_dir, write_doc):
 
 
 def summary(rows, cfg, variant=None):
-    r = [x for x in rows[cfg] if variant is None or x["variant"] == variant]
-    ious = np.array([x["iou"] for x in r])
+    """(mean, min) IoU of one variant, or of all the target variants (variant=None)."""
+    r = [x for x in rows[cfg] if (x["variant"] == variant if variant else x["variant"] in TARGET)]
+    ious = np.array([x["iou"] for x in r]) if r else np.array([np.nan])
     return ious.mean(), ious.min()
 
 
@@ -84,7 +98,7 @@ def print_summary(rows):
     for cfg in CONFIGS:
         cells = [f"{v}: {summary(rows, cfg, v)[0]:.4f}/{summary(rows, cfg, v)[1]:.4f}" for v in variants]
         mean, lo = summary(rows, cfg)
-        print(f"  {cfg:7s} all: {mean:.4f}/{lo:.4f}   " + "  ".join(cells))
+        print(f"  {cfg:7s} target: {mean:.4f}/{lo:.4f}   " + "  ".join(cells))
 
 
 def write_sheet(sheet, path, cell=360):
@@ -114,11 +128,17 @@ def doc_block(rows, variants, size, seed, pixel, elapsed):
     for v in variants:
         body.append([v] + [f"{summary(rows, c, v)[0]:.4f}" for c in CONFIGS]
                     + [f"{summary(rows, c, v)[1]:.4f}" for c in CONFIGS])
-    body.append(["**all**"] + [f"**{summary(rows, c)[0]:.4f}**" for c in CONFIGS]
+    body.insert(sum(1 for v in variants if v in TARGET),
+                ["**target variants**"] + [f"**{summary(rows, c)[0]:.4f}**" for c in CONFIGS]
                 + [f"**{summary(rows, c)[1]:.4f}**" for c in CONFIGS])
     out += [md_table(head, body), ""]
-    out.append("`thesis` = K=1, n=3, t=0.5, area rule, no leak fill, no sub-pixel correction; "
-               "`fixed` = this pipeline at K=1, n=3, t=0.5; `auto` = `--auto`.")
+    out.append("`thesis` = the published method: K=1, n=3, t=0.5, the area rule with the best of "
+               f"{', '.join(f'{a:g}' for a in THESIS_AREAS)} m² chosen per section (an upper bound: the "
+               "thesis tuned it by hand), no leak-tolerant fill, no outline completion, no boundary "
+               "correction; `fixed` = this pipeline at the thesis's K=1, n=3, t=0.5; `auto` = `--auto`. "
+               f"The target (mean ≥ 0.97, every case ≥ 0.93) applies to {', '.join(TARGET)}; "
+               + ", ".join(v for v in variants if v not in TARGET) + " is a stress test beside it "
+               "(see docs/synthetic.md).")
     out.append("")
     for v in variants:
         out.append(f"#### {v} — `--auto` (thesis Tables 3–6 layout)")

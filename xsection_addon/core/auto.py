@@ -21,7 +21,7 @@ pixel it marks, so the median points per marked pixel m gives s ≈ √(t·p/m).
 A slab thinner than 3·s breaks lines; one much thicker than needed projects
 features from away from the cut (sloping ground, stepped wall tops) onto it.
 When ``--auto`` runs without an explicit ``--thickness`` it uses
-t = clamp(6·s, 0.1 m, 0.5 m).
+t = clamp(12·s, 0.2 m, 0.5 m).
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ MERGE_SHARE = 0.95
 #: the largest gap (metres) the automatic closing will bridge
 MAX_BRIDGE = 0.30
 #: thickness rule
-T_FACTOR, T_MIN, T_MAX = 6.0, 0.10, 0.50
+T_FACTOR, T_MIN, T_MAX = 12.0, 0.20, 0.50
 
 
 @dataclass

@@ -10,7 +10,7 @@ Stages (each a pure function of the previous image, see the modules named):
 6. ``denoised``  specks below the minimum area removed         (post)
 7. ``ground``    vertical sections: ground gaps bridged, base,  (post, fill)
                  and the cavities the base closes filled
-8. ``final``     half-pixel splat bias removed                 (post)
+8. ``final``     splat and slab biases removed, pinholes filled (post)
 
 :func:`run_section` does the whole job from a file or cloud;
 :func:`process_raster` runs stages 2–8 on any raw raster, e.g. one that
@@ -34,7 +34,7 @@ from .morphology import dilate, erode, extra_closing
 from .outline import bridges, supported
 from .outline import draw as draw_segments
 from .plane import Plane, Slab, check_thickness, select_points, select_slab
-from .post import denoise, ground_base, ground_profile, subpixel_trim
+from .post import denoise, fill_pinholes, ground_base, ground_profile, subpixel_trim
 from .raster import DEFAULT_PIXEL_BUDGET, Frame, make_frame, rasterize
 from .readers import open_cloud
 
@@ -214,6 +214,11 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
         stats["subpixel_cleared"] = cleared
     else:
         final = img.copy()
+    if params.denoise_area > 0:
+        # pinholes: enclosed background specks below the speck area (left by the trim
+        # or by the fill) are filled, as section specks were removed above
+        final, pinholes = fill_pinholes(final, p, params.denoise_area)
+        stats["pinholes_filled"] = pinholes
     stages["final"] = final
     clock.lap("subpixel")
     stats["section_pixels"] = int(np.count_nonzero(final))

@@ -34,6 +34,23 @@ def denoise(img: np.ndarray, pixel: float, min_area: float = 0.01,
     return (out if out is not img else img.copy()), removed
 
 
+def fill_pinholes(img: np.ndarray, pixel: float, max_area: float) -> tuple:
+    """Fill enclosed background holes smaller than ``max_area`` m² (4-connected,
+    not touching the frame).  Returns ``(image, holes_filled)``."""
+    bg = cv2.compare(img, 0, cv2.CMP_EQ)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(bg, connectivity=4, ltype=cv2.CV_32S)
+    small = stats[:, cv2.CC_STAT_AREA] * pixel * pixel < max_area
+    small[0] = False
+    edge = np.concatenate([labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1]])
+    small[np.unique(edge)] = False
+    count = int(small.sum())
+    if not count:
+        return img, 0
+    out = img.copy()
+    out[small[labels]] = 255
+    return out, count
+
+
 # -- ground ---------------------------------------------------------------------
 def ground_profile(img: np.ndarray, pixel: float, max_gap: float = 2.0,
                    outlier: float = 0.2) -> tuple:
