@@ -47,32 +47,68 @@ def free_ends(closed: np.ndarray, min_length: int):
     big = stats[:, cv2.CC_STAT_AREA] >= min_length
     big[0] = False
     ey, ex = np.nonzero((sk > 0) & (_neighbours(sk) == 2) & big[lab])
-    h, w = sk.shape
-    on = sk > 0
-    pos, dirs = [], []
-    for y0, x0 in zip(ey.tolist(), ex.tolist()):
-        # trace the skeleton back from the end, one pixel at a time, until a junction
-        path = [(y0, x0)]
-        prev = None
-        y, x = y0, x0
-        for _ in range(TAIL):
-            nxt = [(y + dy, x + dx) for dy, dx in _OFFSETS
-                   if 0 <= y + dy < h and 0 <= x + dx < w and on[y + dy, x + dx]
-                   and (y + dy, x + dx) != prev and (y + dy, x + dx) not in path]
-            if len(nxt) != 1:
-                break
-            prev = (y, x)
-            y, x = nxt[0]
-            path.append((y, x))
-        if len(path) < 4:
-            continue
-        py, px = np.array(path, dtype=np.float64).T
-        vec = np.array([x0 - px.mean(), y0 - py.mean()])
-        norm = np.hypot(*vec)
-        if norm > 1e-6:
-            pos.append((x0, y0))
-            dirs.append(vec / norm)
-    return np.array(pos, dtype=np.float64).reshape(-1, 2), np.array(dirs).reshape(-1, 2)
+    if len(ey) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    path = _trace(sk > 0, ey, ex, TAIL)             # (E, TAIL + 1, 2) y, x; NaN after a stop
+    steps = np.sum(np.isfinite(path[:, :, 0]), axis=1)
+    mean = np.nanmean(path, axis=1)
+    vec = np.stack([ex - mean[:, 1], ey - mean[:, 0]], axis=1)
+    norm = np.hypot(vec[:, 0], vec[:, 1])
+    ok = (steps >= 4) & (norm > 1e-6)
+    pos = np.stack([ex, ey], axis=1).astype(np.float64)
+    return pos[ok], vec[ok] / norm[ok, None]
+
+
+_OFF = np.array(_OFFSETS)                            # (8, 2) dy, dx
+_ORTHO = (np.abs(_OFF).sum(axis=1) == 1)
+
+
+def _trace(on: np.ndarray, ey: np.ndarray, ex: np.ndarray, steps: int) -> np.ndarray:
+    """Walk every free end back along its one-pixel line, all ends at once.
+
+    At each step an end moves to its single unvisited skeleton neighbour; at a
+    staircase (two candidates that touch each other) it takes the orthogonal
+    one; anything else (a junction, the line's other end) stops it.
+    """
+    h, w = on.shape
+    e = len(ey)
+    out = np.full((e, steps + 1, 2), np.nan)
+    cur = np.stack([ey, ex], axis=1).astype(np.int64)
+    prev = cur.copy()
+    prev2 = cur.copy()
+    out[:, 0] = cur
+    alive = np.ones(e, bool)
+    for k in range(1, steps + 1):
+        nb = cur[:, None, :] + _OFF[None, :, :]                     # (E, 8, 2)
+        inb = (nb[..., 0] >= 0) & (nb[..., 0] < h) & (nb[..., 1] >= 0) & (nb[..., 1] < w)
+        cand = np.zeros((e, 8), bool)
+        cand[inb] = on[nb[..., 0][inb], nb[..., 1][inb]]
+        for old in (prev, prev2):
+            cand &= ~np.all(nb == old[:, None, :], axis=2)
+        count = cand.sum(axis=1)
+        pick = np.argmax(cand, axis=1)
+        two = count == 2
+        if two.any():
+            # a staircase: the two candidates are neighbours of each other -> the orthogonal one
+            idx = np.flatnonzero(two)
+            c2 = np.argsort(~cand[idx], axis=1, kind="stable")[:, :2]
+            a, b = _OFF[c2[:, 0]], _OFF[c2[:, 1]]
+            touching = np.abs(a - b).max(axis=1) == 1
+            ortho_first = _ORTHO[c2[:, 0]]
+            choice = np.where(ortho_first, c2[:, 0], c2[:, 1])
+            ok2 = touching & (_ORTHO[c2[:, 0]] ^ _ORTHO[c2[:, 1]])
+            pick[idx[ok2]] = choice[ok2]
+            count[idx[ok2]] = 1
+        move = alive & (count == 1)
+        alive = move
+        if not alive.any():
+            break
+        nxt = cur + _OFF[pick]
+        prev2 = np.where(move[:, None], prev, prev2)
+        prev = np.where(move[:, None], cur, prev)
+        cur = np.where(move[:, None], nxt, cur)
+        out[move, k] = cur[move]
+    return out
 
 
 def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: float = 0.6,

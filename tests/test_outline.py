@@ -1,0 +1,71 @@
+"""Outline completion: broken faces are extended, openings with reveals are not."""
+import numpy as np
+
+from xsection_addon.core.fill import find_holes
+from xsection_addon.core.outline import bridges, draw, free_ends, supported
+
+
+def wall(gap=None, corner_gap=False, door=False):
+    """A 0.6 m thick wall outline (30 px at 2 cm) 6 m long, in a frame with a room beside it."""
+    img = np.zeros((200, 400), np.uint8)
+    top, bot, left, right = 40, 70, 40, 340
+    img[top, left:right + 1] = img[bot, left:right + 1] = 255
+    img[top:bot + 1, left] = img[top:bot + 1, right] = 255
+    img[bot:180, 60] = img[bot:180, 320] = img[180, 60:321] = 255     # a room below
+    if gap:
+        img[top, gap[0]:gap[1]] = 0
+    if corner_gap:
+        img[top, right - 8:right + 1] = 0
+        img[top:top + 8, right] = 0
+    if door:    # a doorway through the wall with both reveals scanned
+        img[top, 150:200] = img[bot, 150:200] = 0
+        img[top:bot + 1, 150] = img[top:bot + 1, 199] = 255
+    return img
+
+
+def cavity_filled(img):
+    segs, _ = bridges(img, 0.02, max_gap=2.5, max_side=0.6, max_cap=1.2)
+    outline = np.maximum(img, draw(segs, img.shape))
+    holes, _ = find_holes(outline, 0.02, "inscribed", max_wall=1.2, leak_gap=0.0)
+    return holes, segs
+
+
+def test_straight_gap_in_a_face_is_bridged():
+    img = wall(gap=(120, 200))                 # 1.6 m of the outer face missing
+    assert find_holes(img, 0.02, "inscribed", max_wall=1.2, leak_gap=0.0)[0][55, 250] == 0
+    pos, dirs = free_ends(img, 15)
+    assert len(pos) == 2 and np.allclose(np.abs(dirs[:, 0]), 1, atol=0.05)
+    holes, segs = cavity_filled(img)
+    assert holes[55, 250] == 255 and holes[55, 160] == 255        # the whole wall core
+    assert holes[120, 200] == 0                                    # not the room
+    assert supported(segs, holes).any()
+
+
+def test_corner_gap_is_closed_by_meeting_extensions():
+    holes, segs = cavity_filled(wall(corner_gap=True))
+    assert holes[55, 250] == 255 and len(segs) == 2
+
+
+def test_doorway_with_reveals_has_no_free_ends():
+    img = wall(door=True)
+    assert len(free_ends(img, 15)[0]) == 0
+    holes, segs = cavity_filled(img)
+    assert segs == [] and holes[55, 175] == 0 and holes[55, 100] == 255
+
+
+def test_nothing_to_meet_means_no_extension():
+    img = np.zeros((100, 300), np.uint8)
+    img[50, 20:120] = 255                      # a lone line
+    segs, loose = bridges(img, 0.02, max_gap=1.0)
+    assert segs == [] and len(loose) == 2
+
+
+def test_wall_end_without_its_end_face_is_capped():
+    img = np.zeros((120, 400), np.uint8)
+    img[40, 20:300] = img[70, 20:300] = 255    # two faces, the right end face not scanned
+    img[40:71, 20] = 255
+    img[70:110, 200] = img[110, 200:390] = img[70:111, 390] = 255   # something beside, no cavity
+    segs, loose = bridges(img, 0.02, max_gap=1.0, max_side=0.6, max_cap=1.2)
+    outline = np.maximum(img, draw(segs, img.shape))
+    holes, _ = find_holes(outline, 0.02, "inscribed", max_wall=1.2, leak_gap=0.0)
+    assert holes[55, 150] == 255
