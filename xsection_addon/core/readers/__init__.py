@@ -33,6 +33,34 @@ register_reader("ply", _ply)
 register_reader("obj", _obj)
 
 
+def _las(path):
+    from .las import CopcSource, LasSource, is_copc
+    return CopcSource(path) if is_copc(path) else LasSource(path)
+
+
+def _e57(path):
+    from .e57 import E57Source
+    return E57Source(path)
+
+
+def _text(path):
+    from .text import TextSource
+    return TextSource(path)
+
+
+def _xsidx(path):
+    from ..index import IndexedSource
+    return IndexedSource(path)
+
+
+register_reader("las", _las)
+register_reader("laz", _las)
+register_reader("e57", _e57)
+for _ext in ("pts", "xyz", "txt", "csv"):
+    register_reader(_ext, _text)
+register_reader("xsidx", _xsidx)
+
+
 def supported_extensions():
     return sorted(READERS)
 
