@@ -13,9 +13,10 @@ direction from the last pixels of its skeleton line.  Every free end is then
 *extended* along its direction — as a draughtsman extends a line in CAD — up
 to ``max_gap``, stopping where it first meets the outline (a gap in a
 straight face) or another extension (a corner whose vertex was not scanned);
-extensions that meet nothing are dropped, but two such ends side by side (a
-wall's two faces whose end face was hidden) are joined by a cap.  Extensions
-only help find holes:
+extensions that meet nothing are dropped.  Two free ends side by side (a
+wall's two faces whose end face was hidden) are joined by a cap first, so a
+doorway whose reveals were missed is capped on both sides rather than
+bridged.  Extensions only help find holes:
 the pipeline runs :func:`xsection_addon.core.fill.find_holes` on the extended
 outline and keeps just the extensions that border a filled cavity, so one
 that crosses, say, a doorway of a wall scanned from one side only (which
@@ -134,6 +135,8 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     L = max(2, int(round(max_gap / pixel)))
     side = max(2, int(round(max_side / pixel)))
     cap_px = max(2, int(round(max_cap / pixel)))
+    segs = []
+    capped = _caps(pos, dirs, cap_px, segs)
     ks = np.arange(2, L + 6, dtype=np.float64)
     # first outline pixel along each ray (a 3-pixel-wide probe, so a parallel offset of a
     # pixel still counts as meeting the other piece of the face)
@@ -152,7 +155,7 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     # along-line hit: the next 4 samples past the hit are on the outline too
     ahead = k_first[:, None] + np.arange(1, 5)[None, :]
     ahead_on = np.take_along_axis(hit, np.minimum(ahead, hit.shape[1] - 1), axis=1).all(axis=1)
-    first = np.where(ahead_on | (first <= side), first, np.inf)
+    first = np.where((ahead_on | (first <= side)) & ~capped, first, np.inf)
     # crossings of two extensions: p_i + s d_i = p_j + t d_j with 0 < s, t
     cross = dirs[:, None, 0] * dirs[None, :, 1] - dirs[:, None, 1] * dirs[None, :, 0]
     rel = pos[None, :, :] - pos[:, None, :]
@@ -161,41 +164,46 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
         t = (rel[..., 0] * dirs[:, None, 1] - rel[..., 1] * dirs[:, None, 0]) / cross
         meet = (np.abs(cross) > 0.5) & (s > 0) & (t > 0) & (s <= side) & (t <= side) & \
                (s <= first[:, None]) & (t <= first[None, :])
+    meet &= ~capped[:, None] & ~capped[None, :]
     np.fill_diagonal(meet, False)
     s_meet = np.where(meet, s, np.inf).min(axis=1) if m > 1 else np.full(m, np.inf)
     stop = np.minimum(first, s_meet)
     ok = np.isfinite(stop) & (stop <= L)
-    segs = []
     for i in np.flatnonzero(ok):
         a = (int(round(pos[i, 0])), int(round(pos[i, 1])))
         b = (int(round(pos[i, 0] + stop[i] * dirs[i, 0])), int(round(pos[i, 1] + stop[i] * dirs[i, 1])))
         segs.append((a, b))
-    # wall ends: two faces that stop side by side, pointing the same way, less than a
-    # wall thickness apart, are capped (the end face or reveal that was not scanned)
-    rest = np.flatnonzero(~ok)
-    if len(rest) >= 2:
-        p, dd = pos[rest], dirs[rest]
-        same = dd @ dd.T >= np.cos(np.radians(20))
-        rel = p[None, :, :] - p[:, None, :]
-        dist = np.hypot(rel[..., 0], rel[..., 1])
-        along = np.einsum("ik,ijk->ij", dd, rel)        # how far j is ahead of i
-        lateral = np.sqrt(np.maximum(dist ** 2 - along ** 2, 0.0))
-        cap = same & (lateral >= 2) & (lateral <= cap_px) & (np.abs(along) <= cap_px)
-        taken = np.zeros(len(rest), bool)
-        for a_, b_ in zip(*np.unravel_index(np.argsort(np.where(cap, dist, np.inf), axis=None), dist.shape)):
-            if not cap[a_, b_]:
-                break
-            if taken[a_] or taken[b_] or a_ > b_:
-                continue
-            taken[a_] = taken[b_] = True
-            back, front = (a_, b_) if along[a_, b_] >= 0 else (b_, a_)
-            shift = abs(along[a_, b_])
-            q = p[back] + shift * dd[back]
-            pb, qq, pf = (tuple(int(round(c)) for c in v) for v in (p[back], q, p[front]))
-            segs.append((pb, qq))
-            segs.append((qq, pf))
-            ok[rest[a_]] = ok[rest[b_]] = True
-    return segs, pos[~ok]
+    return segs, pos[~(ok | capped)]
+
+
+def _caps(pos, dirs, cap_px, segs):
+    """Wall ends: two free ends side by side, pointing the same way, less than a
+    wall thickness apart (a wall's two faces whose end face or reveal was not
+    scanned) get a cap, appended to ``segs``.  They are matched before any
+    extension: at a doorway whose reveals were missed the faces on either side
+    are capped, not run across the opening.  Returns the mask of capped ends."""
+    m = len(pos)
+    capped = np.zeros(m, bool)
+    if m < 2:
+        return capped
+    same = dirs @ dirs.T >= np.cos(np.radians(20))
+    rel = pos[None, :, :] - pos[:, None, :]
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    along = np.einsum("ik,ijk->ij", dirs, rel)          # how far j is ahead of i
+    lateral = np.sqrt(np.maximum(dist ** 2 - along ** 2, 0.0))
+    cap = same & (lateral >= 2) & (lateral <= cap_px) & (np.abs(along) <= lateral)
+    for a, b in zip(*np.unravel_index(np.argsort(np.where(cap, dist, np.inf), axis=None), dist.shape)):
+        if not cap[a, b]:
+            break
+        if capped[a] or capped[b] or a > b:
+            continue
+        capped[a] = capped[b] = True
+        back, front = (a, b) if along[a, b] >= 0 else (b, a)
+        q = pos[back] + abs(along[a, b]) * dirs[back]
+        pb, qq, pf = (tuple(int(round(c)) for c in v) for v in (pos[back], q, pos[front]))
+        segs.append((pb, qq))
+        segs.append((qq, pf))
+    return capped
 
 
 def draw(segments, shape) -> np.ndarray:
