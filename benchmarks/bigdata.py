@@ -1,0 +1,333 @@
+#!/usr/bin/env python3
+"""Big-data benchmarks: survey formats and clouds bigger than memory.
+
+    .venv/bin/python benchmarks/bigdata.py prepare [--only 18m|100m|1b]   # data into bench_data/ (resumable)
+    .venv/bin/python benchmarks/bigdata.py run [--only ...] [--no-doc]    # measure, print, update docs/benchmarks.md
+
+Cases (every measurement runs in a fresh subprocess, so peak RSS — ru_maxrss —
+is the section's own; bytes read come from /proc/self/io: ``rchar`` is what
+the process asked the kernel for, ``read_bytes`` what came from the disk, which
+is 0 when the page cache already held the file):
+
+* **18m**: the 18M-point synthetic ruin (bench_data/ruin_18m.ply, made by
+  ``sample``/the fidelity benchmark if missing) also written as LAZ with a
+  2^-24 m scale, which holds every float32 coordinate of the PLY exactly —
+  the two must give the same mask; times side by side.
+* **100m**: a 100M-point LAS (six copies of the 18M ruin, each a random
+  16.7M-point subset, on a 3 × 2 grid at UTM-like coordinates, rgb kept),
+  written block by block with laspy: one section streamed (no index), then
+  the first section with the automatic index (build + query) and a second
+  one reading the index.
+* **1b**: a billion points (64 copies of the ruin, random 15.6M-point
+  subsets, on an 8 × 8 grid — a 256 × 208 m site) written straight into the
+  ``.xsidx`` layout, streaming, never held in memory: a first plan section at
+  z = 1.0 and a second one at z = 2.0, each in a fresh process.
+
+Files are reused when present (delete bench_data/<name> to regenerate).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import BENCH_DATA, ROOT, machine, md_table, replace_block  # noqa: E402
+
+RUIN = os.path.join(BENCH_DATA, "ruin_18m.ply")
+RUIN_LAZ = os.path.join(BENCH_DATA, "ruin_18m.laz")
+LAS_100M = os.path.join(BENCH_DATA, "site_100m.las")
+IDX_1B = os.path.join(BENCH_DATA, "site_1b.xsidx")
+UTM = np.array([512000.0, 5401000.0, 100.0])
+PY = sys.executable
+
+
+def log(msg):
+    print(msg, flush=True)
+
+
+def ruin_cloud():
+    from xsection_addon.core.readers import open_cloud
+    if not os.path.exists(RUIN):
+        log("writing bench_data/ruin_18m.ply (synthetic ruin, dense, 18M points)")
+        from xsection_addon.core import synthetic
+        _, cloud = synthetic.sample_ruin("dense", seed=0, size=1.0, target_points=18_000_000)
+        os.makedirs(BENCH_DATA, exist_ok=True)
+        synthetic.write_cloud(RUIN + ".partial", cloud)
+        os.replace(RUIN + ".partial", RUIN)
+    return open_cloud(RUIN).load()
+
+
+# -- preparation -----------------------------------------------------------------
+def prepare_18m():
+    from xsection_addon.core.readers.las import write_las
+    if os.path.exists(RUIN_LAZ):
+        log(f"have {RUIN_LAZ}")
+        return
+    cloud = ruin_cloud()
+    xyz = cloud.file_xyz
+    rgb = cloud.attributes.get("rgb")
+    t0 = time.perf_counter()
+    step = 4_000_000
+
+    def blocks():
+        for a in range(0, len(xyz), step):
+            yield xyz[a:a + step], {"rgb": rgb[a:a + step]} if rgb is not None else {}
+    write_las(RUIN_LAZ, blocks(), scale=2.0 ** -24, offset=(0, 0, 0), rgb=rgb is not None)
+    log(f"wrote {RUIN_LAZ} ({os.path.getsize(RUIN_LAZ) / 1e6:.0f} MB) in {time.perf_counter() - t0:.1f} s")
+
+
+def _tiles(cloud, nx, ny, per_tile, seed):
+    """(file xyz float64, rgb) of nx × ny random-subset copies of the ruin, tile by tile."""
+    loc = cloud.xyz
+    rgb = cloud.attributes.get("rgb")
+    lo, hi = loc.min(axis=0), loc.max(axis=0)
+    pitch = np.ceil(hi[:2] - lo[:2]) + 2.0
+    for j in range(ny):
+        for i in range(nx):
+            rng = np.random.default_rng(seed + j * nx + i)
+            pick = np.sort(rng.choice(len(loc), per_tile, replace=False)) if per_tile < len(loc) else \
+                np.arange(len(loc))
+            off = UTM + np.array([i * pitch[0], j * pitch[1], 0.0])
+            yield (i, j), pick, off, rgb
+
+
+def prepare_100m(total=100_000_000):
+    from xsection_addon.core.readers.las import write_las
+    if os.path.exists(LAS_100M):
+        log(f"have {LAS_100M}")
+        return
+    cloud = ruin_cloud()
+    nx, ny = 3, 2
+    per = [total // (nx * ny)] * (nx * ny)
+    per[-1] += total - sum(per)
+    t0 = time.perf_counter()
+
+    def blocks():
+        for k, ((i, j), pick, off, rgb) in enumerate(_tiles(cloud, nx, ny, per[0], seed=100)):
+            if k == nx * ny - 1 and per[-1] != per[0]:
+                pick = np.sort(np.random.default_rng(999).choice(len(cloud), per[-1], replace=False))
+            for a in range(0, len(pick), 4_000_000):
+                p = pick[a:a + 4_000_000]
+                xyz = cloud.xyz[p].astype(np.float64) + off
+                yield xyz, {"rgb": rgb[p]} if rgb is not None else {}
+            log(f"  tile {k + 1}/{nx * ny} ({time.perf_counter() - t0:.0f} s)")
+    n = write_las(LAS_100M, blocks(), scale=0.001, offset=tuple(UTM), rgb=True)
+    log(f"wrote {LAS_100M}: {n} points, {os.path.getsize(LAS_100M) / 1e9:.2f} GB in "
+        f"{time.perf_counter() - t0:.0f} s")
+
+
+def prepare_1b(total=1_000_000_000):
+    from xsection_addon.core import index as ix
+    if os.path.exists(IDX_1B):
+        log(f"have {IDX_1B}")
+        return
+    cloud = ruin_cloud()
+    nx = ny = 8
+    per = total // (nx * ny)
+    shift = np.round((UTM + [128.0, 104.0, 0.0]) / 100.0) * 100.0
+    rng = np.random.default_rng(5)
+    sample = []
+    for (i, j), pick, off, _ in _tiles(cloud, nx, ny, 16384, seed=7):
+        sample.append(cloud.xyz[pick].astype(np.float64) + (off - shift))
+    sample = np.concatenate(sample)
+    t0 = time.perf_counter()
+
+    def blocks():
+        start = 0
+        for k, ((i, j), pick, off, _) in enumerate(_tiles(cloud, nx, ny, per, seed=1000)):
+            for a in range(0, len(pick), 4_000_000):
+                p = pick[a:a + 4_000_000]
+                loc = cloud.xyz[p].astype(np.float64) + (off - shift)
+                yield start, loc, {}
+                start += len(p)
+            if (k + 1) % 8 == 0:
+                log(f"  tiles {k + 1}/{nx * ny} spilled ({time.perf_counter() - t0:.0f} s)")
+    grid = ix.choose_grid(sample, total)
+    ix.build_index(None, IDX_1B, grid=grid, blocks=blocks(), count=total, shift=shift, sample=sample,
+                   source_info={"synthetic": f"{nx}x{ny} copies of ruin_18m, {per} points each"})
+    log(f"wrote {IDX_1B}: {os.path.getsize(IDX_1B) / 1e9:.1f} GB in {time.perf_counter() - t0:.0f} s")
+
+
+# -- measurement -------------------------------------------------------------------
+def _io():
+    out = {}
+    try:
+        for line in open("/proc/self/io"):
+            k, v = line.split(":")
+            out[k.strip()] = int(v)
+    except OSError:
+        pass
+    return out
+
+
+def measure(a) -> dict:
+    """One section in this process; prints a JSON line."""
+    from xsection_addon.core.export import write_section
+    from xsection_addon.core.pipeline import SectionParams, run_section
+    from xsection_addon.core.plane import parse_plane
+    from xsection_addon.core.readers import open_cloud
+    io0 = _io()
+    t0 = time.perf_counter()
+    src = open_cloud(a.cloud)
+    params = SectionParams(thickness=a.thickness, pixel=a.pixel)
+    res = run_section(src, parse_plane(a.plane), params)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_section(res, os.path.join(tmp, "s"), stages=False)
+    wall = time.perf_counter() - t0
+    io1 = _io()
+    mask = res.mask
+    out = {"wall_s": round(wall, 2), "rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+           "rchar_mb": round((io1.get("rchar", 0) - io0.get("rchar", 0)) / 1e6),
+           "disk_read_mb": round((io1.get("read_bytes", 0) - io0.get("read_bytes", 0)) / 1e6),
+           "index_read_mb": None, "slab_points": int(res.slab_points), "points": int(res.source["points"]),
+           "mask_sha1": hashlib.sha1(np.ascontiguousarray(mask).tobytes()).hexdigest()[:12],
+           "mask_px": int(np.count_nonzero(mask)), "size": [res.frame.width, res.frame.height],
+           "slab_s": res.timings.get("slab"), "format": res.source.get("format")}
+    idx = getattr(src, "_index_source", None) or (src if hasattr(src, "bytes_read") else None)
+    if idx is not None and hasattr(idx, "bytes_read"):
+        out["index_read_mb"] = round(idx.bytes_read / 1e6)
+    if a.save_mask:
+        np.save(a.save_mask, mask)
+    print("RESULT " + json.dumps(out), flush=True)
+    return out
+
+
+def run_case(cloud, plane, env=None, thickness=0.5, pixel=0.02, save_mask=None, drop_cache=False) -> dict:
+    if drop_cache:
+        _drop_caches()
+    cmd = [PY, os.path.abspath(__file__), "measure", "--cloud", cloud, "--plane", plane,
+           "--thickness", str(thickness), "--pixel", str(pixel)]
+    if save_mask:
+        cmd += ["--save-mask", save_mask]
+    e = dict(os.environ, PYTHONPATH=ROOT, XSECTION_QUIET="1", **(env or {}))
+    proc = subprocess.run(cmd, env=e, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    if proc.returncode != 0 or not lines:
+        raise SystemExit(f"measurement failed ({proc.returncode}):\n{proc.stdout[-4000:]}")
+    r = json.loads(lines[-1][7:])
+    log(f"  {os.path.basename(cloud)} {plane} {env or ''}: {r}")
+    return r
+
+
+def _drop_caches() -> bool:
+    try:
+        subprocess.run(["sync"], check=False)
+        with open("/proc/sys/vm/drop_caches", "w") as f:
+            f.write("3\n")
+        return True
+    except OSError:
+        return False
+
+
+def run_18m():
+    prepare_18m()
+    rows = []
+    masks = {}
+    for name, path in (("PLY (float32, memory-mapped)", RUIN), ("LAZ (lazrs, scale 2^-24 m)", RUIN_LAZ)):
+        m = os.path.join(tempfile.gettempdir(), f"xs_mask_{os.path.basename(path)}.npy")
+        r = run_case(path, "z=1.0", env={"XSECTION_INDEX": "never"}, save_mask=m)
+        masks[name] = np.load(m)
+        os.remove(m)
+        rows.append((name, f"{os.path.getsize(path) / 1e6:.0f} MB", f"{r['wall_s']:.2f}", f"{r['slab_s']:.2f}",
+                     r["rss_mb"], r["slab_points"], r["mask_sha1"]))
+    a, b = masks.values()
+    same = a.shape == b.shape and np.array_equal(a, b)
+    diff = "identical" if same else f"{int(np.count_nonzero(a != b)) if a.shape == b.shape else 'shape'} px differ"
+    return rows, diff
+
+
+def run_100m():
+    prepare_100m()
+    cache = tempfile.mkdtemp(prefix="xs-bench-cache-")
+    try:
+        r0 = run_case(LAS_100M, "z=101.0", env={"XSECTION_INDEX": "never"})
+        r1 = run_case(LAS_100M, "z=101.0", env={"XSECTION_CACHE": cache})
+        r2 = run_case(LAS_100M, "z=102.0", env={"XSECTION_CACHE": cache})
+        idx = [f for f in os.listdir(cache) if f.endswith(".xsidx")]
+        size = os.path.getsize(os.path.join(cache, idx[0])) if idx else 0
+    finally:
+        import shutil
+        shutil.rmtree(cache, ignore_errors=True)
+    return [("streamed, no index (z = 101.0)", r0), ("first, auto index built (z = 101.0)", r1),
+            ("second, from the index (z = 102.0)", r2)], size
+
+
+def run_1b():
+    prepare_1b()
+    dropped = _drop_caches()
+    r1 = run_case(IDX_1B, "z=101.0", pixel=0.05, drop_cache=True)
+    r2 = run_case(IDX_1B, "z=102.0", pixel=0.05, drop_cache=True)
+    return [("first (z = 101.0)", r1), ("second (z = 102.0)", r2)], dropped
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("prepare")
+    p.add_argument("--only", choices=("18m", "100m", "1b"), action="append")
+    p = sub.add_parser("run")
+    p.add_argument("--only", choices=("18m", "100m", "1b"), action="append")
+    p.add_argument("--no-doc", action="store_true")
+    p = sub.add_parser("measure")
+    p.add_argument("--cloud", required=True)
+    p.add_argument("--plane", required=True)
+    p.add_argument("--thickness", type=float, default=0.5)
+    p.add_argument("--pixel", type=float, default=0.02)
+    p.add_argument("--save-mask")
+    a = ap.parse_args(argv)
+    sys.path.insert(0, ROOT)
+    if a.cmd == "measure":
+        measure(a)
+        return 0
+    only = a.only or ["18m", "100m", "1b"]
+    if a.cmd == "prepare":
+        for k in only:
+            {"18m": prepare_18m, "100m": prepare_100m, "1b": prepare_1b}[k]()
+        return 0
+    head = f"Machine: {machine()}; commit {__import__('common').git_rev()}."
+    if "18m" in only:
+        rows, diff = run_18m()
+        text = (head + "\n\nSection z = 1.0 (t = 0.5 m, 0.02 m pixels) of the 18M-point ruin, streamed "
+                "(no index), each in a fresh process:\n\n" +
+                md_table(("file", "size", "wall s", "slab s", "peak RSS MB", "slab points", "mask sha1"), rows) +
+                f"\n\nMasks: **{diff}**.")
+        print(text)
+        if not a.no_doc:
+            replace_block("bigdata-18m", text)
+    if "100m" in only:
+        rows, size = run_100m()
+        text = (head + f"\n\n`{os.path.basename(LAS_100M)}`: 100,000,000 points, "
+                f"{os.path.getsize(LAS_100M) / 1e9:.2f} GB LAS 1.2 point format 2; plan sections, t = 0.5 m, "
+                f"0.02 m pixels; index {size / 1e9:.2f} GB.\n\n" +
+                md_table(("section", "wall s", "peak RSS MB", "rchar MB", "disk read MB", "slab points"),
+                         [(n, r["wall_s"], r["rss_mb"], r["rchar_mb"], r["disk_read_mb"], r["slab_points"])
+                          for n, r in rows]))
+        print(text)
+        if not a.no_doc:
+            replace_block("bigdata-100m", text)
+    if "1b" in only:
+        rows, dropped = run_1b()
+        text = (head + f"\n\n`{os.path.basename(IDX_1B)}`: 1,000,000,000 points, "
+                f"{os.path.getsize(IDX_1B) / 1e9:.1f} GB; plan sections, t = 0.5 m, 0.05 m pixels; "
+                f"page cache {'dropped before each run' if dropped else 'NOT dropped (no permission)'}.\n\n" +
+                md_table(("section", "wall s", "slab s", "peak RSS MB", "index bytes read MB", "disk read MB",
+                          "slab points", "raster"),
+                         [(n, r["wall_s"], r["slab_s"], r["rss_mb"], r["index_read_mb"], r["disk_read_mb"],
+                           r["slab_points"], "x".join(map(str, r["size"]))) for n, r in rows]))
+        print(text)
+        if not a.no_doc:
+            replace_block("bigdata-1b", text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
