@@ -10,10 +10,11 @@ the face turns into the scanned reveal and the outline stays closed.
 The closed raster is thinned to a one-pixel skeleton (Zhang–Suen, from
 opencv-contrib), spurs of a few pixels are pruned, and each free end gets a
 direction from the last pixels of its skeleton line.  Every free end is then
-*extended* along its direction — as a draughtsman extends a line in CAD — up
-to ``max_gap``, stopping where it first meets the outline (a gap in a
-straight face) or another extension (a corner whose vertex was not scanned);
-extensions that meet nothing are dropped.  Two free ends side by side (a
+*extended* along its direction — as a draughtsman extends a line in CAD —
+stopping where it first meets the outline or another extension (a corner
+whose vertex was not scanned).  It may run up to ``max_gap`` only when it
+lands on the other piece of a broken face (a free end facing it); otherwise
+only ``max_side``.  Extensions that meet nothing are dropped.  Two free ends side by side (a
 wall's two faces whose end face was hidden) are joined by a cap first, so a
 doorway whose reveals were missed is capped on both sides rather than
 bridged.  Extensions only help find holes:
@@ -30,6 +31,8 @@ import numpy as np
 #: spur length pruned from the skeleton, and skeleton pixels traced back from a
 #: free end for its direction (pixels)
 PRUNE, TAIL = 3, 10
+#: images larger than this many pixels are thinned at half resolution
+THIN_FULL = 3_000_000
 _OFFSETS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -41,22 +44,31 @@ def _neighbours(sk: np.ndarray) -> np.ndarray:
 def free_ends(closed: np.ndarray, min_length: int):
     """Free ends of the outline skeleton: (x, y) positions and unit directions
     pointing out of their line, for skeleton parts of ``min_length`` pixels or more."""
+    scale = 1
+    if closed.size > THIN_FULL:
+        # thinning costs grow with the image: above a few megapixels, thin at half resolution
+        # (free ends found there are precise to a pixel of the full image, which is enough to
+        # aim an extension; the extensions themselves are traced on the full image)
+        scale = 2
+        h, w = closed.shape
+        small = cv2.resize(closed, ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA)
+        closed = cv2.compare(small, 0, cv2.CMP_GT)
     sk = cv2.ximgproc.thinning(closed)
     for _ in range(PRUNE):          # prune spurs: remove end pixels a few times
         sk[(sk > 0) & (_neighbours(sk) == 2)] = 0
     n, lab, stats, _ = cv2.connectedComponentsWithStats(sk, connectivity=8, ltype=cv2.CV_32S)
-    big = stats[:, cv2.CC_STAT_AREA] >= min_length
+    big = stats[:, cv2.CC_STAT_AREA] >= max(4, min_length // scale)
     big[0] = False
     ey, ex = np.nonzero((sk > 0) & (_neighbours(sk) == 2) & big[lab])
     if len(ey) == 0:
         return np.zeros((0, 2)), np.zeros((0, 2))
-    path = _trace(sk > 0, ey, ex, TAIL)             # (E, TAIL + 1, 2) y, x; NaN after a stop
+    path = _trace(sk > 0, ey, ex, max(4, TAIL // scale))   # (E, steps + 1, 2) y, x; NaN after a stop
     steps = np.sum(np.isfinite(path[:, :, 0]), axis=1)
     mean = np.nanmean(path, axis=1)
     vec = np.stack([ex - mean[:, 1], ey - mean[:, 0]], axis=1)
     norm = np.hypot(vec[:, 0], vec[:, 1])
     ok = (steps >= 4) & (norm > 1e-6)
-    pos = np.stack([ex, ey], axis=1).astype(np.float64)
+    pos = np.stack([ex, ey], axis=1).astype(np.float64) * scale + (scale - 1) / 2.0
     return pos[ok], vec[ok] / norm[ok, None]
 
 
@@ -117,10 +129,10 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     """Extensions of the free ends, as a list of segments ((x0, y0), (x1, y1)), and
     the (x, y) of the free ends whose extension met nothing.
 
-    An extension may run up to ``max_gap`` when it continues into a line along
-    its own direction (the rest of a broken face); one that meets a line
-    side-on (a reveal, a wall) or another extension (a corner) may run only
-    ``max_side``, so a doorway whose reveal was missed is not closed off.
+    An extension may run up to ``max_gap`` when it ends at the other piece of a
+    broken face (a free end facing it, near where the ray meets the outline);
+    one that meets anything else (a reveal, a wall, furniture) or another
+    extension (a corner) may run only ``max_side``.
     Two free ends left side by side, pointing the same way and less than
     ``max_cap`` apart (a wall's two faces whose end was not scanned) are
     joined by a cap.
@@ -152,10 +164,15 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     hit &= miss_seen
     k_first = np.argmax(hit, axis=1)
     first = np.where(hit.any(axis=1), ks[k_first], np.inf)
-    # along-line hit: the next 4 samples past the hit are on the outline too
-    ahead = k_first[:, None] + np.arange(1, 5)[None, :]
-    ahead_on = np.take_along_axis(hit, np.minimum(ahead, hit.shape[1] - 1), axis=1).all(axis=1)
-    first = np.where((ahead_on | (first <= side)) & ~capped, first, np.inf)
+    # a long extension must end at the other piece of a broken face: another free end
+    # that faces it (pointing back along the ray) close to where the ray meets the outline
+    hit_xy = pos + np.where(np.isfinite(first), first, 0.0)[:, None] * dirs
+    gap_dist = np.hypot(*(hit_xy[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+    facing = (dirs @ dirs.T) <= -np.cos(np.radians(30))
+    np.fill_diagonal(facing, False)
+    tol = np.maximum(4.0, 0.08 * first)[:, None]
+    meets_end = (facing & (gap_dist <= tol) & ~capped[None, :]).any(axis=1)
+    first = np.where((meets_end | (first <= side)) & ~capped, first, np.inf)
     # crossings of two extensions: p_i + s d_i = p_j + t d_j with 0 < s, t
     cross = dirs[:, None, 0] * dirs[None, :, 1] - dirs[:, None, 1] * dirs[None, :, 0]
     rel = pos[None, :, :] - pos[:, None, :]
@@ -213,16 +230,27 @@ def draw(segments, shape) -> np.ndarray:
     return out
 
 
+def _segment_pixels(a, b):
+    """Integer (x, y) pixels of the segment a-b (sampled every half pixel)."""
+    (x0, y0), (x1, y1) = a, b
+    n = int(2 * max(abs(x1 - x0), abs(y1 - y0))) + 1
+    t = np.linspace(0.0, 1.0, n + 1)
+    xy = np.unique(np.stack([np.round(x0 + t * (x1 - x0)), np.round(y0 + t * (y1 - y0))], axis=1)
+                   .astype(np.int64), axis=0)
+    return xy[:, 0], xy[:, 1]
+
+
 def supported(segments, holes: np.ndarray, share: float = 0.5) -> np.ndarray:
     """The extensions with a filled cavity right behind at least ``share`` of
     their length (0/255 image): an extension that closes a wall's face has
     the cavity all along it; one that only grazes a hole does not."""
-    near = cv2.dilate(holes, np.ones((3, 3), np.uint8))
-    out = np.zeros_like(holes)
+    near = cv2.dilate(holes, np.ones((3, 3), np.uint8)) > 0
+    h, w = holes.shape
+    keep = []
     for a, b in segments:
-        one = np.zeros_like(holes)
-        cv2.line(one, a, b, 255, 1, cv2.LINE_8)
-        on = one > 0
-        if np.count_nonzero(near[on]) >= share * np.count_nonzero(on):
-            out |= one
-    return out
+        x, y = _segment_pixels(a, b)
+        inb = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        x, y = x[inb], y[inb]
+        if len(x) and np.count_nonzero(near[y, x]) >= share * len(x):
+            keep.append((a, b))
+    return draw(keep, holes.shape)
