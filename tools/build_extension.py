@@ -67,6 +67,24 @@ WHEEL_SHA256: Dict[str, str] = {
         "b34485c0164057726eee8cb80d5cd5dedaab5edde716451fb4107dcc60cf40f0",
     "plyfile-1.1.3-py3-none-any.whl":
         "581302f07b1c298431dcaa9038bba2ae80f3f7868b29ccb826a07bc4488ff38a",
+    "laspy-2.7.0-py3-none-any.whl":
+        "15f5344c62a1023461996bdf5d1ba5fdd813e96694a524fee712931134f3792f",
+    "lazrs-0.8.2-cp311-cp311-manylinux_2_17_x86_64.manylinux2014_x86_64.whl":
+        "34d84a4e5874c03b986e7b69b1c972c5dfe023537a1ac4c198e3012f0042bb0a",
+    "lazrs-0.8.2-cp311-cp311-win_amd64.whl":
+        "29e49fb839ee82f014495cf79bb43559b64696b3440db878e340b4aab0b53df9",
+    "lazrs-0.8.2-cp311-cp311-macosx_10_12_x86_64.whl":
+        "ddeea17cd291fbf5e6a18e24440d25a7389d5a4cc3930466421a688464f5f188",
+    "lazrs-0.8.2-cp311-cp311-macosx_11_0_arm64.whl":
+        "b5029d4a889f0a2eafc76857c37f9bb96dd223addd3e252339b66e88f9a0178f",
+    "pye57-0.4.19-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl":
+        "938ef15a5ab64a877a0a3b11bf58a4b5967fdc4fbb969c80987dd959400d9220",
+    "pye57-0.4.19-cp311-cp311-win_amd64.whl":
+        "858aab1379924f11c04ab80653d7853fec71c43abf60c8bde27e3077e03abf7c",
+    "pye57-0.4.19-cp311-cp311-macosx_11_0_arm64.whl":
+        "56175b0424edb0624dad83a973f5d6c1e974f521d263d0230665e23e430a6703",
+    "pyquaternion-0.9.9-py3-none-any.whl":
+        "e65f6e3f7b1fdf1a9e23f82434334a1ae84f14223eee835190cd2e841f8172ec",
 }
 
 # Substrings of pip's output that mean "no network", as opposed to "no such wheel".

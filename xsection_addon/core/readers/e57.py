@@ -32,8 +32,10 @@ from .stream import StreamSource
 try:
     import pye57
     from pye57 import libe57
-except ImportError as exc:  # pragma: no cover - environment problem
-    raise ImportError("xsection needs 'pye57' to read E57 files") from exc
+    _IMPORT_ERROR = None
+except ImportError as exc:  # pragma: no cover - e.g. the macOS x86_64 extension has no pye57 wheel
+    pye57 = libe57 = None
+    _IMPORT_ERROR = exc
 
 KEEP_POINTS = 60_000_000
 
@@ -50,6 +52,9 @@ class E57Source(StreamSource):
         super().__init__()
         self.path = path
         name = os.path.basename(path)
+        if pye57 is None:  # pragma: no cover - platform without a pye57 wheel
+            raise XSectionError(f"cannot read {name}: E57 needs the 'pye57' package, which is not installed "
+                                f"here ({_IMPORT_ERROR})")
         try:
             self._e57 = pye57.E57(path)
             n = self._e57.scan_count
