@@ -1,0 +1,252 @@
+"""Mesh reference section: exact cut, chaining, scanline fill, open borders, evaluate_mesh and the CLI."""
+import json
+import os
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from xs_testutil import ROOT
+from xsection_addon.core import meshgen as mg
+from xsection_addon.core import meshsection as ms
+from xsection_addon.core.densify import subdivide
+from xsection_addon.core.errors import XSectionError
+from xsection_addon.core.pipeline import SectionParams
+from xsection_addon.core.plane import Plane
+from xsection_addon.core.raster import Frame
+from xsection_addon.core.readers.ply import write_ply
+
+NO_BPY = "import sys; sys.modules['bpy'] = None; from xsection_addon.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-c", NO_BPY, *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+
+
+def centres_xyz(frame, plane):
+    U, V = frame.centres()
+    return plane.world(U.ravel(), V.ravel()), U.shape
+
+
+def truth_on(frame, plane, solids, openings=(), prisms=()):
+    xyz, shape = centres_xyz(frame, plane)
+    return mg.boxes_truth(xyz, solids, openings, prisms).reshape(shape)
+
+
+def dense(mesh, levels):
+    v, f = mesh
+    for _ in range(levels):
+        v, f, _ = subdivide(v, f)
+    return v, f
+
+
+def test_box_section_is_exact_rectangle():
+    solids = [((0.013, 0.027, 0.0), (2.011, 1.033, 1.5))]
+    v, f = mg.box_union_mesh(solids)
+    plane = Plane.axis("z", 0.8)
+    sl = ms.slice_mesh(v, f, plane)
+    assert sl.stats["loops"] == 1 and sl.stats["open_chains"] == 0
+    assert sl.area == pytest.approx(1.998 * 1.006, abs=1e-12)      # counter-clockwise: positive
+    frame = Frame(-0.5, 1.5, 0.02, 150, 100)
+    ref = ms.fill_polygons(sl.polygons(), frame)
+    assert np.array_equal(ref > 0, truth_on(frame, plane, solids))
+
+
+@pytest.mark.parametrize("z", [0.8, 1.0, 1.5, 2.1, 2.5, 0.0])
+def test_room_with_door_and_window_incl_cuts_through_vertices(z):
+    """z = 1.0 (window sill), 2.1 (door head), 2.5 (top) and 0.0 (bottom) put mesh
+    vertices exactly on the plane: a horizontal face counts as in the solid when
+    it is the top of the part cut, not when it is the bottom ((lo, hi] in z)."""
+    solids, openings = mg.room_boxes()
+    v, f = mg.box_union_mesh(solids, openings)
+    plane = Plane.axis("z", z)
+    sl = ms.slice_mesh(v, f, plane)
+    assert sl.stats["open_chains"] == 0 and sl.stats["nonmanifold_nodes"] == 0
+    frame = Frame(-1.0, 4.0, 0.02, 320, 270)
+    ref = ms.fill_polygons(sl.polygons(), frame)
+    assert np.array_equal(ref > 0, truth_on(frame, plane, solids, openings))
+    assert np.count_nonzero(ref) * 4e-4 == pytest.approx(sl.area, abs=0.05)
+
+
+def test_vertical_and_oblique_cuts_of_the_room():
+    solids, openings = mg.room_boxes()
+    mesh = mg.box_union_mesh(solids, openings)
+    for plane in (Plane.axis("y", 1.0), Plane.axis("x", 1.1),
+                  Plane.from_normal((2.0, 1.5, 1.0), (0.3, 1.0, 0.2))):
+        sl = ms.slice_mesh(*mesh, plane)
+        assert sl.stats["open_chains"] == 0 and sl.stats["loops"] >= 2
+        frame = Frame(-3.5, 3.5, 0.02, 400, 220)
+        ref = ms.fill_polygons(sl.polygons(), frame)
+        truth = truth_on(frame, plane, solids, openings)
+        # pixel centres can only disagree within float rounding of a face: none here
+        assert np.count_nonzero((ref > 0) != truth) == 0, plane
+
+
+def test_cylinder_matches_an_independent_point_in_polygon_test():
+    v, f = mg.cylinder_mesh(0.3, -0.2, 0.5, 0.0, 3.0, 256)
+    sl = ms.slice_mesh(v, f, Plane.axis("z", 1.0))
+    assert sl.stats["loops"] == 1
+    frame = Frame(-0.5, 0.5, 0.01, 160, 160)
+    ref = ms.fill_polygons(sl.polygons(), frame) > 0
+    U, V = frame.centres()
+    poly = sl.loops[0].astype(np.float32)
+    other = np.array([[cv2.pointPolygonTest(poly, (float(a), float(b)), False) > 0 for a, b in zip(ur, vr)]
+                      for ur, vr in zip(U, V)])
+    assert np.count_nonzero(ref != other) == 0
+    n = 256
+    assert sl.area == pytest.approx(0.5 * n * 0.25 * np.sin(2 * np.pi / n), rel=1e-9)   # regular 256-gon
+    assert np.count_nonzero(ref) * 1e-4 == pytest.approx(np.pi * 0.25, rel=0.01)
+
+
+def test_fill_polygons_concave_random_against_opencv():
+    rng = np.random.default_rng(3)
+    frame = Frame(0.0, 10.0, 0.05, 200, 200)
+    U, V = frame.centres()
+    for _ in range(5):
+        a = np.sort(rng.uniform(0, 2 * np.pi, 14))
+        r = rng.uniform(1.5, 4.5, 14)
+        poly = np.stack([5 + r * np.cos(a), 5 + r * np.sin(a)], 1)       # star-shaped, concave
+        ref = ms.fill_polygons([poly], frame, "evenodd") > 0
+        p32 = poly.astype(np.float32)
+        dist = np.array([[cv2.pointPolygonTest(p32, (float(x), float(y)), True) for x, y in zip(ur, vr)]
+                         for ur, vr in zip(U, V)])
+        clear = np.abs(dist) > 1e-4                                     # away from the outline
+        assert np.array_equal(ref[clear], dist[clear] > 0)
+        assert np.array_equal(ref, ms.fill_polygons([poly[::-1]], frame, "nonzero") > 0)
+
+
+def test_nonzero_unites_overlapping_parts_evenodd_does_not():
+    a = mg.box_union_mesh([((0, 0, 0), (2, 1, 1))])
+    b = mg.box_union_mesh([((1, 0.5, 0), (3, 2, 1))])
+    v, f = mg.merge(a, b)
+    plane = Plane.axis("z", 0.5)
+    sl = ms.slice_mesh(v, f, plane)
+    frame = Frame(-0.5, 2.5, 0.05, 80, 60)
+    union = truth_on(frame, plane, [((0, 0, 0), (2, 1, 1)), ((1, 0.5, 0), (3, 2, 1))])
+    both = truth_on(frame, plane, [((1, 0.5, 0), (2, 1, 1))])
+    assert np.array_equal(ms.fill_polygons(sl.polygons(), frame, "nonzero") > 0, union)
+    assert np.array_equal(ms.fill_polygons(sl.polygons(), frame, "evenodd") > 0, union & ~both)
+
+
+def test_flipped_triangles_and_duplicated_vertices():
+    v, f = mg.room_mesh()
+    # per-face vertices (as some exporters write them), and a few triangles flipped
+    v2 = v[f].reshape(-1, 3)
+    f2 = np.arange(len(v2)).reshape(-1, 3)
+    f2[::7] = f2[::7, ::-1]
+    plane = Plane.axis("z", 0.8)
+    sl = ms.slice_mesh(v2, f2, plane)
+    assert sl.stats["welded_vertices"] == len(v2) - len(v)
+    assert sl.stats["loops"] == 1 and sl.stats["open_chains"] == 0
+    ref = ms.slice_mesh(v, f, plane)
+    assert sl.area == pytest.approx(ref.area, abs=1e-9)
+
+
+def test_open_mesh_reports_chains_and_join_closes_them():
+    v, f = dense(mg.room_mesh(), 3)
+    c = v[f].mean(axis=1)
+    hole = (np.abs(c[:, 0] - 4.4) < 1e-6) & (np.abs(c[:, 1] - 1.5) < 0.2) & (np.abs(c[:, 2] - 0.8) < 0.3)
+    f_open = f[~hole]
+    plane = Plane.axis("z", 0.8)
+    sl = ms.slice_mesh(v, f_open, plane)
+    assert sl.stats["loops"] == 0 and sl.stats["open_chains"] == 1
+    full = ms.slice_mesh(v, f, plane)
+    frame = Frame(-1.0, 4.0, 0.02, 320, 270)
+    assert not ms.fill_polygons(sl.polygons("closed"), frame).any()
+    joined = ms.fill_polygons(sl.polygons("join"), frame)
+    whole = ms.fill_polygons(full.polygons(), frame)
+    assert len(sl.joins) == 1 and 0.3 < sl.joins[0][0] < 0.5             # the hole's width along the cut
+    assert np.array_equal(joined, whole)                                 # a straight face: the chord is exact
+
+
+def test_join_pairs_nearest_ends_of_several_chains():
+    # a square outline broken in two places -> two chains; joining must restore the square
+    sq = np.array([[0, 0], [4, 0], [4, 4], [0, 4]], float)
+    c1 = np.array([[0.2, 0.0], [4, 0], [4, 1.8]])
+    c2 = np.array([[4, 2.2], [4, 4], [0, 4], [0, 0], [0.1, 0.0]])
+    polys, joins = ms.join_chains([c1, c2])
+    assert len(polys) == 1 and sorted(round(j[0], 3) for j in joins) == [0.1, 0.4]
+    frame = Frame(-1, 5, 0.05, 120, 120)
+    assert np.array_equal(ms.fill_polygons(polys, frame), ms.fill_polygons([sq], frame))
+
+
+def test_evaluate_mesh_on_the_same_frame():
+    mesh = dense(mg.room_mesh(), 4)
+    cloud = mg.to_cloud(mesh)
+    ev = ms.evaluate_mesh(cloud, Plane.axis("z", 0.8), SectionParams(k=1, depth=3, thickness=0.5))
+    assert ev.reference.shape == ev.mask.shape == ev.section.frame.shape
+    assert ev.metrics["iou"] > 0.9
+    assert ev.metrics["intersection"] + ev.metrics["fp"] == np.count_nonzero(ev.mask)
+    assert ev.metrics["intersection"] + ev.metrics["fn"] == np.count_nonzero(ev.reference)
+    truth = truth_on(ev.section.frame, Plane.axis("z", 0.8), *mg.room_boxes())
+    assert np.array_equal(ev.reference > 0, truth)
+    d = ev.to_dict()
+    assert d["reference"]["loops"] == 1 and "alternative" not in d
+    ov = ev.overlay()
+    assert (ov == (40, 160, 60)).all(axis=2).sum() == ev.metrics["intersection"]
+
+
+def test_evaluate_mesh_needs_faces():
+    from xsection_addon.core.cloud import PointCloud
+    with pytest.raises(XSectionError, match="no faces"):
+        ms.evaluate_mesh(PointCloud(xyz=np.random.rand(100, 3)), Plane.axis("z", 0.5))
+
+
+def test_ruin_mesh_section_equals_the_synthetic_truth_of_its_parts():
+    from xsection_addon.core import synthetic as sy
+    ruin = sy.build_ruin(seed=0, size=0.5)
+    solids, openings, columns = mg.ruin_boxes(ruin)
+    v, f = mg.ruin_mesh(ruin, column_segments=48)
+    for name, plane in ruin.suggested_sections()[:4]:
+        sl = ms.slice_mesh(v, f, plane)
+        assert sl.stats["open_chains"] == 0, name
+        frame = ruin.frame_for(plane, pixel=0.05)
+        ref = ms.fill_polygons(sl.polygons(), frame)
+        truth = truth_on(frame, plane, solids, openings, [c + (48,) for c in columns])
+        assert np.count_nonzero((ref > 0) != truth) == 0, name
+        # and it agrees with the ruin's own exact truth wherever only these parts are present
+        full = ruin.section_truth(plane, frame) > 0
+        assert np.count_nonzero(truth & ~full) <= 0.02 * max(1, truth.sum()), name
+
+
+@pytest.fixture(scope="module")
+def room_mesh_ply(tmp_path_factory):
+    d = tmp_path_factory.mktemp("mesh")
+    v, f = dense(mg.room_mesh(), 4)
+    write_ply(str(d / "room.ply"), v, faces=f)
+    with open(d / "room.obj", "w") as fh:
+        fh.write("".join(f"v {a:.6f} {b:.6f} {c:.6f}\n" for a, b, c in v))
+        fh.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
+    return d
+
+
+@pytest.mark.parametrize("name", ["room.ply", "room.obj"])
+def test_evaluate_cli(room_mesh_ply, tmp_path, name):
+    out = tmp_path / "ev"
+    r = cli("evaluate", room_mesh_ply / name, "--plane", "z=0.8", "--thickness", "0.5", "--pixel", "0.02",
+            "--out", out)
+    assert r.returncode == 0, r.stderr
+    meta = json.load(open(out / "evaluation.json"))
+    for k in ("iou", "fp", "fn", "intersection"):
+        assert k in meta
+    assert meta["iou"] > 0.9 and meta["reference"]["open_chains"] == 0
+    mask = cv2.imread(str(out / "point_mask.png"), cv2.IMREAD_UNCHANGED)
+    ref = cv2.imread(str(out / "mesh_mask.png"), cv2.IMREAD_UNCHANGED)
+    ov = cv2.imread(str(out / "overlay.png"))
+    assert mask.shape == ref.shape == ov.shape[:2] == (meta["height"], meta["width"])
+    assert np.count_nonzero((mask > 0) & (ref > 0)) == meta["intersection"]
+    assert np.count_nonzero((mask > 0) & (ref == 0)) == meta["fp"]
+    assert f"IoU {meta['iou']:.4f}" in r.stdout
+
+
+def test_evaluate_cli_rejects_a_point_cloud(tmp_path):
+    pts = tmp_path / "pts.ply"
+    write_ply(str(pts), np.random.default_rng(0).random((500, 3)))
+    out = tmp_path / "bad"
+    r = cli("evaluate", pts, "--plane", "z=0.5", "--out", out)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "no faces" in lines[0]
+    assert not out.exists()

@@ -1,0 +1,178 @@
+"""Densification experiment (the thesis's Table 7 and Figure 17).
+
+The thesis densified a mesh in MeshLab (midpoint subdivision), sectioned its
+vertices at every level and plotted IoU against peak point density.  Here:
+
+* :func:`subdivide` — one level of midpoint subdivision: every edge longer
+  than the ``quantile`` (default 1 %) shortest edges is split once at its
+  midpoint; the midpoint is created once per edge, so two faces sharing an
+  edge share it (no duplicated vertices, no cracks).  A face with all three
+  edges split becomes four faces.  A face with only one or two edges split
+  (it has a very short edge) becomes two or three faces, so no T-junction
+  is left and the mesh stays watertight.  The surface itself does not
+  change: midpoints lie on the flat faces.
+* :func:`densify_experiment` — levels 0..N: subdivide, section the vertices
+  with the point method and the faces with the exact mesh cut, on the same
+  frame (:func:`~xsection_addon.core.meshsection.evaluate_mesh`), and record
+  vertices, peak density, t, K, n and IoU.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, List, Optional
+
+import numpy as np
+
+from .cloud import PointCloud
+from .errors import XSectionError
+
+#: edges at or below this quantile of the edge lengths are not split
+SPLIT_QUANTILE = 0.01
+#: the experiment stops before a level would exceed this many vertices
+MAX_VERTICES = 12_000_000
+
+
+def unique_edges(faces: np.ndarray):
+    """(edges (E, 2) sorted vertex pairs, face_edge (F, 3) edge index of a→b, b→c, c→a)."""
+    f = np.asarray(faces, dtype=np.int64)
+    e = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
+    e.sort(axis=1)
+    edges, inv = np.unique(e, axis=0, return_inverse=True)
+    return edges, inv.reshape(-1, 3)
+
+
+def subdivide(vertices: np.ndarray, faces: np.ndarray, min_edge: Optional[float] = None,
+              quantile: float = SPLIT_QUANTILE):
+    """One level of midpoint subdivision (see module doc).
+
+    Returns ``(vertices, faces, info)``; ``info`` has the threshold used and
+    how many edges and faces were split.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    edges, fe = unique_edges(f)
+    length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+    thr = float(np.quantile(length, quantile)) if min_edge is None else float(min_edge)
+    split = length > thr
+    mid_id = np.full(len(edges), -1, np.int64)
+    mid_id[split] = len(v) + np.arange(int(split.sum()))
+    v2 = np.vstack([v, 0.5 * (v[edges[split, 0]] + v[edges[split, 1]])])
+    s = split[fe]                                # (F, 3): edges ab, bc, ca split?
+    m = mid_id[fe]
+    ns = s.sum(axis=1)
+    out = [f[ns == 0]]
+    # three splits: four faces
+    t = ns == 3
+    a, b, c = f[t, 0], f[t, 1], f[t, 2]
+    mab, mbc, mca = m[t, 0], m[t, 1], m[t, 2]
+    out += [np.stack(x, 1) for x in ((a, mab, mca), (b, mbc, mab), (c, mca, mbc), (mab, mbc, mca))]
+    # one split: rotate so the split edge is a->b, then two faces
+    t = ns == 1
+    rot = np.argmax(s[t], axis=1)
+    ff, mm = _rotate(f[t], rot), _rotate(m[t], rot)
+    a, b, c, mab = ff[:, 0], ff[:, 1], ff[:, 2], mm[:, 0]
+    out += [np.stack((a, mab, c), 1), np.stack((mab, b, c), 1)]
+    # two splits: rotate so the unsplit edge is c->a (edge 2), then three faces
+    t = ns == 2
+    rot = (np.argmin(s[t], axis=1) + 1) % 3
+    ff, mm = _rotate(f[t], rot), _rotate(m[t], rot)
+    a, b, c, mab, mbc = ff[:, 0], ff[:, 1], ff[:, 2], mm[:, 0], mm[:, 1]
+    out += [np.stack((mab, b, mbc), 1), np.stack((a, mab, mbc), 1), np.stack((a, mbc, c), 1)]
+    f2 = np.concatenate([o for o in out if len(o)]).astype(np.int64)
+    info = {"threshold_m": thr, "edges": int(len(edges)), "edges_split": int(split.sum()),
+            "faces_4": int((ns == 3).sum()), "faces_3": int((ns == 2).sum()),
+            "faces_2": int((ns == 1).sum()), "faces_kept": int((ns == 0).sum())}
+    return v2, f2, info
+
+
+def _rotate(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Rotate each row of (n, 3) ``x`` left by ``r`` (keeps the winding)."""
+    idx = (np.arange(3)[None, :] + r[:, None]) % 3
+    return np.take_along_axis(x, idx, axis=1)
+
+
+@dataclass
+class DensifyResult:
+    rows: List[dict]
+    evaluations: list = field(default_factory=list)   # MeshEvaluation per level
+    warnings: List[str] = field(default_factory=list)
+    meshes: list = field(default_factory=list)        # (vertices local, faces) per level, if kept
+    shift: np.ndarray = field(default_factory=lambda: np.zeros(3))   # file = local + shift
+
+    def table(self) -> str:
+        head = "| level | vertices | faces | peak pts/bin | peak pts/m³ | median spacing (cm) | t (m) | K | n | IoU |"
+        out = [head, "|" + "---|" * 10]
+        for r in self.rows:
+            out.append(f"| {r['level']} | {r['vertices']:,} | {r['faces']:,} | {r['peak_per_bin']:,} | "
+                       f"{r['peak_per_m3']:,.0f} | {r['median_spacing_m'] * 100:.2f} | {r['t']:.2f} | "
+                       f"{r['k']} | {r['n']} | {r['iou']:.4f} |")
+        return "\n".join(out)
+
+    def plot(self, title: str = "IoU against peak density") -> np.ndarray:
+        from . import plot
+        x = np.array([r["peak_per_m3"] for r in self.rows], float)
+        y = np.array([r["iou"] for r in self.rows], float)
+        lo, hi = x.min(), x.max()
+        logx = hi / max(lo, 1e-9) > 20
+        if logx:
+            xl = (10 ** math.floor(math.log10(lo)), 10 ** math.ceil(math.log10(hi)))
+        else:
+            pad = 0.08 * (hi - lo or hi or 1.0)
+            xl = (max(0.0, lo - pad), hi + pad)
+        ax = plot.Axes(xlim=xl, ylim=(0, 1.0), title=title, xlabel="peak density (points / m^3)"
+                       + (", log scale" if logx else ""), ylabel="IoU", logx=logx)
+        ax.line(x, y, plot.PALETTE[1], "IoU")
+        for r, xi, yi in zip(self.rows, x, y):
+            ax.annotate(xi, yi, f"L{r['level']} K{r['k']}n{r['n']}", dy=-8)
+        return ax.img
+
+
+def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: float = SPLIT_QUANTILE,
+                       open_mode: str = "closed", rule: str = "nonzero",
+                       max_vertices: int = MAX_VERTICES, keep_meshes: bool = False,
+                       progress: Optional[Callable[[float, str], None]] = None) -> DensifyResult:
+    """Levels 0..``levels`` of :func:`subdivide`, each evaluated (see module doc)."""
+    from .density import peak_density
+    from .meshsection import evaluate_mesh, mesh_arrays
+    from .nn import nn_distance
+    from .pipeline import as_source
+    if int(levels) != levels or levels < 0:
+        raise XSectionError(f"levels must be a whole number >= 0, got {levels}")
+    say = progress or (lambda f, m: None)
+    src = as_source(cloud)
+    v, f = mesh_arrays(src)
+    shift = src.shift
+    rows, evals, warnings, meshes = [], [], [], []
+    for level in range(int(levels) + 1):
+        t0 = time.perf_counter()
+        info = {}
+        if level:
+            edges = len(unique_edges(f)[0])
+            if len(v) + edges > max_vertices:
+                warnings.append(f"stopped before level {level}: it would have about {len(v) + edges:,} "
+                                f"vertices (limit {max_vertices:,}; --max-vertices)")
+                break
+            v, f, info = subdivide(v, f, quantile=quantile)
+        say(level / (levels + 1), f"level {level}: {len(v):,} vertices")
+        pc = PointCloud(xyz=v.astype(np.float32), shift=shift, faces=f, source=f"{src.path}#level{level}")
+        ev = evaluate_mesh(pc, plane, params, open_mode=open_mode, rule=rule)
+        pk = peak_density(v, extent="robust")
+        step = max(1, len(v) // 200_000)
+        sp = nn_distance(v.astype(np.float32), np.arange(0, len(v), step))
+        p = ev.section.params
+        rows.append({"level": level, "vertices": int(len(v)), "faces": int(len(f)),
+                     "peak_per_bin": int(pk.peak), "peak_per_m3": float(pk.peak_per_m3),
+                     "bin_size_m": [float(b) for b in pk.bin_size],
+                     "median_spacing_m": float(np.nanmedian(sp)),
+                     "t": float(p["thickness"]), "k": int(p["k"]), "n": int(p["depth"]),
+                     "iou": float(ev.metrics["iou"]), "intersection": ev.metrics["intersection"],
+                     "fp": ev.metrics["fp"], "fn": ev.metrics["fn"],
+                     "reference_pixels": int(np.count_nonzero(ev.reference)),
+                     "split": info, "seconds": round(time.perf_counter() - t0, 3)})
+        evals.append(ev)
+        if keep_meshes:
+            meshes.append((v, f))
+    say(1.0, "done")
+    return DensifyResult(rows, evals, warnings, meshes, np.asarray(shift, float))
