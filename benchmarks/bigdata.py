@@ -134,7 +134,6 @@ def prepare_1b(total=1_000_000_000):
     nx = ny = 8
     per = total // (nx * ny)
     shift = np.round((UTM + [128.0, 104.0, 0.0]) / 100.0) * 100.0
-    rng = np.random.default_rng(5)
     sample = []
     for (i, j), pick, off, _ in _tiles(cloud, nx, ny, 16384, seed=7):
         sample.append(cloud.xyz[pick].astype(np.float64) + (off - shift))
@@ -201,10 +200,37 @@ def measure(a) -> dict:
     return out
 
 
-def run_case(cloud, plane, env=None, thickness=0.5, pixel=0.02, save_mask=None, drop_cache=False) -> dict:
+def measure_batch(a) -> dict:
+    """The same plane through core.batch (one process): memory O(pixels)."""
+    from xsection_addon.core import batch
+    from xsection_addon.core.export import write_section
+    from xsection_addon.core.pipeline import SectionParams
+    io0 = _io()
+    t0 = time.perf_counter()
+    jobs = batch.load_planes([{"name": "p", "plane": a.plane, "thickness": a.thickness}])
+    res = batch.run_batch([a.cloud], jobs, SectionParams(thickness=a.thickness, pixel=a.pixel))
+    r = res.results["p"]
+    with tempfile.TemporaryDirectory() as tmp:
+        write_section(r, os.path.join(tmp, "s"), stages=False)
+    wall = time.perf_counter() - t0
+    io1 = _io()
+    src = batch._effective(batch._source(os.path.abspath(a.cloud)))
+    out = {"wall_s": round(wall, 2), "rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+           "rchar_mb": round((io1.get("rchar", 0) - io0.get("rchar", 0)) / 1e6),
+           "disk_read_mb": round((io1.get("read_bytes", 0) - io0.get("read_bytes", 0)) / 1e6),
+           "index_read_mb": round(getattr(src, "bytes_read", 0) / 1e6), "slab_points": int(r.slab_points),
+           "points": int(r.source["points"]), "tiles": res.tiles,
+           "mask_sha1": hashlib.sha1(np.ascontiguousarray(r.mask).tobytes()).hexdigest()[:12],
+           "size": [r.frame.width, r.frame.height], "slab_s": None, "format": r.source.get("format")}
+    print("RESULT " + json.dumps(out), flush=True)
+    return out
+
+
+def run_case(cloud, plane, env=None, thickness=0.5, pixel=0.02, save_mask=None, drop_cache=False,
+             mode="measure") -> dict:
     if drop_cache:
         _drop_caches()
-    cmd = [PY, os.path.abspath(__file__), "measure", "--cloud", cloud, "--plane", plane,
+    cmd = [PY, os.path.abspath(__file__), mode, "--cloud", cloud, "--plane", plane,
            "--thickness", str(thickness), "--pixel", str(pixel)]
     if save_mask:
         cmd += ["--save-mask", save_mask]
@@ -266,7 +292,9 @@ def run_1b():
     dropped = _drop_caches()
     r1 = run_case(IDX_1B, "z=101.0", pixel=0.05, drop_cache=True)
     r2 = run_case(IDX_1B, "z=102.0", pixel=0.05, drop_cache=True)
-    return [("first (z = 101.0)", r1), ("second (z = 102.0)", r2)], dropped
+    r3 = run_case(IDX_1B, "z=101.0", pixel=0.05, drop_cache=True, mode="measure-batch")
+    return [("first, `section` (z = 101.0)", r1), ("second, `section` (z = 102.0)", r2),
+            ("`batch`, 1 process (z = 101.0)", r3)], dropped
 
 
 def main(argv=None):
@@ -277,16 +305,17 @@ def main(argv=None):
     p = sub.add_parser("run")
     p.add_argument("--only", choices=("18m", "100m", "1b"), action="append")
     p.add_argument("--no-doc", action="store_true")
-    p = sub.add_parser("measure")
-    p.add_argument("--cloud", required=True)
-    p.add_argument("--plane", required=True)
-    p.add_argument("--thickness", type=float, default=0.5)
-    p.add_argument("--pixel", type=float, default=0.02)
-    p.add_argument("--save-mask")
+    for name in ("measure", "measure-batch"):
+        p = sub.add_parser(name)
+        p.add_argument("--cloud", required=True)
+        p.add_argument("--plane", required=True)
+        p.add_argument("--thickness", type=float, default=0.5)
+        p.add_argument("--pixel", type=float, default=0.02)
+        p.add_argument("--save-mask")
     a = ap.parse_args(argv)
     sys.path.insert(0, ROOT)
-    if a.cmd == "measure":
-        measure(a)
+    if a.cmd in ("measure", "measure-batch"):
+        (measure if a.cmd == "measure" else measure_batch)(a)
         return 0
     only = a.only or ["18m", "100m", "1b"]
     if a.cmd == "prepare":

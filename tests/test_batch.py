@@ -10,7 +10,6 @@ import pytest
 from xs_testutil import ROOT, room_cloud
 from xsection_addon.core import batch
 from xsection_addon.core import index as ix
-from xsection_addon.core.cloud import MemorySource, PointCloud
 from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.pipeline import SectionParams, run_section
 from xsection_addon.core.readers.las import write_las

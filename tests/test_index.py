@@ -13,7 +13,6 @@ from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.pipeline import SectionParams, run_section
 from xsection_addon.core.plane import Plane, select_points
 from xsection_addon.core.readers import open_cloud
-from xsection_addon.core.readers import stream as stream_mod
 from xsection_addon.core.readers.las import LasSource, write_las
 
 UTM = np.array([512345.0, 5401234.0, 212.0])

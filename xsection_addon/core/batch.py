@@ -33,7 +33,6 @@ here (a one-line error says so).
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from collections import OrderedDict
@@ -46,7 +45,7 @@ import numpy as np
 from .cloud import CloudSource
 from .errors import XSectionError
 from .plane import Plane, parse_plane, parse_vector
-from .raster import EXTENT_TRIM, EXTENT_WIDEN, Frame, make_frame
+from .raster import EXTENT_TRIM, EXTENT_WIDEN, make_frame
 from .readers.stream import BLOCK, SlabScanner, StreamSource
 
 #: points per tile task (other than index cells, which group to about this)

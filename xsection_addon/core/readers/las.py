@@ -26,12 +26,12 @@ import io
 import os
 import struct
 from concurrent.futures import ThreadPoolExecutor
-from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Dict, Iterable, Optional, Sequence, Tuple
 
 import numpy as np
 
 from ..errors import XSectionError
-from .stream import BLOCK, SlabScanner, StreamSource, scan_blocks
+from .stream import BLOCK, SlabScanner, StreamSource
 
 try:
     import laspy
