@@ -179,6 +179,8 @@ def cmd_vector(a) -> int:
     scale = _resolve_scale(a.scale)
     t0 = time.perf_counter()
     outline, meta = outline_from_section(a.section, a.tolerance, a.min_area)
+    if a.geojson:
+        outline_geojson(outline)           # refuse before anything is written
     svg, dxf = a.svg, a.dxf
     if not (a.svg or a.dxf or a.geojson or a.json):
         svg, dxf = os.path.join(a.section, "outline.svg"), os.path.join(a.section, "outline.dxf")
@@ -240,7 +242,8 @@ def _section_backdrop(section_dir, use):
     info = None
     p = os.path.join(section_dir, "backdrop.json")
     if bd is not None and os.path.exists(p):
-        info = json.load(open(p))
+        with open(p) as fh:
+            info = json.load(fh)
     return bd, info
 
 
@@ -284,7 +287,8 @@ def cmd_drawing(a) -> int:
         extra["section.pgw"] = txt
     files = write_section(result, a.out, stages=not a.no_stages, extra_files=extra)
     out_dir = os.path.dirname(files["mask.png"])
-    meta = json.load(open(files["section.json"]))
+    with open(files["section.json"]) as fh:
+        meta = json.load(fh)
     outline = vectorize(result.mask, result.frame, plane, a.tolerance, a.min_area)
     scale = _pick_scale(scale, outline, meta, a.paper, a.landscape)
     written = []

@@ -429,5 +429,6 @@ def sheet_from_section(section_dir: str, pdf: Optional[str] = None, png: Optiona
     bd = read_backdrop(section_dir) if use_backdrop else None
     info = None
     if bd is not None and os.path.exists(os.path.join(section_dir, "backdrop.json")):
-        info = json.load(open(os.path.join(section_dir, "backdrop.json")))
+        with open(os.path.join(section_dir, "backdrop.json")) as fh:
+            info = json.load(fh)
     return render_sheet(outline, meta, pdf=pdf, png=png, backdrop=bd, backdrop_info=info, **kw)

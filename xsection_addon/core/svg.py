@@ -180,7 +180,8 @@ def read_svg_rings(path: str):
     """Read back the poché rings of an SVG written here: (metadata, [[rings of region]]),
     rings in plane metres.  For tests and for tools that want the geometry."""
     import re
-    text = open(path, encoding="utf-8").read()
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
     m = re.search(r"<xsection>(.*?)</xsection>", text, re.S)
     if not m:
         raise XSectionError(f"{path} is not an xsection drawing")
