@@ -115,19 +115,24 @@ class SlabScanner:
 
     def slab(self, parts, total: int, extra_nonfinite: int = 0):
         from ..plane import Slab
-        parts = [p for p in parts if p is not None]
-        if parts:
-            index = np.concatenate([p[0] for p in parts]).astype(np.int64, copy=False)
-            u = np.concatenate([p[1] for p in parts])
-            v = np.concatenate([p[2] for p in parts])
-            d = np.concatenate([p[3] for p in parts])
-            bad = sum(p[4] for p in parts)
-        else:
-            index = np.zeros(0, np.int64)
-            u = np.zeros(0)
-            v = np.zeros(0)
-            d = np.zeros(0, np.float32)
-            bad = 0
+        parts[:] = [p for p in parts if p is not None]  # in place: the caller keeps no references
+        # filled part by part, each part released once copied: peak memory is the slab
+        # plus one part, not twice the slab (a billion-point site has ~50 M slab points)
+        n = sum(len(p[0]) for p in parts)
+        index = np.empty(n, np.int64)
+        u = np.empty(n)
+        v = np.empty(n)
+        d = np.empty(n, np.float32)
+        bad = 0
+        pos = 0
+        parts.reverse()
+        while parts:
+            p = parts.pop()
+            m = len(p[0])
+            index[pos:pos + m], u[pos:pos + m], v[pos:pos + m], d[pos:pos + m] = p[0], p[1], p[2], p[3]
+            bad += p[4]
+            pos += m
+            del p
         return Slab(self.plane, self.dmin, self.dmax, u, v, d, index, int(total),
                     int(bad + extra_nonfinite))
 
