@@ -23,6 +23,7 @@ Prints the table and regenerates the ``series`` block of docs/benchmarks.md.
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -50,10 +51,17 @@ def ensure_cloud():
     return RUIN
 
 
+CPU = [0.0]
+
+
 def run(cmd):
+    """Wall seconds of a child process (its CPU seconds are added to CPU[0])."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     dt = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU[0] += (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if r.returncode != 0:
         raise SystemExit(f"failed: {' '.join(cmd)}\n{r.stderr}")
     return dt
@@ -78,7 +86,9 @@ def main():
             pass
     print(f"{n} sections y = {start} .. {stop} step {step} of {cloud}", flush=True)
 
+    load0 = os.getloadavg()[0]
     t_sep = []
+    CPU[0] = 0.0
     for i, c in enumerate(values):
         out = os.path.join(work, "separate", f"{i:03d}")
         t_sep.append(run([PY, "-m", "xsection_addon", "section", cloud, "--plane", f"y={c}",
@@ -86,6 +96,7 @@ def main():
         if (i + 1) % 10 == 0:
             print(f"  separate: {i + 1}/{n}, {sum(t_sep):.1f} s", flush=True)
     total_sep = sum(t_sep)
+    cpu_sep = CPU[0]
     base = [PY, "-m", "xsection_addon", "series", cloud, "--axis", "y", "--from", str(start), "--to",
             str(stop), "--step", str(step), "--thickness", "0.5", "--pixel", "0.02", "--quiet"]
     rows = []
@@ -93,33 +104,42 @@ def main():
     for label, extra in (("series own", ["--frame-mode", "own"]), ("series common", []),
                          ("series common + backdrop", ["--backdrop", "--depth-limit", "10"])):
         out = os.path.join(work, label.replace(" ", "_").replace("+", "p"))
+        CPU[0] = 0.0
         dt = run(base + extra + ["--out", out])
-        idx = json.load(open(os.path.join(out, "index.json")))
-        results[label] = (dt, idx, out)
+        with open(os.path.join(out, "index.json")) as fh:
+            idx = json.load(fh)
+        results[label] = (dt, idx, out, CPU[0])
         print(f"  {label}: {dt:.1f} s (scan {idx['timings_s']['scan']:.2f} s)", flush=True)
 
     # the own-frame series must reproduce the separate runs pixel for pixel
-    _, idx_own, out_own = results["series own"]
+    _, idx_own, out_own, _ = results["series own"]
     same = 0
     for i, e in enumerate(idx_own["sections"]):
         m1 = cv2.imread(os.path.join(work, "separate", f"{i:03d}", "mask.png"), cv2.IMREAD_UNCHANGED)
         m2 = cv2.imread(os.path.join(out_own, e["dir"], "mask.png"), cv2.IMREAD_UNCHANGED)
         same += int(m1 is not None and m2 is not None and m1.shape == m2.shape and np.array_equal(m1, m2))
-    rows.append([f"{n} separate `section` runs", f"{total_sep:.1f}", f"{total_sep / n:.2f}", "1.0×", f"{n} scans"])
-    for label, (dt, idx, _) in results.items():
-        rows.append([f"`series` ({label[7:]})", f"{dt:.1f}", f"{dt / n:.2f}", f"{total_sep / dt:.1f}×",
-                     f"1 scan, {idx['timings_s']['scan']:.2f} s"])
+    rows.append([f"{n} separate `section` runs", f"{total_sep:.1f}", f"{cpu_sep:.1f}", f"{total_sep / n:.2f}",
+                 "1.0×", "1.0×", f"{n} scans"])
+    for label, (dt, idx, _, cpu) in results.items():
+        rows.append([f"`series` ({label[7:]})", f"{dt:.1f}", f"{cpu:.1f}", f"{dt / n:.2f}", f"{total_sep / dt:.1f}×",
+                     f"{cpu_sep / cpu:.1f}×", f"1 scan, {idx['timings_s']['scan']:.2f} s"])
+    load1 = os.getloadavg()[0]
     print()
-    table = md_table(["run", "total s", "s / section", "speed-up", "reads"], rows)
+    table = md_table(["run", "wall s", "CPU s", "wall s / section", "speed-up (wall)", "speed-up (CPU)", "reads"],
+                     rows)
     print(table)
     print(f"\nmasks identical to the separate runs (own frames): {same}/{n}")
     common = results["series common"][1]["common_frame"]
+    print(f"load average {load0:.1f} at the start, {load1:.1f} at the end")
     text = (f"### Section series (benchmarks/series.py)\n\n"
             f"{n} front sections y = {start} … {stop} m (step {step} m, t = 0.5 m, pixel 2 cm, every stage "
             f"image written) of the 18M-point synthetic ruin (`bench_data/ruin_18m.ply`), warm page cache; "
             f"each row is wall time of whole CLI processes.\n\n{table}\n\n"
             f"The own-frame series reproduces the separate runs pixel for pixel ({same}/{n} masks identical). "
-            f"The common frame is {common['width']} × {common['height']} px for every section. "
+            f"The common frame is {common['width']} × {common['height']} px for every section "
+            f"(own frames are smaller: the series' extent is the union of all slabs). "
+            f"CPU s = user + system time of the processes; the machine is shared (load average "
+            f"{load0:.1f} at the start, {load1:.1f} at the end), so the CPU ratio is the steadier figure. "
             f"Machine: {machine()}, commit {git_rev()}.")
     if not a.no_doc:
         replace_block("series", text)

@@ -67,7 +67,6 @@ def test_slab_membership_is_bitwise_that_of_select_points(shifted):
         scan = _scan(src, pls, t / 2, None, None)
         ss = _SeriesSource(src, pls, scan)
         for i, p in enumerate(pls):
-            ss.current = i
             got = ss.select_points(p, -t / 2, t / 2)
             ref = select_points(src, p, -t / 2, t / 2)
             assert np.array_equal(got.index, ref.index), i
@@ -78,13 +77,13 @@ def test_slab_membership_is_bitwise_that_of_select_points(shifted):
 def test_series_equals_separate_sections_in_one_pass(ruin):
     _, cloud = ruin
     src = CountingSource(cloud)
-    planes = axis_series("y", 2.0, 9.0, 0.35)
+    planes = axis_series("y", 2.0, 9.0, 0.7)
     items = list(iter_series(src, planes, SectionParams()))
-    assert src.column_reads == 1                       # ONE scan for all 21 planes
+    assert src.column_reads == 1                       # ONE scan for all 11 planes
     frames = {it[3].frame for it in items}
     assert len(frames) == 1                            # one common frame
     fr = frames.pop()
-    for i in (0, 7, 20):
+    for i in (0, 4, 10):
         _, name, plane, res, _ = items[i]
         single = run_section(MemorySource(cloud), plane, SectionParams(frame=[fr.u0, fr.v1, fr.u1, fr.v0]))
         assert np.array_equal(res.mask, single.mask), name

@@ -331,7 +331,6 @@ class _SeriesSource(CloudSource):
         self.path = getattr(base, "path", "")
         self.format = getattr(base, "format", "")
         self._shift = base.shift
-        self.current = 0
 
     def _columns(self):
         return self.base.columns()
@@ -345,11 +344,19 @@ class _SeriesSource(CloudSource):
     def local_xyz(self, index=None):
         return self.base.local_xyz(index)
 
+    def _find(self, plane) -> Optional[int]:
+        for i, p in enumerate(self.planes):
+            if plane is p:
+                return i
+        for i, p in enumerate(self.planes):
+            if np.array_equal(plane.origin, p.origin) and np.array_equal(plane.normal, p.normal):
+                return i
+        return None
+
     def select_points(self, plane, dmin, dmax, progress=None):
-        i = self.current
-        p = self.planes[i]
-        same = (plane is p) or (np.allclose(plane.origin, p.origin, atol=0, rtol=0) and
-                                np.array_equal(plane.normal, p.normal))
+        i = self._find(plane)
+        same = i is not None
+        p = self.planes[i] if same else plane
         if same and self.scan is not None and -self.scan.half <= dmin and dmax <= self.scan.half:
             return _slab_from_window(self.base, p, self.scan.o_loc[i], self.scan.windows[i], dmin, dmax,
                                      self.scan.total, self.scan.bad)
@@ -385,12 +392,13 @@ class SeriesResult:
 
 def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_mode: str = "common",
                 backdrop: Optional[BackdropSpec] = None, progress: ProgressFn = None,
-                timings: Optional[dict] = None) -> Iterator[Tuple[int, str, Plane, object, object]]:
-    """Yield ``(i, name, plane, SectionResult | None, Backdrop | None)`` for each
-    plane, after one pass over ``cloud``.  ``None`` marks an empty slab (its
-    reason is in the result's place as an :class:`XSectionError` message via
-    :attr:`SeriesEmpty`).  The frame of every section is the common frame
-    unless ``frame_mode="own"``."""
+                timings: Optional[dict] = None, workers: int = 2) -> Iterator[Tuple[int, str, Plane, object, object]]:
+    """Yield ``(i, name, plane, result, backdrop)`` for each plane, in order, after
+    one pass over ``cloud``: ``result`` is a :class:`SectionResult`, or a
+    :class:`SeriesEmpty` (with its ``reason``) when the slab held no points;
+    ``backdrop`` a :class:`Backdrop` or None.  Every section is on the common
+    frame unless ``frame_mode="own"``.  ``workers`` sections are processed at a
+    time (threads; OpenCV and NumPy release the GIL)."""
     from .pipeline import DEFAULT_THICKNESS, SectionParams, as_source, frame_for_slab, run_section
     params = params or SectionParams()
     params.validate()
@@ -432,7 +440,6 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
         t2 = time.perf_counter()
         us, vs = [], []
         for i, p in enumerate(pls):
-            sseries.current = i
             sl = sseries.select_points(p, -t / 2, t / 2)
             step = max(1, len(sl) // max(1, 2_000_000 // len(pls)))
             us.append(sl.u[::step])
@@ -456,28 +463,46 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
     if backdrop is not None and frame is not None and scan is not None:
         bd_sweep = _BackdropSweep(src, pls, scan, frame, backdrop)
 
-    for i, (name, p) in enumerate(zip(names, pls)):
-        sseries.current = i
-        say(0.3 + 0.7 * i / len(pls), f"section {i + 1}/{len(pls)}")
+    def one(i):
         t3 = time.perf_counter()
         try:
-            res = run_section(sseries, p, SectionParams(**eff_params.as_dict()))
+            res = run_section(sseries, pls[i], SectionParams(**eff_params.as_dict()))
         except XSectionError as exc:
             if "empty slab" not in str(exc) and "no slab points fall inside" not in str(exc):
                 raise
             res = SeriesEmpty(str(exc))
-        bd = None
-        if backdrop is not None:
-            fr = frame if frame is not None else (None if isinstance(res, SeriesEmpty) else res.frame)
-            if fr is not None:
-                if bd_sweep is not None:
-                    bd = bd_sweep.at(i)
-                else:
-                    from .backdrop import make_backdrop
-                    bd = make_backdrop(src, p, fr, backdrop.depth_limit, backdrop.shade, backdrop.fade,
-                                       backdrop.gap_fill)
-        timings[f"section_{i}"] = round(time.perf_counter() - t3, 4)
-        yield i, name, p, res, bd
+        return res, time.perf_counter() - t3
+
+    # sections run `workers` at a time (OpenCV and NumPy release the GIL); results come in order
+    workers = max(1, int(workers))
+    pool = ThreadPoolExecutor(workers) if workers > 1 and len(pls) > 1 else None
+    try:
+        ahead = {}
+        nxt = 0
+        for i, (name, p) in enumerate(zip(names, pls)):
+            while pool is not None and nxt < len(pls) and nxt <= i + workers:
+                ahead[nxt] = pool.submit(one, nxt)
+                nxt += 1
+            say(0.3 + 0.7 * i / len(pls), f"section {i + 1}/{len(pls)}")
+            res, dt = ahead.pop(i).result() if pool is not None else one(i)
+            t4 = time.perf_counter()
+            bd = None
+            if backdrop is not None:
+                fr = frame if frame is not None else (None if isinstance(res, SeriesEmpty) else res.frame)
+                if fr is not None:
+                    if bd_sweep is not None:
+                        bd = bd_sweep.at(i)
+                    else:
+                        from .backdrop import make_backdrop
+                        bd = make_backdrop(src, p, fr, backdrop.depth_limit, backdrop.shade, backdrop.fade,
+                                           backdrop.gap_fill)
+            timings[f"section_{i}"] = round(dt + time.perf_counter() - t4, 4)
+            yield i, name, p, res, bd
+    finally:
+        if pool is not None:
+            for f in ahead.values():
+                f.cancel()
+            pool.shutdown(wait=True)
     say(1.0, "done")
 
 
