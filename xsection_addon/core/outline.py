@@ -33,6 +33,8 @@ import numpy as np
 PRUNE, TAIL = 3, 10
 #: images larger than this many pixels are thinned at half resolution
 THIN_FULL = 3_000_000
+#: two free ends pointing the same way within this angle (degrees) may be capped
+CAP_ANGLE = 20.0
 _OFFSETS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -203,7 +205,7 @@ def _caps(pos, dirs, cap_px, segs):
     capped = np.zeros(m, bool)
     if m < 2:
         return capped
-    same = dirs @ dirs.T >= np.cos(np.radians(20))
+    same = dirs @ dirs.T >= np.cos(np.radians(CAP_ANGLE))
     rel = pos[None, :, :] - pos[:, None, :]
     dist = np.hypot(rel[..., 0], rel[..., 1])
     along = np.einsum("ik,ijk->ij", dirs, rel)          # how far j is ahead of i
