@@ -104,3 +104,23 @@ def test_backdrop_cli_alignment_and_world_file(tmp_path):
     assert not os.path.exists(side / "backdrop.pgw")     # no world file for a vertical section
     r = run("backdrop", ply, sec, "--shade", "rgb")
     assert r.returncode == 2 and "rgb" in r.stderr
+
+
+def test_drawing_frames_the_elevation_behind_the_cut(tmp_path):
+    """A low wall at the cut, a tall one behind it: the drawing's frame holds the tall one."""
+    low, _ = _wall(0.0, 0.0, 4.0, 0.0, 1.0, 0.03, (0, 0, 0))
+    low2, _ = _wall(0.1, 0.0, 4.0, 0.0, 1.0, 0.03, (0, 0, 0))
+    tall, _ = _wall(-2.0, 0.0, 4.0, 0.0, 4.0, 0.03, (0, 0, 0))
+    ply = tmp_path / "walls.ply"
+    write_ply(str(ply), np.concatenate([low, low2, tall]))
+    out = tmp_path / "d"
+    r = subprocess.run([sys.executable, "-m", "xsection_addon", "drawing", str(ply), "--plane", "y=0.05",
+                        "--pixel", "0.03", "--no-ground", "--formats", "svg", "--out", str(out), "--no-stages"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    meta = json.load(open(out / "section.json"))
+    assert meta["frame"]["v_max"] >= 4.0                   # the slab alone reaches 1 m
+    img = cv2.imread(str(out / "backdrop.png"))
+    rows = np.nonzero(np.any(img < 250, axis=2))[0]
+    assert rows.min() >= 3                                 # not cut off at the top edge
+    assert (out / "drawing.svg").exists() and not (out / "sheet.pdf").exists()

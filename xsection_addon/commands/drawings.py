@@ -270,15 +270,19 @@ def cmd_drawing(a) -> int:
         check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
     if a.tolerance is not None and a.tolerance < 0:
         raise XSectionError(f"the simplification tolerance must be >= 0 metres, got {a.tolerance}")
+    from ..core.pipeline import as_source
+    src = as_source(a.cloud)
+    if use_bd and params.frame is None:
+        params = _frame_with_backdrop(src, plane, params, a.depth_limit)
     bar = Progress(False if a.quiet else None)
     try:
-        result = run_section(a.cloud, plane, params, progress=bar)
+        result = run_section(src, plane, params, progress=bar)
     finally:
         bar.done()
     extra = {}
     bd = None
     if use_bd:
-        bd = make_backdrop(a.cloud, plane, result.frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
+        bd = make_backdrop(src, plane, result.frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
         extra.update(backdrop_files(bd))
     wf = georef.frame_world_file(plane, result.frame)
     if wf is not None:
@@ -313,6 +317,20 @@ def cmd_drawing(a) -> int:
             f"{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
             f"[{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
     return 0
+
+
+def _frame_with_backdrop(src, plane, params, depth_limit):
+    """Params whose explicit frame covers the slab AND what is seen behind it (the
+    section's own margin rule and robust extent), so the elevation is not cut off at
+    the edge of the slab's extent."""
+    from ..core.pipeline import DEFAULT_THICKNESS, SectionParams, frame_for_slab
+    from ..core.plane import select_points
+    t = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
+    sl = select_points(src, plane, -float(depth_limit), t / 2.0)
+    if len(sl) == 0 or not np.any(np.abs(sl.d) <= t / 2.0):
+        return params                      # let run_section report the empty slab
+    f = frame_for_slab(sl, params)
+    return SectionParams(**{**params.as_dict(), "frame": [f.u0, f.v1, f.u1, f.v0]})
 
 
 def register(sub) -> None:

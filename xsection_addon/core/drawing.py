@@ -253,3 +253,16 @@ def content_extent(outline_bounds, frame, backdrop_bounds=None, margin: float = 
     u0, v0 = b[:, 0].min() - margin, b[:, 1].min() - margin
     u1, v1 = b[:, 2].max() + margin, b[:, 3].max() + margin
     return (max(u0, frame.u0), max(v0, frame.v1), min(u1, frame.u1), min(v1, frame.v0))
+
+
+def backdrop_bounds(image: np.ndarray, frame, white: int = 250):
+    """(u_min, v_min, u_max, v_max) of the non-white pixels of a backdrop image on
+    ``frame`` (0.2 / 99.8 percentiles, so a few stray far points do not stretch the
+    drawing), or None when it is empty."""
+    rows, cols = np.nonzero(np.any(np.asarray(image) < white, axis=2))
+    if len(rows) <= 20:
+        return None
+    r0, r1 = np.percentile(rows, (0.2, 99.8))
+    c0, c1 = np.percentile(cols, (0.2, 99.8))
+    return (frame.u0 + c0 * frame.pixel, frame.v0 - (r1 + 1) * frame.pixel,
+            frame.u0 + (c1 + 1) * frame.pixel, frame.v0 - r0 * frame.pixel)

@@ -444,6 +444,14 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
             step = max(1, len(sl) // max(1, 2_000_000 // len(pls)))
             us.append(sl.u[::step])
             vs.append(sl.v[::step])
+        if backdrop is not None and scan is not None and len(scan.backdrop["index"]):
+            # the elevation behind the cuts is part of the drawing: frame it too
+            bi = scan.backdrop["index"]
+            bi = bi[:: max(1, len(bi) // 1_000_000)]
+            loc = src.local_xyz(bi).astype(np.float64)
+            loc = loc[np.isfinite(loc).all(axis=1)] - (pls[0].origin - src.shift)
+            us.append(loc @ pls[0].u)
+            vs.append(loc @ pls[0].v)
         u_all, v_all = np.concatenate(us), np.concatenate(vs)
         if not len(u_all):
             raise XSectionError(f"every slab of the series is empty (no points within ±{t / 2:g} m "

@@ -124,13 +124,7 @@ def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: O
 
     bd_bounds = None
     if backdrop is not None:
-        rows, cols = np.nonzero(np.any(backdrop < 250, axis=2))
-        if len(rows) > 20:
-            # robust: a few stray far points do not stretch the drawing
-            r0, r1 = np.percentile(rows, (0.2, 99.8))
-            c0, c1 = np.percentile(cols, (0.2, 99.8))
-            bd_bounds = (frame.u0 + c0 * frame.pixel, frame.v0 - (r1 + 1) * frame.pixel,
-                         frame.u0 + (c1 + 1) * frame.pixel, frame.v0 - r0 * frame.pixel)
+        bd_bounds = dw.backdrop_bounds(backdrop, frame)
     if extent is None:
         extent = dw.content_extent(outline.bounds(), frame, bd_bounds)
     eu0, ev0, eu1, ev1 = extent

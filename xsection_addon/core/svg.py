@@ -78,7 +78,8 @@ def svg_document(outline: Outline, scale: float = 100.0, extent=None,
     """The SVG text of ``outline`` at 1:``scale``.
 
     ``extent`` (plane metres, u_min, v_min, u_max, v_max) defaults to the
-    cut plus 0.5 m (clipped to the frame); it is grown to whole pixels.
+    cut and the backdrop plus 0.5 m (clipped to the frame); it is grown to
+    whole pixels.
     ``backdrop`` is an RGB image on the outline's frame (``backdrop.png``).
     """
     frame = outline.frame
@@ -86,7 +87,8 @@ def svg_document(outline: Outline, scale: float = 100.0, extent=None,
         raise XSectionError(f"the backdrop ({backdrop.shape[1]}x{backdrop.shape[0]}) is not on the "
                             f"section's grid ({frame.width}x{frame.height})")
     if extent is None:
-        extent = dw.content_extent(outline.bounds(), frame)
+        bb = dw.backdrop_bounds(backdrop, frame) if backdrop is not None else None
+        extent = dw.content_extent(outline.bounds(), frame, bb)
     (c0, r0, c1, r1), (eu0, ev0, eu1, ev1) = snap_extent(extent, frame)
     k = dw.mm_per_m(scale)
     w_mm = (eu1 - eu0) * k
