@@ -1,21 +1,16 @@
 """Midpoint subdivision and the densification experiment."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from xs_testutil import ROOT
+from xs_cliutil import cli, one_line_error
 from xsection_addon.core import meshgen as mg
 from xsection_addon.core import meshsection as ms
 from xsection_addon.core.densify import densify_experiment, subdivide, unique_edges
 from xsection_addon.core.pipeline import SectionParams
 from xsection_addon.core.plane import Plane
 from xsection_addon.core.readers.ply import write_ply
-
-NO_BPY = "import sys; sys.modules['bpy'] = None; from xsection_addon.cli import main; sys.exit(main(sys.argv[1:]))"
-
 
 def area(v, f):
     return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
@@ -79,14 +74,12 @@ def test_densify_cli(tmp_path):
     v, f = mg.room_mesh()
     write_ply(str(mesh), v, faces=f)
     out = tmp_path / "dz"
-    r = subprocess.run([sys.executable, "-c", NO_BPY, "densify", str(mesh), "--plane", "z=0.8", "--levels", "2",
-                        "--out", str(out), "--write-meshes"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    r = cli("densify", mesh, "--plane", "z=0.8", "--levels", "2", "--out", out, "--write-meshes")
     assert r.returncode == 0, r.stderr
     meta = json.load(open(out / "densify.json"))
     assert len(meta["rows"]) == 3 and all((out / n).exists() for n in meta["files"])
     assert {"iou_vs_density.png", "level_2.ply", "level_0_overlay.png", "densify.md"} <= set(meta["files"])
     from xsection_addon.core.readers import open_cloud
     assert open_cloud(str(out / "level_2.ply")).count == meta["rows"][2]["vertices"]
-    r = subprocess.run([sys.executable, "-c", NO_BPY, "densify", str(mesh), "--plane", "z=0.8", "--levels", "-1",
-                        "--out", str(tmp_path / "bad")], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert r.returncode == 2 and r.stderr.startswith("error: --levels")
+    r = cli("densify", mesh, "--plane", "z=0.8", "--levels", "-1", "--out", tmp_path / "bad")
+    assert one_line_error(r, "--levels") and not (tmp_path / "bad").exists()

@@ -1,26 +1,17 @@
 """Density analysis: exact nearest neighbours, peak density, robust extents, key 4, the slice map, CLI."""
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from xs_testutil import ROOT, room_cloud
+from xs_cliutil import cli, one_line_error
+from xs_testutil import room_cloud
 from xsection_addon.core import density as dn
 from xsection_addon.core.nn import nn_distance
 from xsection_addon.core.pipeline import SectionParams
 from xsection_addon.core.plane import Plane
 from xsection_addon.core.readers.ply import write_ply
-
-NO_BPY = "import sys; sys.modules['bpy'] = None; from xsection_addon.cli import main; sys.exit(main(sys.argv[1:]))"
-
-
-def cli(*args):
-    return subprocess.run([sys.executable, "-c", NO_BPY, *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120)
-
 
 def brute(p, q=None):
     q = np.arange(len(p)) if q is None else q
@@ -107,6 +98,17 @@ def test_highlight_sparse_is_per_point_in_order():
     assert thr == pytest.approx(0.75 * spacing[-1], rel=1e-5)
 
 
+def test_sampled_spacing_is_measured_against_all_points():
+    xyz, _ = room_cloud(spacing=0.05)
+    xyz = xyz.astype(np.float32)
+    full = nn_distance(xyz)
+    ps = dn.point_spacing(xyz, sample=400, seed=3)
+    got = np.isfinite(ps.spacing)
+    assert ps.sampled and got.sum() == 400
+    np.testing.assert_allclose(ps.spacing[got], full[got], rtol=1e-6)
+    assert ps.stats()["points"] == 400
+
+
 def test_slice_spacing_marks_the_gap_the_closing_leaves(tmp_path):
     xyz, _ = room_cloud(spacing=0.03)
     # a 40 cm occlusion in both faces of the west wall (x in [-0.4, 0]) around y = 1.5
@@ -163,9 +165,7 @@ def test_density_cli_writes_everything(room_ply, tmp_path):
 def test_density_cli_bad_input(room_ply, tmp_path, args, fragment):
     out = tmp_path / "bad"
     r = cli("density", room_ply, *args, "--out", out)
-    assert r.returncode == 2
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: ") and fragment in lines[0], r.stderr
+    assert one_line_error(r, fragment), r.stderr
     assert not out.exists() and not any(n.startswith(".bad.partial") for n in os.listdir(tmp_path))
 
 

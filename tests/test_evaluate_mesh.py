@@ -1,14 +1,11 @@
 """Mesh reference section: exact cut, chaining, scanline fill, open borders, evaluate_mesh and the CLI."""
 import json
-import os
-import subprocess
-import sys
 
 import cv2
 import numpy as np
 import pytest
 
-from xs_testutil import ROOT
+from xs_cliutil import cli, one_line_error
 from xsection_addon.core import meshgen as mg
 from xsection_addon.core import meshsection as ms
 from xsection_addon.core.densify import subdivide
@@ -17,14 +14,6 @@ from xsection_addon.core.pipeline import SectionParams
 from xsection_addon.core.plane import Plane
 from xsection_addon.core.raster import Frame
 from xsection_addon.core.readers.ply import write_ply
-
-NO_BPY = "import sys; sys.modules['bpy'] = None; from xsection_addon.cli import main; sys.exit(main(sys.argv[1:]))"
-
-
-def cli(*args):
-    return subprocess.run([sys.executable, "-c", NO_BPY, *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120)
-
 
 def centres_xyz(frame, plane):
     U, V = frame.centres()
@@ -247,6 +236,5 @@ def test_evaluate_cli_rejects_a_point_cloud(tmp_path):
     write_ply(str(pts), np.random.default_rng(0).random((500, 3)))
     out = tmp_path / "bad"
     r = cli("evaluate", pts, "--plane", "z=0.5", "--out", out)
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert r.returncode == 2 and len(lines) == 1 and "no faces" in lines[0]
+    assert one_line_error(r, "no faces"), r.stderr
     assert not out.exists()

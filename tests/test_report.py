@@ -1,23 +1,15 @@
 """The HTML report: from output folders and from a run; self-contained."""
 import base64
+import os
 import re
-import subprocess
-import sys
 
-import numpy as np
 import pytest
 
-from xs_testutil import ROOT, room_cloud
+from xs_cliutil import cli, one_line_error
+from xs_testutil import room_cloud
 from xsection_addon.core import meshgen as mg
 from xsection_addon.core.densify import subdivide
 from xsection_addon.core.readers.ply import write_ply
-
-NO_BPY = "import sys; sys.modules['bpy'] = None; from xsection_addon.cli import main; sys.exit(main(sys.argv[1:]))"
-
-
-def cli(*args):
-    return subprocess.run([sys.executable, "-c", NO_BPY, *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=180)
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +69,15 @@ def test_report_bad_input(data, tmp_path, args, fragment):
     args = [a.format(room=data / "room.ply", nowhere=tmp_path / "nope") for a in args]
     out = tmp_path / "r.html"
     r = cli("report", *args, "--out", out)
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert r.returncode == 2 and len(lines) == 1 and fragment in lines[0], r.stderr
+    assert one_line_error(r, fragment), r.stderr
     assert not out.exists()
+
+
+def test_report_on_the_real_floor_scan(shared_data, tmp_path):
+    out = tmp_path / "floor.html"
+    r = cli("report", "--cloud", os.path.join(shared_data, "scan2bim_floor_sample3.ply"), "--plane", "z=0.3",
+            "--frame", "30,60,45,75", "--density", "--out", out)
+    assert r.returncode == 0, r.stderr
+    page = out.read_text()
+    assert "Density — scan2bim_floor_sample3.ply" in page and "Spacing in the slice" in page
+    assert "points left out" in page and len(images(page)) == 3     # histogram, section, spacing map

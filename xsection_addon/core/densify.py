@@ -37,10 +37,11 @@ MAX_VERTICES = 12_000_000
 def unique_edges(faces: np.ndarray):
     """(edges (E, 2) sorted vertex pairs, face_edge (F, 3) edge index of a→b, b→c, c→a)."""
     f = np.asarray(faces, dtype=np.int64)
-    e = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
-    e.sort(axis=1)
-    edges, inv = np.unique(e, axis=0, return_inverse=True)
-    return edges, inv.reshape(-1, 3)
+    a, b = f.ravel(), np.roll(f, -1, axis=1).ravel()
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    n = int(hi.max()) + 1 if len(hi) else 1
+    key, inv = np.unique(lo * n + hi, return_inverse=True)     # one int64 key per edge: fast
+    return np.stack([key // n, key % n], axis=1), inv.reshape(-1, 3)
 
 
 def subdivide(vertices: np.ndarray, faces: np.ndarray, min_edge: Optional[float] = None,
@@ -85,6 +86,21 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, min_edge: Optional[float]
             "faces_4": int((ns == 3).sum()), "faces_3": int((ns == 2).sum()),
             "faces_2": int((ns == 1).sum()), "faces_kept": int((ns == 0).sum())}
     return v2, f2, info
+
+
+def refine(vertices: np.ndarray, faces: np.ndarray, max_edge: float, max_rounds: int = 30):
+    """Split every edge longer than ``max_edge`` at its midpoint, repeatedly,
+    until none is left: a mesh whose vertices are spaced like a scan at about
+    ``max_edge`` (what :func:`subdivide` does with ``min_edge=max_edge``, in
+    rounds).  Returns ``(vertices, faces, rounds)``."""
+    if not np.isfinite(max_edge) or max_edge <= 0:
+        raise XSectionError(f"max_edge must be > 0 metres, got {max_edge}")
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    for k in range(max_rounds):
+        v, f, info = subdivide(v, f, min_edge=max_edge)
+        if info["edges_split"] == 0:
+            return v, f, k
+    return v, f, max_rounds
 
 
 def _rotate(x: np.ndarray, r: np.ndarray) -> np.ndarray:

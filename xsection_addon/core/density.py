@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Optional
 
 import cv2
 import numpy as np
@@ -390,6 +390,10 @@ def analyse(cloud, plane=None, params=None, sample: Optional[int] = None, seed: 
     xyz = src.local_xyz()
     n = len(xyz)
     fin = np.isfinite(xyz).all(axis=1)
+    if fin.sum() < 2:
+        from .errors import XSectionError
+        raise XSectionError(f"the density analysis needs at least 2 points with finite coordinates, "
+                            f"the cloud has {int(fin.sum())}")
     if sample is None and n > SAMPLE_ABOVE:
         sample = SAMPLE_SIZE
     say(0.4, "peak density")

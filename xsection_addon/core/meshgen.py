@@ -24,7 +24,7 @@ with faces (what :func:`~xsection_addon.core.meshsection.evaluate_mesh` takes).
 """
 from __future__ import annotations
 
-from typing import List, Sequence, Tuple
+from typing import Sequence, Tuple
 
 import numpy as np
 

@@ -62,8 +62,16 @@ def weld(vertices: np.ndarray, faces: np.ndarray):
     finite = np.isfinite(v).all(axis=1)
     if len(f):
         f = f[finite[f].all(axis=1)]
-    uniq, inv = np.unique(v, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    # exact duplicates: sort rows lexicographically, mark where a row differs from the previous
+    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
+    sv = v[order]
+    new = np.ones(len(v), bool)
+    if len(v) > 1:
+        new[1:] = np.any(sv[1:] != sv[:-1], axis=1) | ~np.isfinite(sv[1:]).all(axis=1)
+    group = np.cumsum(new) - 1
+    inv = np.empty(len(v), np.int64)
+    inv[order] = group
+    uniq = sv[new]
     merged = len(v) - len(uniq)
     f = inv[f]
     keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
@@ -148,7 +156,9 @@ def slice_mesh(vertices: np.ndarray, faces: np.ndarray, plane: Plane,
     e_end = np.stack([a[rows, i_up], b[rows, i_up]], axis=1)
     edges = np.concatenate([e_start, e_end])
     edges.sort(axis=1)
-    uedges, node = np.unique(edges, axis=0, return_inverse=True)
+    nv = np.int64(len(v))
+    ukey, node = np.unique(edges[:, 0] * nv + edges[:, 1], return_inverse=True)
+    uedges = np.stack([ukey // nv, ukey % nv], axis=1)
     node = node.reshape(-1)
     seg = np.stack([node[:len(fc)], node[len(fc):]], axis=1)
     # crossing point per unique edge: p = positive vertex, q = negative one

@@ -13,8 +13,8 @@ candidate pairs are expanded in chunks of at most :data:`PAIR_BUDGET`, so the
 memory stays bounded.  ``h`` is chosen so that an occupied cell holds about
 :data:`TARGET_OCCUPANCY` points.
 
-Measured on the 2-core CI machine (``benchmarks/density.py``): 1.42 M points of
-the Arles scan in about 3 s, the 138 k floor scan (outliers ±600 m) in 0.3 s.
+Times for the two real scans (138 k and 1.42 M points) are measured by
+``benchmarks/density.py`` (``density_real`` block of docs/benchmarks.md).
 """
 from __future__ import annotations
 

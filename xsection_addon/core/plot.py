@@ -80,8 +80,9 @@ class Axes:
     """A plot area with linear (or log-x) axes on a white canvas."""
 
     def __init__(self, size=(760, 420), xlim=(0, 1), ylim=(0, 1), title="", xlabel="", ylabel="",
-                 logx=False, margins=(70, 20, 40, 55)):
+                 logx=False, margins=(70, 20, 40, 55), legend="top"):
         self.W, self.H = size
+        self.legend = legend
         self.img = np.full((self.H, self.W, 3), 255, np.uint8)
         self.l, self.r, self.t, self.b = margins
         self.logx = logx
@@ -171,7 +172,7 @@ class Axes:
 
     def legend_item(self, label, color, row):
         x = self.W - self.r - 10
-        y = self.t + 18 + 18 * row
+        y = self.t + 18 + 18 * row if self.legend == "top" else self.H - self.b - 10 - 18 * row
         w, _ = text(self.img, label, (x, y), 0.42, INK, anchor="right")
         cv2.line(self.img, (x - w - 26, y - 4), (x - w - 8, y - 4), color, 3, cv2.LINE_AA)
 
