@@ -293,8 +293,9 @@ def run_1b():
     r1 = run_case(IDX_1B, "z=101.0", pixel=0.05, drop_cache=True)
     r2 = run_case(IDX_1B, "z=102.0", pixel=0.05, drop_cache=True)
     r3 = run_case(IDX_1B, "z=101.0", pixel=0.05, drop_cache=True, mode="measure-batch")
-    return [("first, `section` (z = 101.0)", r1), ("second, `section` (z = 102.0)", r2),
-            ("`batch`, 1 process (z = 101.0)", r3)], dropped
+    r4 = run_case(IDX_1B, "z=102.0", pixel=0.05, drop_cache=True, mode="measure-batch")
+    return [("first, `batch` (z = 101.0)", r3), ("second, `batch` (z = 102.0)", r4),
+            ("first, `section` (z = 101.0)", r1), ("second, `section` (z = 102.0)", r2)], dropped
 
 
 def main(argv=None):
@@ -325,33 +326,45 @@ def main(argv=None):
     head = f"Machine: {machine()}; commit {__import__('common').git_rev()}."
     if "18m" in only:
         rows, diff = run_18m()
-        text = (head + "\n\nSection z = 1.0 (t = 0.5 m, 0.02 m pixels) of the 18M-point ruin, streamed "
+        text = ("### Big data: the 18M-point ruin as PLY and as LAZ (`benchmarks/bigdata.py`)\n\n" + head +
+                "\n\nSection z = 1.0 (t = 0.5 m, 0.02 m pixels) of the 18M-point ruin, streamed "
                 "(no index), each in a fresh process:\n\n" +
                 md_table(("file", "size", "wall s", "slab s", "peak RSS MB", "slab points", "mask sha1"), rows) +
-                f"\n\nMasks: **{diff}**.")
+                f"\n\nMasks: **{diff}**." + "\n\nThe LAZ stores every float32 coordinate of the PLY exactly (scale 2^-24 m), hence the same "
+                "mask; such a fine scale compresses and decodes poorly (about 10 bytes a point); most of the LAZ "
+                "time is lazrs decoding. Peak RSS of the PLY includes its memory-mapped pages.")
         print(text)
         if not a.no_doc:
             replace_block("bigdata-18m", text)
     if "100m" in only:
         rows, size = run_100m()
-        text = (head + f"\n\n`{os.path.basename(LAS_100M)}`: 100,000,000 points, "
+        text = ("### Big data: a 100M-point LAS (`benchmarks/bigdata.py`)\n\n" + head +
+                f"\n\n`{os.path.basename(LAS_100M)}`: 100,000,000 points, "
                 f"{os.path.getsize(LAS_100M) / 1e9:.2f} GB LAS 1.2 point format 2; plan sections, t = 0.5 m, "
                 f"0.02 m pixels; index {size / 1e9:.2f} GB.\n\n" +
                 md_table(("section", "wall s", "peak RSS MB", "rchar MB", "disk read MB", "slab points"),
                          [(n, r["wall_s"], r["rss_mb"], r["rchar_mb"], r["disk_read_mb"], r["slab_points"])
-                          for n, r in rows]))
+                          for n, r in rows]) + "\n\n*rchar*: bytes the process read through the kernel; *disk read*: bytes that came from the "
+                "disk (0 when the page cache held them). The first indexed section streams the LAS twice (sample "
+                "windows, spill) and writes the index (xyz, rgb, and each point's position in the LAS: 27 B a "
+                "point); the second reads only the cells its slab touches.")
         print(text)
         if not a.no_doc:
             replace_block("bigdata-100m", text)
     if "1b" in only:
         rows, dropped = run_1b()
-        text = (head + f"\n\n`{os.path.basename(IDX_1B)}`: 1,000,000,000 points, "
+        text = ("### Big data: a billion points (`benchmarks/bigdata.py`)\n\n" + head +
+                f"\n\n`{os.path.basename(IDX_1B)}`: 1,000,000,000 points, "
                 f"{os.path.getsize(IDX_1B) / 1e9:.1f} GB; plan sections, t = 0.5 m, 0.05 m pixels; "
                 f"page cache {'dropped before each run' if dropped else 'NOT dropped (no permission)'}.\n\n" +
                 md_table(("section", "wall s", "slab s", "peak RSS MB", "index bytes read MB", "disk read MB",
                           "slab points", "raster"),
                          [(n, r["wall_s"], r["slab_s"], r["rss_mb"], r["index_read_mb"], r["disk_read_mb"],
-                           r["slab_points"], "x".join(map(str, r["size"]))) for n, r in rows]))
+                           r["slab_points"], "x".join(map(str, r["size"]))) for n, r in rows]) + "\n\n`batch` (core/batch.py, one process, two threads) keeps per-pixel sums, not points: "
+                "memory O(pixels). `section` (run_section through the index's slab hook) holds the "
+                "~55 M slab points and the pipeline's per-point arrays (rasterize, sub-pixel trim): "
+                "about 7 GB. Frames differ by the extent rule (pixel histogram vs subsample), so the "
+                "mask hashes of the two differ; index bytes read are xyz of the touched cells (8 % of the 12 GB).")
         print(text)
         if not a.no_doc:
             replace_block("bigdata-1b", text)

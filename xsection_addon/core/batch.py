@@ -50,6 +50,8 @@ from .readers.stream import BLOCK, SlabScanner, StreamSource
 
 #: points per tile task (other than index cells, which group to about this)
 TILE_POINTS = 8_000_000
+#: most stand-in points given to the sub-pixel trim of one plane (see finish_plane)
+STAND_IN_POINTS = 6_000_000
 
 
 @dataclass
@@ -228,14 +230,31 @@ def tile_partials(tile: dict, planes: List[dict]) -> List[Optional[dict]]:
 
 
 def _aggregate(u, v, d, p):
+    """Per-pixel count and sums of one batch of slab points (sparse, sorted by key)."""
     fu = u / p
     fv = -v / p
     cu = np.floor(fu)
     cv = np.floor(fv)
-    key = (cu.astype(np.int64) << 32) | ((cv.astype(np.int64)) & 0xFFFFFFFF)
-    uk, inv = np.unique(key, return_inverse=True)
-    m = len(uk)
-    return {"key": uk, "n": np.bincount(inv, minlength=m).astype(np.int64),
+    iu = cu.astype(np.int64)
+    iv = cv.astype(np.int64)
+    u0, v0 = int(iu.min()), int(iv.min())
+    wu, wv = int(iu.max()) - u0 + 1, int(iv.max()) - v0 + 1
+    if wu * wv <= max(4 * len(u), 1 << 20):
+        # dense bins over the points' pixel box: O(n), no sort
+        flat = (iu - u0) * wv + (iv - v0)
+        n = np.bincount(flat, minlength=wu * wv)
+        occ = np.flatnonzero(n)
+        key = ((occ // wv + u0) << 32) | ((occ % wv + v0) & 0xFFFFFFFF)
+        inv = None
+    else:
+        key, inv = np.unique((iu << 32) | (iv & 0xFFFFFFFF), return_inverse=True)
+    if inv is None:
+        def s(w):
+            return np.bincount(flat, weights=w, minlength=wu * wv)[occ]
+        return {"key": key, "n": n[occ].astype(np.int64), "sdx": s(fu - cu - 0.5), "sdy": s(fv - cv - 0.5),
+                "sd": s(d.astype(np.float64))}
+    m = len(key)
+    return {"key": key, "n": np.bincount(inv, minlength=m).astype(np.int64),
             "sdx": np.bincount(inv, weights=fu - cu - 0.5, minlength=m),
             "sdy": np.bincount(inv, weights=fv - cv - 0.5, minlength=m),
             "sd": np.bincount(inv, weights=d.astype(np.float64), minlength=m)}
@@ -338,7 +357,18 @@ def finish_plane(job: PlaneJob, combined: Optional[dict], params, sources: Seque
         fg = cv2.compare(img, 0, cv2.CMP_GT)
         interior = cv2.erode(fg, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
         boundary = cv2.subtract(fg, interior) > 0
-        reps = np.where(boundary[row, col], n_in, 1)
+        on_b = boundary[row, col]
+        reps = np.where(on_b, n_in, 1)
+        total = int(reps.sum())
+        if total > STAND_IN_POINTS:
+            # points crowd the outline (walls are their own boundary): above the budget the
+            # weights of boundary pixels are divided by q and rounded (at least 1), which keeps
+            # the trim's weighted means up to that rounding, in O(pixels) memory
+            q = (total - int((~on_b).sum())) / max(1, STAND_IN_POINTS - int((~on_b).sum()))
+            q = max(q, 1.0)
+            reps = np.where(on_b, np.maximum(1, np.round(n_in / q)).astype(np.int64), 1)
+            warnings.append(f"sub-pixel trim from stand-in points with weights divided by {q:.1f} "
+                            f"({total} stand-ins over the budget of {STAND_IN_POINTS})")
         pc = np.repeat(col, reps)
         pr = np.repeat(row, reps)
         u = frame.u0 + (pc + 0.5 + np.repeat(mdx, reps)) * p
@@ -427,11 +457,14 @@ def run_batch(paths: Sequence[str], jobs: Sequence[PlaneJob], params, out_dir: O
                 if progress is not None:
                     progress((k + 1) / max(1, len(futs)) * 0.8, "tiles")
         else:
+            # one process: two threads (reads and NumPy release the GIL); results in tile order
+            from concurrent.futures import ThreadPoolExecutor
             results = []
-            for k, t in enumerate(tiles):
-                results.append(tile_partials(t, payload))
-                if progress is not None:
-                    progress((k + 1) / max(1, len(tiles)) * 0.8, "tiles")
+            with ThreadPoolExecutor(2) as pool:
+                for k, r in enumerate(pool.map(lambda t: tile_partials(t, payload), tiles)):
+                    results.append(r)
+                    if progress is not None:
+                        progress((k + 1) / max(1, len(tiles)) * 0.8, "tiles")
     finally:
         if own_cluster is not None:
             client.close()
