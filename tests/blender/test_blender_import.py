@@ -117,7 +117,7 @@ def test_bad_file_is_cancelled_and_leaves_the_scene_unchanged(tmp_path, room, he
     elif kind == "empty":
         path.write_bytes(b"")
     elif kind == "extension":
-        path = tmp_path / "cloud.xyz"
+        path = tmp_path / "cloud.foo"          # no reader for .foo
         path.write_text("0 0 0\n")
     elif kind == "garbage":
         path.write_bytes(b"ply\nformat nonsense\n")
