@@ -154,3 +154,16 @@ def test_rewrite_removes_stale_stage_files(tmp_path):
     write_section(run_section(cloud, Plane.axis("z", 1.0), SectionParams(pixel=0.05)), out)
     assert not any("ground" in f for f in os.listdir(out))
     assert json.load(open(os.path.join(out, "section.json")))["plane"]["name"] == "top"
+
+
+def test_plan_sections_get_world_files(tmp_path, room):
+    xyz, truth = room
+    res = run_section(PointCloud(xyz=xyz), Plane.axis("z", 1.0), SectionParams(pixel=0.05))
+    write_section(res, str(tmp_path / "plan"))
+    lines = [float(x) for x in open(tmp_path / "plan" / "mask.pgw").read().split()]
+    g = res.frame.geotransform
+    assert lines[:4] == [0.05, 0.0, 0.0, -0.05]
+    assert np.isclose(lines[4], g[0] + 0.025) and np.isclose(lines[5], g[3] - 0.025)  # pixel centre
+    front = run_section(PointCloud(xyz=xyz), Plane.axis("y", 1.5), SectionParams(pixel=0.05))
+    write_section(front, str(tmp_path / "front"))
+    assert not (tmp_path / "front" / "mask.pgw").exists()      # a section is not a map

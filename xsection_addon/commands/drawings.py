@@ -214,7 +214,6 @@ def cmd_backdrop(a) -> int:
 # -- sheet ---------------------------------------------------------------------------
 def cmd_sheet(a) -> int:
     from ..core.sheet import render_sheet
-    from ..core.backdrop import read_backdrop
     from ..core.vector import outline_from_section
     _check_sheet_args(a)
     scale = _resolve_scale(a.scale, allow_fit=True)
@@ -250,7 +249,6 @@ def _section_backdrop(section_dir, use):
 # -- drawing -------------------------------------------------------------------------
 def cmd_drawing(a) -> int:
     from ..cli import Progress, params_from_args, plane_from_args
-    from ..core import georef
     from ..core.backdrop import backdrop_files, check_backdrop_args, make_backdrop
     from ..core.export import write_section
     from ..core.pipeline import run_section
@@ -284,11 +282,6 @@ def cmd_drawing(a) -> int:
     if use_bd:
         bd = make_backdrop(src, plane, result.frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
         extra.update(backdrop_files(bd))
-    wf = georef.frame_world_file(plane, result.frame)
-    if wf is not None:
-        txt = georef.world_file_text(wf).encode()
-        extra["mask.pgw"] = txt
-        extra["section.pgw"] = txt
     files = write_section(result, a.out, stages=not a.no_stages, extra_files=extra)
     out_dir = os.path.dirname(files["mask.png"])
     with open(files["section.json"]) as fh:

@@ -4,6 +4,7 @@
 ``DIR/section.png``     RGBA: the fill colour where the section is, transparent elsewhere
 ``DIR/section.json``    plane, geotransform, size, parameters, counts, timings
 ``DIR/stage_<i>_<name>.png``  every pipeline stage (see ``pipeline.STAGES``), 1-bit PNG
+``DIR/mask.pgw``, ``DIR/section.pgw``  world files (plan views only)
 
 Everything is written into a temporary directory beside ``DIR`` and then
 renamed into place, so a failure leaves no partial output.
@@ -25,6 +26,7 @@ import numpy as np
 
 from .. import __version__
 from . import png
+from .georef import frame_world_file, world_file_text
 from .errors import XSectionError
 from .pipeline import STAGES, SectionResult, parse_color
 
@@ -101,6 +103,10 @@ def write_section(result: SectionResult, out_dir: str, stages: bool = True,
     try:
         with ThreadPoolExecutor(max_workers=2) as pool:
             blobs = dict(zip(images, pool.map(_encode, images.values())))
+        world = frame_world_file(result.plane, result.frame)
+        if world is not None:   # plan views are maps: GIS world files beside the images
+            text = world_file_text(world).encode("ascii")
+            blobs["mask.pgw"] = blobs["section.pgw"] = text
         blobs.update(extra_files or {})
         for name, data in blobs.items():
             with open(os.path.join(tmp, name), "wb") as fh:

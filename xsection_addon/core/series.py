@@ -621,7 +621,6 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
     """
     from .backdrop import backdrop_files
     from .export import write_section
-    from . import georef
     t0 = time.perf_counter()
     timings: Dict[str, float] = {}
     out_dir = os.path.abspath(os.fspath(out_dir))
@@ -654,10 +653,6 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
             extra = {}
             if bd is not None:
                 extra.update(backdrop_files(bd))
-            wf = georef.frame_world_file(plane, res.frame)
-            if wf is not None:
-                txt = georef.world_file_text(wf).encode()
-                extra["mask.pgw"] = extra["section.pgw"] = txt
             files = write_section(res, os.path.join(tmp, name), stages=stages, extra_files=extra)
             if vectors and (vectors.get("svg") or vectors.get("dxf")):
                 files.update(_write_vectors(res, os.path.join(tmp, name), bd is not None, vectors))
@@ -707,7 +702,6 @@ def _source_info(cloud) -> dict:
 
 
 def _write_vectors(res, sdir, has_bd, vec) -> dict:
-    from . import drawing as dw
     from .vector import vectorize
     out = {}
     outline = vectorize(res.mask, res.frame, res.plane, vec.get("tolerance"))
