@@ -130,15 +130,3 @@ def test_batch_cli(site, tmp_path):
     assert not (tmp_path / "o2").exists()
 
 
-def test_stand_in_budget_keeps_the_section(site, monkeypatch):
-    """Over the stand-in budget the trim's weights are scaled down: nearly the same final mask."""
-    jobs = batch.load_planes([dict(PLANES[0], frame=FRAMES["plan"])])
-    params = SectionParams(pixel=0.02)
-    exact = batch.run_batch([site["whole"]], jobs, params).results["plan"]
-    monkeypatch.setattr(batch, "STAND_IN_POINTS", 5_000)
-    scaled = batch.run_batch([site["whole"]], jobs, params).results["plan"]
-    assert any("weights divided by" in w for w in scaled.warnings)
-    assert np.array_equal(exact.stages["ground" if "ground" in exact.stages else "denoised"],
-                          scaled.stages["ground" if "ground" in scaled.stages else "denoised"])
-    differ = np.count_nonzero(exact.mask != scaled.mask)
-    assert differ <= 0.01 * np.count_nonzero(exact.mask)

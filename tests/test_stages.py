@@ -5,7 +5,7 @@ import pytest
 from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.fill import find_holes, fill_holes, leaky_cavities
 from xsection_addon.core.morphology import close, dilate, erode, extra_closing
-from xsection_addon.core.post import denoise, ground_base, ground_profile, subpixel_trim
+from xsection_addon.core.post import PixelStats, denoise, ground_base, ground_profile, subpixel_trim
 from xsection_addon.core.raster import Frame
 
 
@@ -144,9 +144,43 @@ def test_subpixel_trim_moves_boundary_to_true_surface():
     v = 10.0 - (np.arange(20, 80) + 0.5) * px   # one point per row, at the row centre
     u_left = np.full_like(v, 2.04)     # pixel 20 centre at 2.05: inside the surface -> keep
     u_right = np.full_like(v, 7.96)    # pixel 79 centre at 7.95: inside -> keep
-    out, cleared = subpixel_trim(img, frame, np.r_[u_left, u_right], np.r_[v, v])
+    out, cleared = subpixel_trim(img, frame, PixelStats.from_points(frame, np.r_[u_left, u_right], np.r_[v, v]))
     assert out[50, 20] == 255 and out[50, 79] == 255
     u_left = np.full_like(v, 2.08)     # centre 2.05 lies outside the surface -> clear
     u_right = np.full_like(v, 7.91)    # centre 7.95 outside -> clear
-    out, cleared = subpixel_trim(img, frame, np.r_[u_left, u_right], np.r_[v, v])
+    out, cleared = subpixel_trim(img, frame, PixelStats.from_points(frame, np.r_[u_left, u_right], np.r_[v, v]))
     assert not out[25:75, 20].any() and not out[25:75, 79].any() and out[25:75, 21].all() and cleared >= 100
+
+
+def test_pixel_stats_add_up_like_the_points():
+    frame = Frame(0.0, 2.0, 0.1, 20, 20)
+    rng = np.random.default_rng(0)
+    u, v, d = rng.random(500) * 2, rng.random(500) * 2, rng.random(500).astype(np.float32) - 0.5
+    whole = PixelStats.from_points(frame, u, v, d)
+    a = PixelStats.from_points(frame, u[:200], v[:200], d[:200])
+    b = PixelStats.from_points(frame, u[200:], v[200:], d[200:])
+    for f in ("count", "sum_dx", "sum_dy", "sum_d"):
+        assert np.allclose(getattr(whole, f), getattr(a, f) + getattr(b, f), atol=1e-5)
+    assert whole.count.sum() == 500 and np.abs(whole.sum_dx).max() <= whole.count.max() * 0.5 + 1e-6
+
+
+def test_oblique_band_is_trimmed_to_where_d_crosses_zero():
+    # a face crossing a 0.5 m slab at 45 degrees: its points spread over a 0.5 m band in u;
+    # the section at the plane (d = 0) is the band's middle
+    px = 0.02
+    frame = Frame(0.0, 2.0, px, 100, 100)
+    rng = np.random.default_rng(1)
+    d = rng.uniform(-0.25, 0.25, 20000)
+    vv = rng.uniform(0.2, 1.8, 20000)
+    uu = 1.0 + d                               # u of the face = 1.0 at d = 0
+    img = np.zeros((100, 100), np.uint8)
+    img[10:90, 20:int((1.25) / px)] = 255      # solid up to the band's far edge (u = 1.25)
+    band = np.zeros_like(img)
+    col = np.floor(uu / px).astype(int)
+    band[np.clip(np.floor((2.0 - vv) / px).astype(int), 0, 99), np.clip(col, 0, 99)] = 255
+    stats = PixelStats.from_points(frame, uu, vv, d.astype(np.float32))
+    out, _ = subpixel_trim(img, frame, stats, thickness=0.5, band=band)
+    edge = [np.flatnonzero(out[r] > 0).max() for r in range(30, 70)]
+    assert abs(np.median(edge) * px - 1.0) <= 2 * px         # within two pixels of u = 1.0
+    plain, _ = subpixel_trim(img, frame, PixelStats.from_points(frame, uu, vv))
+    assert np.median([np.flatnonzero(plain[r] > 0).max() for r in range(30, 70)]) * px > 1.15

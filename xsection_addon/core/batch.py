@@ -16,12 +16,11 @@ hole filling, ground bridging and the sub-pixel trim look at neighbourhoods
 (up to metres wide): a tile boundary would need halos of unknown width, and a
 cavity crossing two tiles would be filled by neither.  So only the raw raster
 (stage 1) is tiled; stages 2–8 run once per plane on the combined raster,
-exactly as :func:`core.pipeline.run_section` runs them.  The sub-pixel trim
-needs the slab's points: it gets one stand-in point per occupied pixel, at
-the pixel's mean offset and mean signed distance, repeated as many times as
-the pixel has points where the trim weighs points (the boundary pixels).  The
-trim's sums are then the same as with the real points (up to floating-point
-rounding), without ever holding them: memory is O(pixels), not O(points).
+exactly as :func:`core.pipeline.run_section` runs them.  The boundary
+correction works on per-pixel sums of the points (count, offsets from the
+pixel centre, signed distance: :class:`core.post.PixelStats`), which is what
+the tiles add up, so it is exact without ever holding the points: memory is
+O(pixels), not O(points).
 
 The frame of a plane is its explicit ``frame`` or the robust extent of the
 combined raster (the 0.1 %/99.9 % rule of :func:`core.raster.robust_bounds`,
@@ -39,7 +38,6 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
-import cv2
 import numpy as np
 
 from .cloud import CloudSource
@@ -50,8 +48,6 @@ from .readers.stream import BLOCK, SlabScanner, StreamSource
 
 #: points per tile task (other than index cells, which group to about this)
 TILE_POINTS = 8_000_000
-#: most stand-in points given to the sub-pixel trim of one plane (see finish_plane)
-STAND_IN_POINTS = 6_000_000
 
 
 @dataclass
@@ -305,6 +301,7 @@ def _robust(idx: np.ndarray, w: np.ndarray) -> Tuple[float, float]:
 def finish_plane(job: PlaneJob, combined: Optional[dict], params, sources: Sequence[dict]):
     """Stages 2–8 of one plane from its combined partial raster → SectionResult."""
     from .pipeline import SectionParams, SectionResult, process_raster
+    from .post import PixelStats
     t0 = time.perf_counter()
     p = params.pixel
     if combined is None or combined["table"] is None:
@@ -341,42 +338,15 @@ def finish_plane(job: PlaneJob, combined: Optional[dict], params, sources: Seque
     if combined["nonfinite"]:
         warnings.append(f"dropped {combined['nonfinite']} points with NaN/inf coordinates")
     col, row, n_in = col[inside], row[inside], n[inside]
-    mdx = tab["sdx"][inside] / n_in
-    mdy = tab["sdy"][inside] / n_in
-    md = tab["sd"][inside] / n_in
     raw = np.zeros(frame.shape, np.uint8)
     raw[row, col] = 255
     eff = SectionParams(**{**params.as_dict(), "thickness": job.thickness, "frame": None})
     timings: Dict[str, float] = {"raster": round(time.perf_counter() - t0, 6)}
-    u = v = d = pc = pr = None
-    if params.subpixel:
-        # the image the trim works on, to know its boundary pixels (where points are weighed)
-        quiet = SectionParams(**{**eff.as_dict(), "subpixel": False, "denoise_area": eff.denoise_area})
-        st0, _ = process_raster(raw, frame, params.k, params.depth, quiet, job.plane.is_vertical)
-        img = st0["ground"] if "ground" in st0 else st0["denoised"]
-        fg = cv2.compare(img, 0, cv2.CMP_GT)
-        interior = cv2.erode(fg, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
-        boundary = cv2.subtract(fg, interior) > 0
-        on_b = boundary[row, col]
-        reps = np.where(on_b, n_in, 1)
-        total = int(reps.sum())
-        if total > STAND_IN_POINTS:
-            # points crowd the outline (walls are their own boundary): above the budget the
-            # weights of boundary pixels are divided by q and rounded (at least 1), which keeps
-            # the trim's weighted means up to that rounding, in O(pixels) memory
-            q = (total - int((~on_b).sum())) / max(1, STAND_IN_POINTS - int((~on_b).sum()))
-            q = max(q, 1.0)
-            reps = np.where(on_b, np.maximum(1, np.round(n_in / q)).astype(np.int64), 1)
-            warnings.append(f"sub-pixel trim from stand-in points with weights divided by {q:.1f} "
-                            f"({total} stand-ins over the budget of {STAND_IN_POINTS})")
-        pc = np.repeat(col, reps)
-        pr = np.repeat(row, reps)
-        u = frame.u0 + (pc + 0.5 + np.repeat(mdx, reps)) * p
-        v = frame.v0 - (pr + 0.5 + np.repeat(mdy, reps)) * p
-        d = np.repeat(md, reps).astype(np.float32)
-        timings["stand_in_points"] = round(time.perf_counter() - t0, 6)
-    stages, stats = process_raster(raw, frame, params.k, params.depth, eff, job.plane.is_vertical, u, v,
-                                   timings=timings, col=pc, row=pr, d=d, thickness=job.thickness)
+    # the trim works on per-pixel sums, which is exactly what the tiles added up
+    pstats = PixelStats.from_sums(frame, col, row, n_in, tab["sdx"][inside], tab["sdy"][inside],
+                                  tab["sd"][inside]) if params.subpixel else None
+    stages, stats = process_raster(raw, frame, params.k, params.depth, eff, job.plane.is_vertical, pstats,
+                                   timings=timings, thickness=job.thickness)
     stats["points_outside_frame"] = out_pts
     stats["nonfinite_dropped"] = int(combined["nonfinite"])
     stats["occupied_pixels"] = int(len(col))

@@ -34,7 +34,7 @@ from .morphology import dilate, erode, extra_closing
 from .outline import bridges, supported
 from .outline import draw as draw_segments
 from .plane import Plane, Slab, check_thickness, select_points, select_slab
-from .post import denoise, fill_pinholes, ground_base, ground_profile, subpixel_trim
+from .post import PixelStats, denoise, fill_pinholes, ground_base, ground_profile, subpixel_trim
 from .raster import DEFAULT_PIXEL_BUDGET, Frame, make_frame, rasterize
 from .readers import open_cloud
 
@@ -135,17 +135,15 @@ class _Clock:
 
 
 def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: SectionParams,
-                   vertical: bool, u: Optional[np.ndarray] = None,
-                   v: Optional[np.ndarray] = None, timings: Optional[dict] = None,
-                   col: Optional[np.ndarray] = None, row: Optional[np.ndarray] = None,
-                   d: Optional[np.ndarray] = None, thickness: Optional[float] = None,
+                   vertical: bool, pixel_stats: Optional[PixelStats] = None,
+                   timings: Optional[dict] = None, thickness: Optional[float] = None,
                    context: Optional[Callable[[], Sequence[np.ndarray]]] = None):
     """Stages 2–8 on a raw 0/255 raster.  Returns ``(stages, stats)``.
 
-    ``u``/``v`` (the slab points' plane coordinates) enable the sub-pixel
-    correction; without them the final stage equals the ground stage.
-    ``col``/``row`` are the points' pixels if already known; ``d`` (their signed
-    distances) and ``thickness`` enable the oblique-surface correction.
+    ``pixel_stats`` (per-pixel sums of the points behind ``raw``, see
+    :class:`~xsection_addon.core.post.PixelStats`) enables the boundary
+    correction; with their signed distances and ``thickness`` it also corrects
+    oblique surfaces.  Without them the final stage equals the ground stage.
     ``context`` returns the filled sections of the slabs just in front of and
     behind this one; it is called only when outlines stay broken (see
     :func:`context_fill`).
@@ -209,8 +207,8 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
         stats["ground_bridged_columns"] = int(bridged)
         stats["ground_holes"] = report2.to_dict()
         clock.lap("ground")
-    if params.subpixel and u is not None and len(u):
-        final, cleared = subpixel_trim(img, frame, u, v, col, row, d, thickness, band=closed)
+    if params.subpixel and pixel_stats is not None:
+        final, cleared = subpixel_trim(img, frame, pixel_stats, thickness, band=closed)
         stats["subpixel_cleared"] = cleared
     else:
         final = img.copy()
@@ -283,24 +281,27 @@ def section_from_raster(src: CloudSource, plane: Plane, params: SectionParams, s
                         u=None, v=None, d=None, col=None, row=None,
                         timings: Optional[dict] = None, warnings: Optional[List[str]] = None,
                         auto_info: Optional[dict] = None, source_extra: Optional[dict] = None,
-                        context: bool = True) -> SectionResult:
+                        context: bool = True,
+                        pixel_stats: Optional[PixelStats] = None) -> SectionResult:
     """Stages 2–8 on a raw raster of ``slab`` and the :class:`SectionResult`.
 
     ``u``/``v``/``d``/``col``/``row`` are the points behind ``raw`` (default: the
     slab's, rasterised on ``frame``).  The Blender layer passes the raster its
     section camera produced.  ``context`` allows the neighbour-slab context
-    fill when ``params.context`` asks for it.
+    fill when ``params.context`` asks for it.  The points are reduced to
+    per-pixel sums (:class:`PixelStats`) right away; a caller that made them
+    itself passes ``pixel_stats`` (and may have dropped the points).
     """
     timings = {} if timings is None else timings
     warnings = [] if warnings is None else warnings
-    if u is None:
-        u, v, d = slab.u, slab.v, slab.d
-    if col is None:
-        col, row, inside = frame.pixel_of(u, v)
-    else:
-        inside = (col >= 0) & (col < frame.width) & (row >= 0) & (row < frame.height)
-    outside = int(len(u) - np.count_nonzero(inside))
-    if outside == len(u):
+    n_slab = len(slab) if u is None else len(u)
+    if pixel_stats is None:
+        if u is None:
+            u, v, d = slab.u, slab.v, slab.d
+        pixel_stats = PixelStats.from_points(frame, u, v, d, col, row)
+    del u, v, d, col, row
+    outside = n_slab - int(round(float(pixel_stats.count.sum(dtype=np.float64))))
+    if outside >= n_slab:
         raise XSectionError("no slab points fall inside the frame")
     if outside:
         warnings.append(f"{outside} slab points lie outside the frame (far outliers or an "
@@ -320,8 +321,8 @@ def section_from_raster(src: CloudSource, plane: Plane, params: SectionParams, s
             out.append(st["ground"] if "ground" in st else st["filled"])
         return out
 
-    stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, u, v,
-                                   timings=timings, col=col, row=row, d=d, thickness=thickness,
+    stages, stats = process_raster(raw, frame, k, n, eff, plane.is_vertical, pixel_stats,
+                                   timings=timings, thickness=thickness,
                                    context=neighbours if (eff.context and context) else None)
     stats["points_outside_frame"] = outside
     stats["nonfinite_dropped"] = slab.nonfinite
@@ -329,7 +330,7 @@ def section_from_raster(src: CloudSource, plane: Plane, params: SectionParams, s
                 "points": int(slab.total_points), "shift": [float(x) for x in src.shift]}
     src_info.update(source_extra or {})
     return SectionResult(plane=plane, frame=frame, params=eff.as_dict(), stages=stages,
-                         slab_points=len(slab), stats=stats, timings=timings,
+                         slab_points=n_slab, stats=stats, timings=timings,
                          warnings=warnings, auto=auto_info, source=src_info)
 
 
@@ -383,9 +384,14 @@ def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
         warnings.extend(choice.warnings)
         clock.lap("auto")
     say(0.6, "closing")
+    # reduce the points to per-pixel sums, then let them go before the image stages
+    pixel_stats = PixelStats.from_points(frame, slab.u, slab.v, slab.d, col, row)
+    slab = Slab(slab.plane, slab.dmin, slab.dmax, None, None, None, None, slab.total_points,
+                slab.nonfinite, count=len(slab))
+    del col, row, inside
     result = section_from_raster(src, plane, params, slab, frame, raw, thickness, k, n,
-                                 col=col, row=row, timings=timings, warnings=warnings,
-                                 auto_info=auto_info)
+                                 timings=timings, warnings=warnings, auto_info=auto_info,
+                                 pixel_stats=pixel_stats)
     say(1.0, "done")
     return result
 

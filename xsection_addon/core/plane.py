@@ -183,9 +183,11 @@ class Slab:
     #: points visited in the source, and of those, with a NaN/inf coordinate
     total_points: int = 0
     nonfinite: int = 0
+    #: number of points, for a slab whose point arrays were let go (u, v, d = None)
+    count: Optional[int] = None
 
     def __len__(self):
-        return len(self.u)
+        return len(self.u) if self.u is not None else int(self.count or 0)
 
     @property
     def thickness(self) -> float:
@@ -311,9 +313,17 @@ def select_points(cloud, plane: Plane, dmin: float, dmax: float,
         if not finite.all():
             nonfinite += int(len(finite) - finite.sum())
             index, loc = index[finite], loc[finite]
-    loc = loc.astype(np.float64)
-    loc -= plane.origin - shift
-    u, v, d = loc @ plane.u, loc @ plane.v, (loc @ plane.normal).astype(np.float32)
+    # plane coordinates in float64, a few million points at a time (bounded temporaries)
+    m = len(loc)
+    u, v, d = np.empty(m), np.empty(m), np.empty(m, np.float32)
+    o_loc = plane.origin - shift
+    for s0 in range(0, m, 4_000_000):
+        blk = loc[s0:s0 + 4_000_000].astype(np.float64)
+        blk -= o_loc
+        u[s0:s0 + len(blk)] = blk @ plane.u
+        v[s0:s0 + len(blk)] = blk @ plane.v
+        d[s0:s0 + len(blk)] = blk @ plane.normal
+    del loc
     return Slab(plane, float(dmin), float(dmax), u, v, d, index, total, nonfinite)
 
 

@@ -3,6 +3,9 @@ and the sub-pixel boundary correction of the one-pixel splat.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Optional
+
 import cv2
 import numpy as np
 
@@ -118,9 +121,57 @@ def ground_base(img: np.ndarray, rows: np.ndarray) -> np.ndarray:
 BAND_MAX, BAND_MIN_RUN, BAND_MIN_SPAN, BAND_MIN_R2 = 0.3, 3, 0.25, 0.8
 
 
-def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
-                  col: np.ndarray = None, row: np.ndarray = None, d: np.ndarray = None,
-                  thickness: float = None, band: np.ndarray = None) -> tuple:
+@dataclass
+class PixelStats:
+    """Per-pixel sums of the points behind a raster, on its frame (float32 images).
+
+    Everything the boundary correction needs is linear in the points, so these
+    sums replace the points themselves: memory is O(pixels) however many points
+    a slab holds, and partial rasters of tiles simply add up (batch sections).
+    """
+
+    count: np.ndarray     # points per pixel
+    sum_dx: np.ndarray    # Σ offsets from the pixel centre, pixels, x right
+    sum_dy: np.ndarray    # Σ offsets from the pixel centre, pixels, y down
+    sum_d: Optional[np.ndarray] = None  # Σ signed distances to the plane (m)
+
+    @classmethod
+    def from_points(cls, frame: Frame, u, v, d=None, col=None, row=None) -> "PixelStats":
+        n = frame.width * frame.height
+        sums = [np.zeros(n) for _ in range(3 if d is None else 4)]
+        step = 4_000_000          # chunks: the temporaries stay small however big the slab
+        for s0 in range(0, len(u), step):
+            cu, cv = u[s0:s0 + step], v[s0:s0 + step]
+            if col is None or row is None:
+                cc, cr, inside = frame.pixel_of(cu, cv)
+            else:
+                cc, cr = col[s0:s0 + step], row[s0:s0 + step]
+                inside = (cc >= 0) & (cc < frame.width) & (cr >= 0) & (cr < frame.height)
+            cd = None if d is None else d[s0:s0 + step]
+            if not inside.all():
+                cu, cv, cc, cr = cu[inside], cv[inside], cc[inside], cr[inside]
+                cd = None if cd is None else cd[inside]
+            flat = cr.astype(np.int64) * frame.width + cc
+            weights = [None, (cu - frame.u0) / frame.pixel - (cc + 0.5),
+                       (frame.v0 - cv) / frame.pixel - (cr + 0.5)]
+            if cd is not None:
+                weights.append(cd.astype(np.float64))
+            for acc, wt in zip(sums, weights):
+                acc += np.bincount(flat, weights=wt, minlength=n)
+        imgs = [a.astype(np.float32).reshape(frame.shape) for a in sums]
+        return cls(*imgs) if d is not None else cls(*imgs, None)
+
+    @classmethod
+    def from_sums(cls, frame: Frame, col, row, n, sdx, sdy, sd=None) -> "PixelStats":
+        """From per-pixel sums already made (pixels col/row on ``frame``)."""
+        out = [np.zeros(frame.shape, np.float32) for _ in range(4 if sd is not None else 3)]
+        for im, val in zip(out, (n, sdx, sdy, sd)):
+            im[row, col] = val
+        return cls(*out)
+
+
+def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: float = None,
+                  band: np.ndarray = None) -> tuple:
     """Move the boundary to where the surfaces cross the plane itself.
 
     *Splat bias.*  A point on a surface marks its whole pixel, so a boundary
@@ -132,7 +183,7 @@ def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
     mask); the pixel is cleared when s0 < 0 (its centre lies outside).  Rows
     without a point of their own follow their neighbours.
 
-    *Slab bias* (needs ``d``, the points' signed distances, and
+    *Slab bias* (needs the points' signed distances in ``stats`` and
     ``thickness``).  A surface crossing the slab obliquely (a curved apse, a
     sloping ground, a splayed reveal) projects as a band of points as wide as
     its excursion over the slab, and only the place where its points have
@@ -145,29 +196,15 @@ def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
     (smoothed over 5 × 5 neighbouring boundary pixels), and every pixel
     closer than k* to that boundary pixel is cleared.
 
-    ``col``/``row`` (the points' pixels, from :func:`rasterize`) save
-    recomputing them.  Returns ``(image, pixels_cleared)``.
+    Works from :class:`PixelStats` (per-pixel sums), so it costs O(pixels)
+    whatever the number of points.  Returns ``(image, pixels_cleared)``.
     """
     fg = cv2.compare(img, 0, cv2.CMP_GT)
     interior = cv2.erode(fg, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
     boundary = cv2.subtract(fg, interior)
-    if len(u) == 0 or not boundary.any():
-        return img.copy(), 0
-    if col is None or row is None:
-        col, row, inside = frame.pixel_of(u, v)
-    else:
-        inside = (col >= 0) & (col < frame.width) & (row >= 0) & (row < frame.height)
-    w, h = frame.width, frame.height
+    h, w = frame.height, frame.width
     by, bx = np.nonzero(boundary)
-    nb = len(by)
-    ids = np.full(h * w, -1, dtype=np.int32)
-    ids[by * w + bx] = np.arange(nb, dtype=np.int32)
-    sel_all = np.flatnonzero(inside)
-    flat_all = row[sel_all] * w + col[sel_all]
-    pid = ids[flat_all]
-    on_b = pid >= 0          # only points in boundary pixels speak for the splat offset
-    sel, pid = sel_all[on_b], pid[on_b]
-    if len(sel) == 0:
+    if len(by) == 0 or not stats.count[by, bx].any():
         return img.copy(), 0
     gx = cv2.Sobel(fg, cv2.CV_32F, 1, 0, ksize=5)[by, bx]
     gy = cv2.Sobel(fg, cv2.CV_32F, 0, 1, ksize=5)[by, bx]
@@ -175,17 +212,14 @@ def subpixel_trim(img: np.ndarray, frame: Frame, u: np.ndarray, v: np.ndarray,
     ok = norm > 1e-3
     nx = np.where(ok, -gx / np.where(ok, norm, 1.0), 0.0)   # outward normal, image axes
     ny = np.where(ok, -gy / np.where(ok, norm, 1.0), 0.0)
-    keep = ok[pid]
-    sel, pid = sel[keep], pid[keep]
-    # splat: each point's offset from its pixel centre along that pixel's outward normal
-    dx = (u[sel] - frame.u0) / frame.pixel - (col[sel] + 0.5)
-    dy = (frame.v0 - v[sel]) / frame.pixel - (row[sel] + 0.5)
-    soff = dx * nx[pid] + dy * ny[pid]
-    n_b = _pool(np.bincount(pid, minlength=nb), by, bx, h, w)
-    s_b = _pool(np.bincount(pid, weights=soff, minlength=nb), by, bx, h, w)
+    # splat: the offset along the normal is linear in the points, so the sums give it exactly
+    cnt = np.where(ok, stats.count[by, bx], 0.0)
+    soff = stats.sum_dx[by, bx] * nx + stats.sum_dy[by, bx] * ny
+    n_b = _pool(cnt, by, bx, h, w)
+    s_b = _pool(np.where(ok, soff, 0.0), by, bx, h, w)
     depth = np.where(n_b > 0, -s_b / np.maximum(n_b, 1.0), -1.0)   # centre-to-surface, inward (px)
-    if d is not None and thickness:
-        kstar = _band_crossing(flat_all, d[sel_all], by, bx, nx, ny, h, w, frame.pixel, thickness,
+    if stats.sum_d is not None and thickness:
+        kstar = _band_crossing(stats.count, stats.sum_d, by, bx, nx, ny, h, w, frame.pixel, thickness,
                                band)
         depth = np.where(np.isfinite(kstar), np.maximum(kstar, depth), depth)
     depth = np.minimum(depth, BAND_MAX / frame.pixel)
@@ -217,10 +251,8 @@ def _pool(values, by, bx, h, w, size=5):
                          borderType=cv2.BORDER_CONSTANT)[by, bx].astype(np.float64)
 
 
-def _band_crossing(flat, d, by, bx, nx, ny, h, w, pixel, thickness, band=None):
+def _band_crossing(cnt, sumd, by, bx, nx, ny, h, w, pixel, thickness, band=None):
     """Per boundary pixel: pixels inward to where an oblique band's d crosses 0 (NaN = none)."""
-    cnt = np.bincount(flat, minlength=h * w).reshape(h, w)
-    sumd = np.bincount(flat, weights=d, minlength=h * w).reshape(h, w)
     kmax = max(BAND_MIN_RUN, int(BAND_MAX / pixel))
     ks = np.arange(kmax + 1)
     ry = np.clip(np.round(by[:, None] - ks[None, :] * ny[:, None]).astype(np.int64), 0, h - 1)

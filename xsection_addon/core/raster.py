@@ -68,11 +68,17 @@ class Frame:
         return cls(float(g[0]), float(g[3]), float(g[1]), int(width), int(height))
 
     def pixel_of(self, u: np.ndarray, v: np.ndarray):
-        """Integer (col, row) of the pixels holding (u, v), and an in-frame mask."""
+        """Integer (col, row) of the pixels holding (u, v), and an in-frame mask.
+
+        Indices are int32 (clipped to just outside the frame, so far outliers
+        cannot overflow): half the memory of int64 on slabs of tens of millions
+        of points."""
         col = np.floor((np.asarray(u) - self.u0) / self.pixel)
         row = np.floor((self.v0 - np.asarray(v)) / self.pixel)
         inside = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
-        return col.astype(np.int64), row.astype(np.int64), inside
+        np.clip(col, -1, self.width, out=col)
+        np.clip(row, -1, self.height, out=row)
+        return col.astype(np.int32), row.astype(np.int32), inside
 
     def centres(self):
         """(u, v) of every pixel centre, as two (height, width) arrays."""
@@ -139,6 +145,5 @@ def rasterize(frame: Frame, u: np.ndarray, v: np.ndarray):
     """
     col, row, inside = frame.pixel_of(u, v)
     img = np.zeros(frame.shape, dtype=np.uint8)
-    flat = img.reshape(-1)
-    flat[row[inside] * frame.width + col[inside]] = 255
+    img[row[inside], col[inside]] = 255
     return img, col, row, inside
