@@ -7,16 +7,13 @@
 ``DIR/mask.pgw``, ``DIR/section.pgw``  world files (plan views only)
 
 Everything is written into a temporary directory beside ``DIR`` and then
-renamed into place, so a failure leaves no partial output.
+renamed into place (:mod:`outdir`), so a failure leaves no partial output.
 """
 from __future__ import annotations
 
 import datetime as _dt
-import glob
 import json
 import os
-import shutil
-import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Dict, Optional
@@ -27,6 +24,7 @@ import numpy as np
 from .. import __version__
 from . import png
 from .georef import frame_world_file, world_file_text
+from .outdir import write_files
 from .errors import XSectionError
 from .pipeline import STAGES, SectionResult, parse_color
 
@@ -84,54 +82,29 @@ def _encode(item) -> bytes:
 
 def write_section(result: SectionResult, out_dir: str, stages: bool = True,
                   extra_files: Optional[Dict[str, bytes]] = None) -> Dict[str, str]:
-    """Write the contract files into ``out_dir`` atomically; returns name → path."""
+    """Write the contract files into ``out_dir`` atomically; returns name → path.
+
+    Everything goes into a temporary folder beside ``out_dir`` first and is
+    renamed into place (:func:`outdir.write_files`); a rewrite removes the
+    stage images of an earlier run that this one did not write.
+    """
     t0 = time.perf_counter()
-    out_dir = os.path.abspath(os.fspath(out_dir))
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise XSectionError(f"output path exists and is not a directory: {out_dir}")
     images = {"mask.png": ("gray", result.mask),
               "section.png": ("rgba", section_rgba(result.mask, result.params.get("color", "#1e1e1e")))}
     if stages:
         for name, img in result.stages.items():
             images[stage_filename(name)] = ("bilevel", img)
-    parent = os.path.dirname(out_dir)
-    try:
-        os.makedirs(parent, exist_ok=True)
-        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.partial-", dir=parent)
-    except OSError as exc:
-        raise XSectionError(f"cannot write to {parent}: {exc.strerror or exc}")
-    try:
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            blobs = dict(zip(images, pool.map(_encode, images.values())))
-        world = frame_world_file(result.plane, result.frame)
-        if world is not None:   # plan views are maps: GIS world files beside the images
-            text = world_file_text(world).encode("ascii")
-            blobs["mask.pgw"] = blobs["section.pgw"] = text
-        blobs.update(extra_files or {})
-        for name, data in blobs.items():
-            with open(os.path.join(tmp, name), "wb") as fh:
-                fh.write(data)
-        result.timings["write"] = round(time.perf_counter() - t0, 6)
-        names = sorted(blobs) + ["section.json"]
-        meta = section_metadata(result, {n: n for n in names})
-        with open(os.path.join(tmp, "section.json"), "w") as fh:
-            json.dump(meta, fh, indent=1)
-        if not os.path.exists(out_dir):
-            os.rename(tmp, out_dir)
-        else:
-            for stale in glob.glob(os.path.join(out_dir, "stage_*_*.png")):
-                if os.path.basename(stale) not in blobs:
-                    os.remove(stale)
-            for name in names:
-                os.replace(os.path.join(tmp, name), os.path.join(out_dir, name))
-            os.rmdir(tmp)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise XSectionError(f"cannot write section to {out_dir}: {exc.strerror or exc}")
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return {n: os.path.join(out_dir, n) for n in names}
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        blobs = dict(zip(images, pool.map(_encode, images.values())))
+    world = frame_world_file(result.plane, result.frame)
+    if world is not None:   # plan views are maps: GIS world files beside the images
+        text = world_file_text(world).encode("ascii")
+        blobs["mask.pgw"] = blobs["section.pgw"] = text
+    blobs.update(extra_files or {})
+    result.timings["write"] = round(time.perf_counter() - t0, 6)
+    names = sorted(blobs) + ["section.json"]
+    blobs["section.json"] = section_metadata(result, {n: n for n in names})
+    return write_files(out_dir, blobs, owned=("stage_*_*.png",))
 
 
 def read_section(out_dir: str):

@@ -213,11 +213,32 @@ def _as_source(cloud) -> CloudSource:
 SCAN_CHUNK = 1 << 18
 
 
+def column_values(cols, shift, used, s0: int, e: int, bufs: dict) -> dict:
+    """Local values (file − shift) of the columns ``used`` for points [s0, e).
+
+    Each column chunk is copied into a small contiguous buffer (kept in
+    ``bufs`` between calls): file records are often 15 or 27 bytes long, and
+    NumPy is 3-4x slower on such unaligned strided data.  float32 columns stay
+    float32 unless a shift applies (the arithmetic ``select_points`` uses, which
+    other scans of the same slabs must repeat exactly)."""
+    vals = {}
+    for k in used:
+        c = cols[k]
+        dt = np.float64 if (c.dtype.itemsize > 4 or shift[k] != 0.0) else np.float32
+        buf = bufs.get(k)
+        if buf is None or buf.dtype != dt:
+            buf = bufs[k] = np.empty(SCAN_CHUNK, dtype=dt)
+        v = buf[:e - s0]
+        np.copyto(v, c[s0:e], casting="unsafe")
+        if shift[k] != 0.0:
+            v -= shift[k]
+        vals[k] = v
+    return vals
+
+
 def _scan_range(cols, shift, plane: Plane, dmin: float, dmax: float, a: int, b: int):
     """Indices in [a, b) whose signed distance lies in [dmin, dmax], and the
-    number of non-finite coordinates seen.  Each column chunk is first copied
-    into a small contiguous buffer: file records are often 15 or 27 bytes
-    long, and NumPy is 3-4x slower on such unaligned strided data."""
+    number of non-finite coordinates seen."""
     n = plane.normal
     o_loc = plane.origin - shift
     axis = plane.axis_index
@@ -227,18 +248,7 @@ def _scan_range(cols, shift, plane: Plane, dmin: float, dmax: float, a: int, b: 
     bad = 0
     for s0 in range(a, b, SCAN_CHUNK):
         e = min(b, s0 + SCAN_CHUNK)
-        vals = {}
-        for k in used:
-            c = cols[k]
-            dt = np.float64 if (c.dtype.itemsize > 4 or shift[k] != 0.0) else np.float32
-            buf = bufs.get(k)
-            if buf is None or buf.dtype != dt:
-                buf = bufs[k] = np.empty(SCAN_CHUNK, dtype=dt)
-            v = buf[:e - s0]
-            np.copyto(v, c[s0:e], casting="unsafe")
-            if shift[k] != 0.0:
-                v -= shift[k]
-            vals[k] = v
+        vals = column_values(cols, shift, used, s0, e, bufs)
         if axis is not None:
             v = vals[axis]
             # signed distance = sign * (c - o); the window in c:

@@ -50,7 +50,7 @@ import numpy as np
 
 from .cloud import CloudSource
 from .errors import XSectionError
-from .plane import SCAN_CHUNK, Plane, Slab, check_thickness
+from .plane import SCAN_CHUNK, Plane, Slab, check_thickness, column_values
 from .raster import Frame
 
 FORMAT = "xsection-series"
@@ -184,18 +184,7 @@ def _scan(src: CloudSource, planes: Sequence[Plane], half: float, backdrop_depth
         bad = 0
         for s0 in range(a, b, SCAN_CHUNK):
             e = min(b, s0 + SCAN_CHUNK)
-            vals = {}
-            for k in used:
-                c = cols[k]
-                dt = np.float64 if (c.dtype.itemsize > 4 or shift[k] != 0.0) else np.float32
-                buf = bufs.get(k)
-                if buf is None or buf.dtype != dt:
-                    buf = bufs[k] = np.empty(SCAN_CHUNK, dtype=dt)
-                v = buf[:e - s0]
-                np.copyto(v, c[s0:e], casting="unsafe")
-                if shift[k] != 0.0:
-                    v -= shift[k]
-                vals[k] = v
+            vals = column_values(cols, shift, used, s0, e, bufs)
             if axis is not None:
                 val = vals[axis]
             else:
