@@ -36,6 +36,7 @@ from xsection_addon.core import meshsection as ms
 from xsection_addon.core import plot, synthetic
 from xsection_addon.core.densify import densify_experiment, refine
 from xsection_addon.core.pipeline import SectionParams
+from xsection_addon.core.plane import Plane
 
 FIXED = dict(k=1, depth=3, thickness=0.5, ground=False)
 AUTO = dict(auto=True, ground=False)
@@ -83,31 +84,32 @@ def point_vs_mesh(ruin, coarse, spacings, pixel):
     return rows, sheet
 
 
-def densify_rows(ruin_small, levels, pixel):
-    mesh = mg.ruin_mesh(ruin_small)
-    name, plane = ruin_small.suggested_sections()[0]
+def densify_rows(name, mesh, plane, levels, pixel):
     out = {}
     for cfg, kw in (("fixed", FIXED), ("auto", AUTO)):
         t0 = time.perf_counter()
         res = densify_experiment(mg.to_cloud(mesh), plane, SectionParams(pixel=pixel, **kw), levels=levels)
         out[cfg] = res
-        print(f"  densify {cfg} ({time.perf_counter() - t0:.1f} s)\n" + res.table())
-    return name, out
+        print(f"  densify {name} {cfg} ({time.perf_counter() - t0:.1f} s)\n" + res.table())
+    return out
 
 
-def densify_plot(name, results, path):
-    x_all = [r["peak_per_m3"] for res in results.values() for r in res.rows]
-    lo, hi = min(x_all), max(x_all)
-    ax = plot.Axes(xlim=(10 ** np.floor(np.log10(lo)), 10 ** np.ceil(np.log10(hi))), ylim=(0, 1.0),
-                   title=f"Densification: IoU against peak density ({name}, mesh vertices)",
-                   xlabel="peak density (points / m^3), log scale", ylabel="IoU", logx=True)
-    for i, (cfg, res) in enumerate(results.items()):
-        xs = [r["peak_per_m3"] for r in res.rows]
-        ys = [r["iou"] for r in res.rows]
-        ax.line(xs, ys, plot.PALETTE[i], "K=1 n=3 t=0.5" if cfg == "fixed" else "--auto", row=i)
-        for r in res.rows:
-            ax.annotate(r["peak_per_m3"], r["iou"], f"L{r['level']}", plot.PALETTE[i], dy=-8 if i else 14)
-    cv2.imwrite(path, ax.img[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
+def densify_plot(cases, path):
+    panels = []
+    for title, results in cases:
+        x_all = [r["peak_per_m3"] for res in results.values() for r in res.rows]
+        lo, hi = min(x_all), max(x_all)
+        ax = plot.Axes(size=(620, 400), xlim=(10 ** np.floor(np.log10(lo)), 10 ** np.ceil(np.log10(hi))),
+                       ylim=(0, 1.0), title=f"Densification: {title}",
+                       xlabel="peak density (points / m^3), log scale", ylabel="IoU", logx=True, legend="bottom")
+        for i, (cfg, res) in enumerate(results.items()):
+            xs = [r["peak_per_m3"] for r in res.rows]
+            ys = [r["iou"] for r in res.rows]
+            ax.line(xs, ys, plot.PALETTE[i], "K=1 n=3 t=0.5" if cfg == "fixed" else "--auto", row=i)
+            for r in res.rows:
+                ax.annotate(r["peak_per_m3"], r["iou"], f"L{r['level']}", plot.PALETTE[i], dy=-8 if i else 14)
+        panels.append(ax.img)
+    cv2.imwrite(path, np.hstack(panels)[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def main(argv=None):
@@ -118,62 +120,73 @@ def main(argv=None):
     ap.add_argument("--spacings", default="0.04,0.07", help="refined mesh edge lengths (m)")
     ap.add_argument("--levels", type=int, default=4)
     ap.add_argument("--pixel", type=float, default=0.02)
+    ap.add_argument("--room-levels", type=int, default=5)
+    ap.add_argument("--only-densify", action="store_true", help="rerun the densification only")
     ap.add_argument("--no-doc", action="store_true")
     a = ap.parse_args(argv)
     spacings = [float(s) for s in a.spacings.split(",")]
     t_all = time.perf_counter()
-    ruin = synthetic.build_ruin(seed=a.seed, size=a.size)
-    coarse = mg.ruin_mesh(ruin)
-    print(f"ruin mesh (size {a.size}): {len(coarse[0]):,} vertices, {len(coarse[1]):,} faces")
-    ref_rows = reference_check(ruin, coarse, a.pixel)
-    iou_rows, sheet = point_vs_mesh(ruin, coarse, spacings, a.pixel)
+    img_dir = os.path.join(ROOT, "docs", "img")
+    os.makedirs(img_dir, exist_ok=True)
+    if not a.only_densify:
+        ruin = synthetic.build_ruin(seed=a.seed, size=a.size)
+        coarse = mg.ruin_mesh(ruin)
+        print(f"ruin mesh (size {a.size}): {len(coarse[0]):,} vertices, {len(coarse[1]):,} faces")
+        ref_rows = reference_check(ruin, coarse, a.pixel)
+        iou_rows, sheet = point_vs_mesh(ruin, coarse, spacings, a.pixel)
     t_eval = time.perf_counter() - t_all
     t0 = time.perf_counter()
+    room = mg.room_mesh()
+    room_plane = Plane.axis("z", 0.8)
     small = synthetic.build_ruin(seed=a.seed, size=a.densify_size)
-    dname, dres = densify_rows(small, a.levels, a.pixel)
+    dname, dplane = small.suggested_sections()[0]
+    cases = [("room", room, room_plane, a.room_levels), (f"ruin {dname}", mg.ruin_mesh(small), dplane, a.levels)]
+    dres = [(name, mesh, densify_rows(name, mesh, plane, lv, a.pixel)) for name, mesh, plane, lv in cases]
     t_dens = time.perf_counter() - t0
     if a.no_doc:
         return 0
-    img_dir = os.path.join(ROOT, "docs", "img")
-    os.makedirs(img_dir, exist_ok=True)
-    write_sheet(sheet, os.path.join(img_dir, "evaluation_overlays.png"))
-    densify_plot(dname, dres, os.path.join(img_dir, "densify_iou.png"))
+    densify_plot([(f"{name} ({len(mesh[0]):,} vertices at level 0)", r) for name, mesh, r in dres],
+                 os.path.join(img_dir, "densify_iou.png"))
     head = f"Generated by `benchmarks/evaluation.py` (commit {git_rev()}, {machine()}"
-    out = [f"{head}, {t_eval:.0f} s). Ruin seed {a.seed}, size {a.size}, pixel {a.pixel} m. The mesh is the ruin's "
-           f"box primitives and columns (no terrain, no apse): {len(coarse[0]):,} vertices, {len(coarse[1]):,} "
-           "faces, watertight.", "",
-           "**Reference check** — exact mesh section vs the analytic membership of the same primitives at "
-           "the pixel centres (any differing pixel would be a bug):", "",
-           md_table(["section", "faces cut", "loops", "open chains", "pixels", "polygon area (m²)",
-                     "pixel area (m²)", "pixels differing", "seconds"], ref_rows), "",
-           "**Point section of the mesh's vertices vs the exact section of its faces** (same frame, no "
-           "registration; ground stage off, the mesh has no terrain). The mesh is refined until no edge is "
-           "longer than s:", ""]
-    body = []
-    for r in iou_rows:
-        f_, a_ = r["fixed"], r["auto"]
-        body.append([f"{r['spacing']:.2f}", f"{r['vertices']:,}", r["section"], f"{f_['intersection']:,}",
-                     f"{f_['fp']:,}", f"{f_['fn']:,}", f"{f_['iou']:.4f}", f"{a_['iou']:.4f}",
-                     f"{a_['k']}×{a_['n']}, {a_['t']:.2f}"])
-    out.append(md_table(["s (m)", "vertices", "section", "intersection", "FP", "FN (thesis 'TN')",
-                         "IoU K=1 n=3 t=0.5", "IoU --auto", "auto K×n, t"], body))
-    out.append("\n`side_apse` cuts only the apse, which the mesh leaves out (its sectors are not meshed): skipped.")
-    for s in spacings:
-        rs = [r for r in iou_rows if r["spacing"] == s]
-        out.append(f"\ns = {s} m: mean IoU fixed {np.mean([r['fixed']['iou'] for r in rs]):.4f}, "
-                   f"auto {np.mean([r['auto']['iou'] for r in rs]):.4f}.")
-    out += ["", "![overlays](img/evaluation_overlays.png)", "",
-            f"Overlays (`--auto`, s = {spacings[0]} m): green both, red point section only, blue mesh only."]
-    replace_block("evaluation", "\n".join(out))
-    first = dres["fixed"].rows[0]
-    out = [f"{head}, {t_dens:.0f} s). Ruin seed {a.seed}, size {a.densify_size} (box primitives and columns "
-           f"as a mesh), section `{dname}`, pixel {a.pixel} m. Midpoint subdivision: every edge longer than "
-           "the 1 % shortest split once; peak density = largest count in a 100³ grid over the vertices' "
-           "bounding box (also per m³ with the bin size); median spacing from up to 200k vertices.", ""]
-    for cfg, res in dres.items():
-        out += [f"**{'K=1 n=3 t=0.5' if cfg == 'fixed' else '--auto'}**", "", res.table(), ""]
-    out += ["![IoU against peak density](img/densify_iou.png)", "",
-            f"Level 0 has {first['vertices']:,} vertices: only the corners of the faces."]
+    if not a.only_densify:
+        write_sheet(sheet, os.path.join(img_dir, "evaluation_overlays.png"))
+        out = [f"{head}, {t_eval:.0f} s). Ruin seed {a.seed}, size {a.size}, pixel {a.pixel} m. The mesh is the ruin's "
+               f"box primitives and columns (no terrain, no apse): {len(coarse[0]):,} vertices, {len(coarse[1]):,} "
+               "faces, watertight.", "",
+               "**Reference check** — exact mesh section vs the analytic membership of the same primitives at "
+               "the pixel centres (any differing pixel would be a bug):", "",
+               md_table(["section", "faces cut", "loops", "open chains", "pixels", "polygon area (m²)",
+                         "pixel area (m²)", "pixels differing", "seconds"], ref_rows), "",
+               "**Point section of the mesh's vertices vs the exact section of its faces** (same frame, no "
+               "registration; ground stage off, the mesh has no terrain). The mesh is refined until no edge is "
+               "longer than s:", ""]
+        body = []
+        for r in iou_rows:
+            f_, a_ = r["fixed"], r["auto"]
+            body.append([f"{r['spacing']:.2f}", f"{r['vertices']:,}", r["section"], f"{f_['intersection']:,}",
+                         f"{f_['fp']:,}", f"{f_['fn']:,}", f"{f_['iou']:.4f}", f"{a_['iou']:.4f}",
+                         f"{a_['k']}×{a_['n']}, {a_['t']:.2f}"])
+        out.append(md_table(["s (m)", "vertices", "section", "intersection", "FP", "FN (thesis 'TN')",
+                             "IoU K=1 n=3 t=0.5", "IoU --auto", "auto K×n, t"], body))
+        out.append("\n`side_apse` cuts only the apse, which the mesh leaves out (its sectors are not meshed): skipped.")
+        for s in spacings:
+            rs = [r for r in iou_rows if r["spacing"] == s]
+            out.append(f"\ns = {s} m: mean IoU fixed {np.mean([r['fixed']['iou'] for r in rs]):.4f}, "
+                       f"auto {np.mean([r['auto']['iou'] for r in rs]):.4f}.")
+        out += ["", "![overlays](img/evaluation_overlays.png)", "",
+                f"Overlays (`--auto`, s = {spacings[0]} m): green both, red point section only, blue mesh only."]
+        replace_block("evaluation", "\n".join(out))
+    out = [f"{head}, {t_dens:.0f} s). Midpoint subdivision: every edge longer than the 1 % shortest split "
+           "once, a face with three split edges becomes four; peak density = largest count in a 100³ grid over "
+           "the vertices' bounding box (also per m³ with the bin size); median vertex spacing from up to 200k "
+           f"vertices; pixel {a.pixel} m. Cases: the hollow room of `meshgen.room_mesh` (4 × 3 m inside, 0.4 m "
+           f"walls, a door and a window; {len(room[0])} vertices, only its corners) cut at z = 0.8, and the box primitives "
+           f"and columns of the seed-{a.seed} ruin at size {a.densify_size} cut at `{dname}`. A level whose slab "
+           "holds no vertex has no point section (IoU 0, 'empty slab').", ""]
+    for name, mesh, results in dres:
+        for cfg, res in results.items():
+            out += [f"**{name}, {'K=1 n=3 t=0.5' if cfg == 'fixed' else '--auto'}**", "", res.table(), ""]
+    out += ["![IoU against peak density](img/densify_iou.png)"]
     replace_block("densify", "\n".join(out))
     print("wrote docs/benchmarks.md (evaluation, densify), docs/img/evaluation_overlays.png, docs/img/densify_iou.png")
     return 0

@@ -84,8 +84,9 @@ def test_plan_on_a_grid_oblique_to_the_walls(rotated):
     world = np.stack([uc.ravel(), vc.ravel(), np.full(uc.size, plane.origin[2])], 1)
     truth = ruin.inside((world - centre) @ R + centre).reshape(r3.frame.shape).astype(np.uint8) * 255
     iou = compare_masks(r3.mask, truth)["iou"]
-    # staircased oblique walls cost a few points of IoU at 2 cm (measured 0.96 vs 0.99)
-    assert iou >= 0.94 and iou >= iou_axis - 0.05, (iou, iou_axis)
+    # the boundary correction is exact for straight surfaces at any angle to the pixels:
+    # walls at 30° score like axis-aligned ones (measured 0.996 vs 0.998 on the dense ruin)
+    assert iou >= 0.98 and iou >= iou_axis - 0.01, (iou, iou_axis)
 
 
 def test_cli_oblique_section_to_world_dxf(rotated, tmp_path):

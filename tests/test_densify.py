@@ -64,6 +64,14 @@ def test_experiment_iou_rises_with_density():
     assert "| 4 |" in res.table()
 
 
+def test_a_level_without_vertices_near_the_plane_scores_zero():
+    # a 2.5 m room cut at 1.25 m: the coarse mesh has vertices only at 0, 1.0, 2.0, 2.1, 2.5 m
+    res = densify_experiment(mg.to_cloud(mg.room_mesh()), Plane.axis("z", 1.25),
+                             SectionParams(k=1, depth=3, thickness=0.2), levels=2)
+    assert res.rows[0]["iou"] == 0.0 and "empty slab" in res.rows[0]["note"] and res.evaluations[0] is None
+    assert res.rows[-1]["iou"] > 0 and "(empty slab)" in res.table()
+
+
 def test_experiment_stops_at_the_vertex_limit():
     res = densify_experiment(mg.to_cloud(mg.room_mesh()), Plane.axis("z", 0.8), levels=5, max_vertices=5000)
     assert len(res.rows) == 3 and "stopped before level 3" in res.warnings[0]

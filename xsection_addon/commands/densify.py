@@ -13,15 +13,11 @@ from __future__ import annotations
 import os
 import time
 
-OWNED = ("densify.json", "densify.md", "iou_vs_density.png", "level_*_overlay.png", "level_*.ply")
-
 
 def cmd_densify(a) -> int:
     from ..cli import Progress, params_from_args, plane_from_args
-    from ..core.densify import densify_experiment
+    from ..core.densify import densify_experiment, write_densify
     from ..core.errors import XSectionError
-    from ..core.outdir import write_files
-    from ..core.plot import encode_png
     t0 = time.perf_counter()
     if a.levels < 0 or a.levels > 8:
         raise XSectionError(f"--levels must be between 0 and 8, got {a.levels}")
@@ -36,20 +32,9 @@ def cmd_densify(a) -> int:
                                  keep_meshes=a.write_meshes, progress=bar)
     finally:
         bar.done()
-    files = {"iou_vs_density.png": encode_png(res.plot(f"IoU against peak density - {os.path.basename(a.mesh)}")),
-             "densify.md": res.table() + "\n"}
-    for r, ev in zip(res.rows, res.evaluations):
-        files[f"level_{r['level']}_overlay.png"] = encode_png(ev.overlay())
-    if a.write_meshes:
-        from .density import ply_bytes
-        for r, (v, f) in zip(res.rows, res.meshes):
-            files[f"level_{r['level']}.ply"] = ply_bytes(v + res.shift, faces=f)
-    meta = {"format": "xsection-densify", "format_version": 1, "mesh": os.path.abspath(a.mesh),
-            "plane": plane.to_dict(), "levels": a.levels, "split_quantile": a.quantile,
-            "open_mode": a.open, "parameters": params.as_dict(), "rows": res.rows,
-            "warnings": res.warnings, "files": sorted(list(files) + ["densify.json"])}
-    files["densify.json"] = meta
-    out = write_files(a.out, files, owned=OWNED)
+    meta = {"mesh": os.path.abspath(a.mesh), "plane": plane.to_dict(), "levels": a.levels,
+            "split_quantile": a.quantile, "open_mode": a.open, "parameters": params.as_dict()}
+    out = write_densify(res, a.out, meta, f"IoU against peak density - {os.path.basename(a.mesh)}")
     if not a.quiet:
         import sys
         for w in res.warnings:

@@ -12,32 +12,11 @@ from __future__ import annotations
 import os
 import time
 
-OWNED = ("density.json", "spacing_histogram.png", "spacing_map.png", "spacing_map.tif",
-         "sparse_points.ply", "spacing.ply")
-
-
-def ply_bytes(xyz, scalars=None, faces=None, comments=()) -> bytes:
-    """A binary PLY file's bytes (written through a temporary file by write_ply)."""
-    import tempfile
-    from ..core.readers.ply import write_ply
-    fd, tmp = tempfile.mkstemp(suffix=".ply")
-    os.close(fd)
-    try:
-        write_ply(tmp, xyz, scalars=scalars, faces=faces, comments=comments)
-        with open(tmp, "rb") as fh:
-            return fh.read()
-    finally:
-        os.remove(tmp)
-
 
 def cmd_density(a) -> int:
-    import cv2
-    import numpy as np
     from ..cli import Progress, params_from_args, plane_from_args
     from ..core import density as dn
     from ..core.errors import XSectionError
-    from ..core.outdir import write_files
-    from ..core.plot import encode_png
     t0 = time.perf_counter()
     if a.fraction <= 0 or a.fraction > 1:
         raise XSectionError(f"--fraction must be in (0, 1], got {a.fraction}")
@@ -51,34 +30,16 @@ def cmd_density(a) -> int:
                          progress=bar)
     finally:
         bar.done()
-    files = {"spacing_histogram.png": encode_png(rep.histogram_image())}
-    ps = rep.spacing
-    sparse = dn.sparse_points(ps, a.fraction, a.rule)
-    xyz, shift = rep.xyz, rep.shift
-    note = ["xsection density: spacing = nearest-neighbour distance (m)"]
-    files["sparse_points.ply"] = ply_bytes(xyz[sparse].astype(np.float64) + shift,
-                                           {"spacing": ps.spacing[sparse]}, comments=note)
-    if a.write_spacing:
-        files["spacing.ply"] = ply_bytes(xyz.astype(np.float64) + shift,
-                                         {"spacing": ps.spacing, "sparse": sparse.astype(np.float32)},
-                                         comments=note)
-    if rep.slice is not None:
-        files["spacing_map.png"] = encode_png(rep.slice.image())
-        ok, buf = cv2.imencode(".tif", rep.slice.spacing_map.astype(np.float32))
-        if ok:
-            files["spacing_map.tif"] = buf.tobytes()
-    info = dict(rep.info)
-    info["sparse"]["written_rule"] = a.rule
-    info["files"] = sorted(list(files) + ["density.json"])
-    files["density.json"] = info
-    out = write_files(a.out, files, owned=OWNED)
+    out = dn.write_density(rep, a.out, a.fraction, a.rule, a.write_spacing)
+    info = rep.info
+    n_sparse = int(dn.sparse_points(rep.spacing, a.fraction, a.rule).sum())
     if not a.quiet:
         s = info["spacing"]["inliers"]
         pk = info["peak_density"]["robust"]
         msg = (f"density {info['name']}: {info['source']['points']:,} points, spacing median "
                f"{s['median_m'] * 100:.2f} cm, mode {s['mode_m'] * 100:.2f} cm, p75 {s['p75_m'] * 100:.2f} cm, "
                f"max {s['max_m']:.3g} m; peak {pk['peak_points_per_bin']:,} points/bin "
-               f"({pk['peak_points_per_m3']:,.0f}/m³); {int(sparse.sum())} sparse points ({a.rule})")
+               f"({pk['peak_points_per_m3']:,.0f}/m³); {n_sparse} sparse points ({a.rule})")
         if rep.slice is not None:
             sl = info["slice"]
             msg += (f"; slice: {sl['free_ends']} free ends, {sl['share_over_bridge'] * 100:.2f} % of slab "

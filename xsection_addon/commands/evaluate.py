@@ -13,15 +13,10 @@ from __future__ import annotations
 import os
 import time
 
-OWNED = ("evaluation.json", "point_mask.png", "mesh_mask.png", "mesh_mask_*.png", "overlay.png")
-
 
 def cmd_evaluate(a) -> int:
     from ..cli import Progress, params_from_args, plane_from_args
-    from ..core import png
-    from ..core.meshsection import evaluate_mesh
-    from ..core.outdir import write_files
-    from ..core.plot import encode_png
+    from ..core.meshsection import evaluate_mesh, write_evaluation
     t0 = time.perf_counter()
     plane = plane_from_args(a)
     params = params_from_args(a)
@@ -30,16 +25,8 @@ def cmd_evaluate(a) -> int:
         ev = evaluate_mesh(a.mesh, plane, params, open_mode=a.open, rule=a.mesh_rule, progress=bar)
     finally:
         bar.done()
-    files = {"point_mask.png": png.encode_gray(ev.mask),
-             "mesh_mask.png": png.encode_gray(ev.reference),
-             "overlay.png": encode_png(ev.overlay())}
-    if ev.reference_alternative is not None:
-        other = ev.to_dict()["alternative"]["open_mode"]
-        files[f"mesh_mask_{other}.png"] = png.encode_gray(ev.reference_alternative)
-    meta = {"format": "xsection-evaluation", "format_version": 1, "source": ev.section.source,
-            **ev.to_dict(), "files": sorted(list(files) + ["evaluation.json"])}
-    files["evaluation.json"] = meta
-    out = write_files(a.out, files, owned=OWNED)
+    out = write_evaluation(ev, a.out)
+    meta = ev.to_dict()
     if not a.quiet:
         import sys
         for w in meta["warnings"]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, List, Optional
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
@@ -112,7 +112,7 @@ def _rotate(x: np.ndarray, r: np.ndarray) -> np.ndarray:
 @dataclass
 class DensifyResult:
     rows: List[dict]
-    evaluations: list = field(default_factory=list)   # MeshEvaluation per level
+    evaluations: list = field(default_factory=list)   # MeshEvaluation per level (None: empty slab)
     warnings: List[str] = field(default_factory=list)
     meshes: list = field(default_factory=list)        # (vertices local, faces) per level, if kept
     shift: np.ndarray = field(default_factory=lambda: np.zeros(3))   # file = local + shift
@@ -121,9 +121,10 @@ class DensifyResult:
         head = "| level | vertices | faces | peak pts/bin | peak pts/m³ | median spacing (cm) | t (m) | K | n | IoU |"
         out = [head, "|" + "---|" * 10]
         for r in self.rows:
+            iou = f"{r['iou']:.4f}" + (" (empty slab)" if r.get("note") else "")
             out.append(f"| {r['level']} | {r['vertices']:,} | {r['faces']:,} | {r['peak_per_bin']:,} | "
                        f"{r['peak_per_m3']:,.0f} | {r['median_spacing_m'] * 100:.2f} | {r['t']:.2f} | "
-                       f"{r['k']} | {r['n']} | {r['iou']:.4f} |")
+                       f"{r['k']} | {r['n']} | {iou} |")
         return "\n".join(out)
 
     def plot(self, title: str = "IoU against peak density") -> np.ndarray:
@@ -145,6 +146,29 @@ class DensifyResult:
         return ax.img
 
 
+#: files the densify writer owns in its output folder
+DENSIFY_FILES = ("densify.json", "densify.md", "iou_vs_density.png", "level_*_overlay.png", "level_*.ply")
+
+
+def write_densify(res: DensifyResult, out_dir: str, meta: Optional[dict] = None, title: str = "") -> Dict[str, str]:
+    """Write the experiment into ``out_dir`` atomically: densify.json (``meta``
+    plus the rows), densify.md, iou_vs_density.png, level_<i>_overlay.png and,
+    when the meshes were kept, level_<i>.ply."""
+    from .outdir import ply_bytes, write_files
+    from .plot import encode_png
+    files = {"iou_vs_density.png": encode_png(res.plot(title or "IoU against peak density")),
+             "densify.md": res.table() + "\n"}
+    for r, ev in zip(res.rows, res.evaluations):
+        if ev is not None:
+            files[f"level_{r['level']}_overlay.png"] = encode_png(ev.overlay())
+    for r, (v, f) in zip(res.rows, res.meshes):
+        files[f"level_{r['level']}.ply"] = ply_bytes(v + res.shift, faces=f)
+    files["densify.json"] = {"format": "xsection-densify", "format_version": 1, **(meta or {}),
+                             "rows": res.rows, "warnings": res.warnings,
+                             "files": sorted(list(files) + ["densify.json"])}
+    return write_files(out_dir, files, owned=DENSIFY_FILES)
+
+
 def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: float = SPLIT_QUANTILE,
                        open_mode: str = "closed", rule: str = "nonzero",
                        max_vertices: int = MAX_VERTICES, keep_meshes: bool = False,
@@ -153,7 +177,7 @@ def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: flo
     from .density import peak_density
     from .meshsection import evaluate_mesh, mesh_arrays
     from .nn import nn_distance
-    from .pipeline import as_source
+    from .pipeline import DEFAULT_THICKNESS, SectionParams, as_source
     if int(levels) != levels or levels < 0:
         raise XSectionError(f"levels must be a whole number >= 0, got {levels}")
     say = progress or (lambda f, m: None)
@@ -173,20 +197,31 @@ def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: flo
             v, f, info = subdivide(v, f, quantile=quantile)
         say(level / (levels + 1), f"level {level}: {len(v):,} vertices")
         pc = PointCloud(xyz=v.astype(np.float32), shift=shift, faces=f, source=f"{src.path}#level{level}")
-        ev = evaluate_mesh(pc, plane, params, open_mode=open_mode, rule=rule)
         pk = peak_density(v, extent="robust")
         step = max(1, len(v) // 200_000)
         sp = nn_distance(v.astype(np.float32), np.arange(0, len(v), step))
-        p = ev.section.params
-        rows.append({"level": level, "vertices": int(len(v)), "faces": int(len(f)),
-                     "peak_per_bin": int(pk.peak), "peak_per_m3": float(pk.peak_per_m3),
-                     "bin_size_m": [float(b) for b in pk.bin_size],
-                     "median_spacing_m": float(np.nanmedian(sp)),
-                     "t": float(p["thickness"]), "k": int(p["k"]), "n": int(p["depth"]),
-                     "iou": float(ev.metrics["iou"]), "intersection": ev.metrics["intersection"],
-                     "fp": ev.metrics["fp"], "fn": ev.metrics["fn"],
-                     "reference_pixels": int(np.count_nonzero(ev.reference)),
-                     "split": info, "seconds": round(time.perf_counter() - t0, 3)})
+        row = {"level": level, "vertices": int(len(v)), "faces": int(len(f)),
+               "peak_per_bin": int(pk.peak), "peak_per_m3": float(pk.peak_per_m3),
+               "bin_size_m": [float(b) for b in pk.bin_size], "median_spacing_m": float(np.nanmedian(sp))}
+        try:
+            ev = evaluate_mesh(pc, plane, params, open_mode=open_mode, rule=rule)
+        except XSectionError as exc:
+            if "empty slab" not in str(exc):
+                raise
+            # no vertex near the plane yet: no point section at all, IoU 0
+            given = params or SectionParams()
+            ev = None
+            row.update(t=float(given.thickness if given.thickness is not None else DEFAULT_THICKNESS),
+                       k=int(given.k), n=int(given.depth), iou=0.0, intersection=0, fp=0, fn=None,
+                       reference_pixels=None, note="empty slab: no vertex within t/2 of the plane")
+        else:
+            p = ev.section.params
+            row.update(t=float(p["thickness"]), k=int(p["k"]), n=int(p["depth"]),
+                       iou=float(ev.metrics["iou"]), intersection=ev.metrics["intersection"],
+                       fp=ev.metrics["fp"], fn=ev.metrics["fn"],
+                       reference_pixels=int(np.count_nonzero(ev.reference)))
+        row.update(split=info, seconds=round(time.perf_counter() - t0, 3))
+        rows.append(row)
         evals.append(ev)
         if keep_meshes:
             meshes.append((v, f))

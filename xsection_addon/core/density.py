@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Callable, Dict, Optional
 
 import cv2
 import numpy as np
@@ -426,6 +426,37 @@ def analyse(cloud, plane=None, params=None, sample: Optional[int] = None, seed: 
     info["seconds"] = round(time.perf_counter() - t0, 3)
     say(1.0, "done")
     return DensityReport(info, ps, sl, xyz, np.asarray(src.shift, float))
+
+
+#: files the density writer owns in its output folder (stale ones are removed)
+DENSITY_FILES = ("density.json", "spacing_histogram.png", "spacing_map.png", "spacing_map.tif",
+                 "sparse_points.ply", "spacing.ply")
+
+
+def write_density(rep: DensityReport, out_dir: str, fraction: float = SPARSE_FRACTION, rule: str = "robust",
+                  write_spacing: bool = False) -> Dict[str, str]:
+    """Write an :func:`analyse` result into ``out_dir`` atomically (see
+    docs/density.md for the files).  Returns name → path."""
+    from .outdir import ply_bytes, write_files
+    files = {"spacing_histogram.png": plot.encode_png(rep.histogram_image())}
+    ps = rep.spacing
+    sparse = sparse_points(ps, fraction, rule)
+    xyz = rep.xyz.astype(np.float64) + rep.shift
+    note = ["xsection density: spacing = nearest-neighbour distance (m)"]
+    files["sparse_points.ply"] = ply_bytes(xyz[sparse], {"spacing": ps.spacing[sparse]}, comments=note)
+    if write_spacing:
+        files["spacing.ply"] = ply_bytes(xyz, {"spacing": ps.spacing, "sparse": sparse.astype(np.float32)},
+                                         comments=note)
+    if rep.slice is not None:
+        files["spacing_map.png"] = plot.encode_png(rep.slice.image())
+        ok, buf = cv2.imencode(".tif", rep.slice.spacing_map.astype(np.float32))
+        if ok:
+            files["spacing_map.tif"] = buf.tobytes()
+    info = dict(rep.info)
+    info["sparse"] = dict(info["sparse"], written_rule=rule, written_points=int(sparse.sum()))
+    info["files"] = sorted(list(files) + ["density.json"])
+    files["density.json"] = info
+    return write_files(out_dir, files, owned=DENSITY_FILES)
 
 
 def _r(a, nd):

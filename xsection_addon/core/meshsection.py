@@ -39,7 +39,7 @@ exist.  See ``docs/evaluation.md``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List, Optional
+from typing import Dict, List, Optional
 
 import numpy as np
 
@@ -394,6 +394,27 @@ class MeshEvaluation:
             if other == "join" and joins:
                 d["alternative"]["joins"] = joins
         return d
+
+
+#: files the evaluation writer owns in its output folder
+EVALUATION_FILES = ("evaluation.json", "point_mask.png", "mesh_mask.png", "mesh_mask_*.png", "overlay.png")
+
+
+def write_evaluation(ev: MeshEvaluation, out_dir: str) -> Dict[str, str]:
+    """Write ``evaluation.json``, both masks and the overlay into ``out_dir``
+    atomically (docs/evaluation.md).  Returns name → path."""
+    from . import png
+    from .outdir import write_files
+    from .plot import encode_png
+    d = ev.to_dict()
+    files = {"point_mask.png": png.encode_gray(ev.mask), "mesh_mask.png": png.encode_gray(ev.reference),
+             "overlay.png": encode_png(ev.overlay())}
+    if ev.reference_alternative is not None:
+        files[f"mesh_mask_{d['alternative']['open_mode']}.png"] = png.encode_gray(ev.reference_alternative)
+    files["evaluation.json"] = {"format": "xsection-evaluation", "format_version": 1,
+                                "source": ev.section.source, **d,
+                                "files": sorted(list(files) + ["evaluation.json"])}
+    return write_files(out_dir, files, owned=EVALUATION_FILES)
 
 
 def mesh_arrays(src):

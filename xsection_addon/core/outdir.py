@@ -81,3 +81,17 @@ def write_files(out_dir: str, files: Dict[str, Blob], owned: Iterable[str] = ())
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return {n: os.path.join(out_dir, n) for n in files}
+
+
+def ply_bytes(xyz, scalars=None, faces=None, comments=()) -> bytes:
+    """The bytes of a binary PLY file (points in file coordinates, optional
+    float scalars and triangles), via :func:`~xsection_addon.core.readers.ply.write_ply`."""
+    from .readers.ply import write_ply
+    fd, tmp = tempfile.mkstemp(suffix=".ply")
+    os.close(fd)
+    try:
+        write_ply(tmp, xyz, scalars=scalars, faces=faces, comments=comments)
+        with open(tmp, "rb") as fh:
+            return fh.read()
+    finally:
+        os.remove(tmp)

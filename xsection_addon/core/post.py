@@ -178,10 +178,11 @@ def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: f
     pixel is on even when the surface passes between its centre and the
     interior: on average every boundary sits half a pixel too far out.  For
     each boundary pixel, the points in the boundary pixels of its 5 × 5
-    neighbourhood give the mean offset s0 of the surface from the pixel
-    centres along the outward normal (minus the 5 × 5 Sobel gradient of the
-    mask); the pixel is cleared when s0 < 0 (its centre lies outside).  Rows
-    without a point of their own follow their neighbours.
+    neighbourhood give the mean position s0 of the surface relative to *its*
+    centre along its outward normal (minus the 5 × 5 Sobel gradient of the
+    mask) — exact for a straight surface at any angle to the pixel grid; the
+    pixel is cleared when s0 < 0 (its centre lies outside).  Rows without a
+    point of their own follow their neighbours.
 
     *Slab bias* (needs the points' signed distances in ``stats`` and
     ``thickness``).  A surface crossing the slab obliquely (a curved apse, a
@@ -212,11 +213,18 @@ def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: f
     ok = norm > 1e-3
     nx = np.where(ok, -gx / np.where(ok, norm, 1.0), 0.0)   # outward normal, image axes
     ny = np.where(ok, -gy / np.where(ok, norm, 1.0), 0.0)
-    # splat: the offset along the normal is linear in the points, so the sums give it exactly
-    cnt = np.where(ok, stats.count[by, bx], 0.0)
-    soff = stats.sum_dx[by, bx] * nx + stats.sum_dy[by, bx] * ny
+    # splat: where the surface crosses each boundary pixel's normal line.  The points of the
+    # boundary pixels q around b lie at (x_q + 0.5 + dx, y_q + 0.5 + dy); relative to b's centre
+    # that is (x_q - x_b + dx, y_q - y_b + dy), and projected on b's normal it is the same for
+    # every point of a straight surface, whatever the staircase of the pixels.  All linear in the
+    # points, so box filters of the per-pixel sums give the mean exactly.
+    cnt = np.where(ok, stats.count[by, bx], 0.0).astype(np.float64)
+    sdx = np.where(ok, stats.sum_dx[by, bx], 0.0)
+    sdy = np.where(ok, stats.sum_dy[by, bx], 0.0)
     n_b = _pool(cnt, by, bx, h, w)
-    s_b = _pool(np.where(ok, soff, 0.0), by, bx, h, w)
+    sx = _pool(sdx, by, bx, h, w) + _pool(cnt * bx, by, bx, h, w) - bx * n_b
+    sy = _pool(sdy, by, bx, h, w) + _pool(cnt * by, by, bx, h, w) - by * n_b
+    s_b = sx * nx + sy * ny
     depth = np.where(n_b > 0, -s_b / np.maximum(n_b, 1.0), -1.0)   # centre-to-surface, inward (px)
     if stats.sum_d is not None and thickness:
         kstar = _band_crossing(stats.count, stats.sum_d, by, bx, nx, ny, h, w, frame.pixel, thickness,
@@ -244,11 +252,12 @@ def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: f
 
 
 def _pool(values, by, bx, h, w, size=5):
-    """Sum of per-boundary-pixel ``values`` over each one's size × size neighbourhood."""
-    im = np.zeros((h, w), np.float32)
+    """Sum of per-boundary-pixel ``values`` over each one's size × size neighbourhood
+    (float64: the position sums are differences of large numbers)."""
+    im = np.zeros((h, w), np.float64)
     im[by, bx] = values
     return cv2.boxFilter(im, -1, (size, size), normalize=False,
-                         borderType=cv2.BORDER_CONSTANT)[by, bx].astype(np.float64)
+                         borderType=cv2.BORDER_CONSTANT)[by, bx]
 
 
 def _band_crossing(cnt, sumd, by, bx, nx, ny, h, w, pixel, thickness, band=None):
