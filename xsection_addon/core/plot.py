@@ -233,12 +233,3 @@ def colour_bar(width: int, vmax: float, label: str, ticks: Sequence[float]) -> n
     text(img, label, (width // 2, 52), 0.4, anchor="center")
     return img
 
-
-def fit_width(img: np.ndarray, width: int) -> np.ndarray:
-    """Scale an image (nearest for enlarging, area for shrinking) to ``width`` px."""
-    h, w = img.shape[:2]
-    if w == width:
-        return img
-    s = width / w
-    interp = cv2.INTER_NEAREST if s > 1 else cv2.INTER_AREA
-    return cv2.resize(img, (width, max(1, int(round(h * s)))), interpolation=interp)
