@@ -357,6 +357,7 @@ def run_section(cloud, plane: Plane, params: Optional[SectionParams] = None,
     t_given = params.thickness
     t_select = t_given if t_given is not None else DEFAULT_THICKNESS
     slab = select_slab(src, plane, t_select, progress=lambda f, m: say(0.05 + 0.45 * f, m))
+    slab.index = None           # which points of the file: not needed here (memory on huge slabs)
     clock.lap("slab")
     warnings: List[str] = []
     if slab.nonfinite:

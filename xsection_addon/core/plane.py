@@ -195,7 +195,7 @@ class Slab:
 
     def subset(self, keep: np.ndarray) -> "Slab":
         return Slab(self.plane, self.dmin, self.dmax, self.u[keep], self.v[keep], self.d[keep],
-                    self.index[keep], self.total_points, self.nonfinite)
+                    None if self.index is None else self.index[keep], self.total_points, self.nonfinite)
 
 
 ProgressFn = Optional[Callable[[float, str], None]]

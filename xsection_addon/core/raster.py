@@ -73,12 +73,19 @@ class Frame:
         Indices are int32 (clipped to just outside the frame, so far outliers
         cannot overflow): half the memory of int64 on slabs of tens of millions
         of points."""
-        col = np.floor((np.asarray(u) - self.u0) / self.pixel)
-        row = np.floor((self.v0 - np.asarray(v)) / self.pixel)
+        u, v = np.asarray(u), np.asarray(v)
+        col = np.empty(u.shape, np.int32)
+        row = np.empty(u.shape, np.int32)
+        step = 4_000_000            # chunks: float64 temporaries stay small on huge slabs
+        for s0 in range(0, max(len(u), 1), step):
+            c = np.floor((u[s0:s0 + step] - self.u0) / self.pixel)
+            r = np.floor((self.v0 - v[s0:s0 + step]) / self.pixel)
+            np.clip(c, -1, self.width, out=c)
+            np.clip(r, -1, self.height, out=r)
+            col[s0:s0 + step] = c
+            row[s0:s0 + step] = r
         inside = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
-        np.clip(col, -1, self.width, out=col)
-        np.clip(row, -1, self.height, out=row)
-        return col.astype(np.int32), row.astype(np.int32), inside
+        return col, row, inside
 
     def centres(self):
         """(u, v) of every pixel centre, as two (height, width) arrays."""
