@@ -5,7 +5,8 @@ VENV   := .venv
 VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench bench-fidelity bench-speed clean
+.PHONY: setup demo test bench bench-fidelity bench-speed bench-calibration bench-density \
+        bench-evaluation bench-series bench-bigdata bench-import clean
 
 setup: $(STAMP)
 
@@ -23,13 +24,33 @@ demo: setup
 test: setup
 	$(VPY) -m pytest -q tests
 
-bench: bench-fidelity bench-speed
+# Benchmarks print their figures and rewrite their block of docs/benchmarks.md.
+# `make bench` runs the ones that fit in minutes; bench-bigdata generates 15 GB and takes hours.
+bench: bench-fidelity bench-speed bench-calibration bench-density bench-evaluation bench-series
 
 bench-fidelity: setup
 	$(VPY) benchmarks/fidelity.py
 
 bench-speed: setup
-	$(VPY) benchmarks/speed.py
+	$(VPY) benchmarks/speed.py --install-cloudcompare
+
+bench-calibration: setup
+	$(VPY) benchmarks/calibration.py
+
+bench-density: setup
+	$(VPY) benchmarks/density.py
+
+bench-evaluation: setup
+	$(VPY) benchmarks/evaluation.py
+
+bench-series: setup
+	$(VPY) benchmarks/series.py
+
+bench-import: setup
+	$(VPY) benchmarks/blender_import.py
+
+bench-bigdata: setup
+	$(VPY) benchmarks/bigdata.py prepare && $(VPY) benchmarks/bigdata.py run
 
 clean:
 	rm -rf out dist build bench_data

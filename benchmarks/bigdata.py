@@ -362,9 +362,10 @@ def main(argv=None):
                          [(n, r["wall_s"], r["slab_s"], r["rss_mb"], r["index_read_mb"], r["disk_read_mb"],
                            r["slab_points"], "x".join(map(str, r["size"]))) for n, r in rows]) + "\n\n`batch` (core/batch.py, one process, two threads) keeps per-pixel sums, not points: "
                 "memory O(pixels). `section` (run_section through the index's slab hook) holds the "
-                "~55 M slab points and the pipeline's per-point arrays (rasterize, sub-pixel trim): "
-                "about 7 GB. Frames differ by the extent rule (pixel histogram vs subsample), so the "
-                "mask hashes of the two differ; index bytes read are xyz of the touched cells (8 % of the 12 GB).")
+                "slab's points (plane coordinates, ~20 bytes each) until it has reduced them to per-pixel "
+                "sums, then runs the image stages on those. Frames differ by the extent rule (pixel "
+                "histogram vs subsample), so the mask hashes of the two differ; index bytes read are the "
+                f"xyz of the touched cells ({100 * max(r['index_read_mb'] for _, r in rows) * 1e6 / os.path.getsize(IDX_1B):.0f} % of the file at most).")
         print(text)
         if not a.no_doc:
             replace_block("bigdata-1b", text)
