@@ -183,16 +183,158 @@ def data_snapshot():
     return {k: sorted(i.name for i in getattr(bpy.data, k)) for k in kinds}
 
 
+def texture_lookup(obj, world):
+    """RGBA (0..1) of an image quad's texture at world points, through the Blender mesh and its UVs
+    (the points must lie on the quad)."""
+    from xsection_addon.blender import coords
+    bpy.context.view_layer.update()
+    mw = coords.matrix_np(obj.matrix_world)
+    v = np.array([list(p.co) for p in obj.data.vertices], np.float64) @ mw[:3, :3].T + mw[:3, 3]
+    uv = np.empty(8, np.float32)
+    obj.data.uv_layers["UVMap"].data.foreach_get("uv", uv)
+    assert np.allclose(uv.reshape(4, 2), [[0, 0], [1, 0], [1, 1], [0, 1]])
+    o, eu, ev = v[0], v[1] - v[0], v[3] - v[0]
+    p = np.asarray(world, np.float64) - o
+    s = p @ eu / (eu @ eu)
+    t = p @ ev / (ev @ ev)
+    n = np.cross(eu, ev)
+    assert np.abs(p @ (n / np.linalg.norm(n))).max() < 1e-4, "the points do not lie on the quad"
+    mat = obj.data.materials[0]
+    img = next(nd.image for nd in mat.node_tree.nodes if nd.type == 'TEX_IMAGE')
+    w, h = img.size
+    px = np.empty(w * h * 4, np.float32)
+    img.pixels.foreach_get(px)
+    px = px.reshape(h, w, 4)                                          # rows bottom-up
+    col = np.clip(np.floor(s * w).astype(int), 0, w - 1)
+    row = np.clip(np.floor(t * h).astype(int), 0, h - 1)
+    return px[row, col]
+
+
+def pixel_centres_world(cloud, meta, rows, cols, offset=0.0):
+    """World points of pixel centres of a section (section.json ``meta``), ``offset`` along the normal."""
+    from xsection_addon.blender import coords
+    from xsection_addon.core.plane import Plane
+    g = meta["geotransform"]
+    u = g[0] + (np.asarray(cols) + 0.5) * g[1]
+    v = g[3] + (np.asarray(rows) + 0.5) * g[5]
+    return coords.file_to_world(cloud, Plane.from_dict(meta["plane"]).world(u, v, offset))
+
+
+def box_grid(lo, hi, spacing):
+    """Vertices and quads of a closed box whose six faces are grids of about ``spacing``
+    (shared edges give exactly equal coordinates, so the core welds them watertight)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    axes = [np.linspace(lo[k], hi[k], max(2, int(round((hi[k] - lo[k]) / spacing)) + 1)) for k in range(3)]
+    verts, quads = [], []
+    for k in range(3):                       # faces normal to axis k, at lo and hi
+        i, j = [a for a in range(3) if a != k]
+        for side, val in ((0, lo[k]), (1, hi[k])):
+            a, b = axes[i], axes[j]
+            A, B = np.meshgrid(a, b, indexing="ij")
+            p = np.empty(A.shape + (3,))
+            p[..., i], p[..., j], p[..., k] = A, B, val
+            base = sum(len(v) for v in verts)
+            verts.append(p.reshape(-1, 3))
+            na, nb = len(a), len(b)
+            ia, ib = np.meshgrid(np.arange(na - 1), np.arange(nb - 1), indexing="ij")
+            v00 = base + ia * nb + ib
+            q = np.stack([v00, v00 + nb, v00 + nb + 1, v00 + 1], axis=-1).reshape(-1, 4)
+            # outward normals: flip the winding on one side (and for the middle axis)
+            if (side == 0) != (k == 1):
+                q = q[:, ::-1]
+            quads.append(q)
+    return np.concatenate(verts), np.concatenate(quads)
+
+
+def hollow_room(W=3.0, D=2.0, t=0.3, H=1.2, spacing=0.025):
+    """A hollow box room: four closed wall boxes (overlapping at the corners), as
+    ``(vertices, quads, walls)`` with walls the (lo, hi) plan boxes."""
+    boxes = [((-t, -t, 0), (W + t, 0, H)), ((-t, D, 0), (W + t, D + t, H)),
+             ((-t, 0, 0), (0, D, H)), ((W, 0, 0), (W + t, D, H))]
+    verts, quads = [], []
+    n = 0
+    for lo, hi in boxes:
+        v, q = box_grid(lo, hi, spacing)
+        verts.append(v)
+        quads.append(q + n)
+        n += len(v)
+    walls = [((lo[0], lo[1]), (hi[0], hi[1])) for lo, hi in boxes]
+    return np.concatenate(verts), np.concatenate(quads), walls
+
+
+def mesh_object(name, verts, faces):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([tuple(map(float, v)) for v in verts], [], [tuple(map(int, f)) for f in faces])
+    me.update()
+    obj = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def write_las(path, xyz, rgb=None, compress=None, scale=0.001):
+    """A LAS/LAZ 1.4 file written with laspy directly (point format 2 with rgb)."""
+    import laspy
+    h = laspy.LasHeader(point_format=2 if rgb is not None else 0, version="1.2")
+    h.scales = np.array([scale] * 3)
+    h.offsets = np.floor(np.asarray(xyz).min(axis=0))
+    las = laspy.LasData(h)
+    las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    if rgb is not None:
+        las.red, las.green, las.blue = (rgb[:, k].astype(np.uint16) * 257 for k in range(3))
+    las.write(str(path), do_compress=str(path).endswith(".laz") if compress is None else compress)
+    return str(path)
+
+
+class _LabelLayout:
+    """A stand-in panel layout that records the labels drawn."""
+
+    def __init__(self, log):
+        self.log = log
+        self.active = self.enabled = True
+
+    def _child(self, *a, **k):
+        return _LabelLayout(self.log)
+
+    row = column = box = split = _child
+
+    def prop(self, *a, **k):
+        pass
+
+    def operator(self, *a, **k):
+        import types
+        return types.SimpleNamespace()
+
+    def label(self, **k):
+        self.log.append(k.get("text", ""))
+
+    def separator(self, **k):
+        pass
+
+
+def panel_labels(panel_cls, context=None):
+    """The label texts a panel's draw() shows in ``context``."""
+    import types
+    out = []
+    panel_cls.draw(types.SimpleNamespace(layout=_LabelLayout(out)), context or bpy.context)
+    return out
+
+
 def iou(a, b):
     a, b = np.asarray(a) > 0, np.asarray(b) > 0
     union = np.count_nonzero(a | b)
     return 1.0 if union == 0 else np.count_nonzero(a & b) / union
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def helpers():
     class H:
         snapshot = staticmethod(data_snapshot)
         iou = staticmethod(iou)
         in_walls = staticmethod(in_walls)
+        texture_lookup = staticmethod(texture_lookup)
+        pixel_centres_world = staticmethod(pixel_centres_world)
+        mesh_object = staticmethod(mesh_object)
+        write_las = staticmethod(write_las)
+        hollow_room = staticmethod(hollow_room)
+        panel_labels = staticmethod(panel_labels)
     return H

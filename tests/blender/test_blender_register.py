@@ -56,10 +56,25 @@ def test_every_operator_is_undoable():
 
 def test_stable_scripting_api_is_there():
     for name in ("import_cloud", "add_section_plane", "section", "render", "auto_orient",
-                 "view_preset", "step_plane", "display_mode", "fit_camera"):
+                 "view_preset", "step_plane", "display_mode", "fit_camera", "density", "evaluate",
+                 "section_curve", "export_svg", "export_dxf", "export_sheet", "backdrop", "series"):
         assert hasattr(bpy.ops.xsection, name), name
     rna = bpy.ops.xsection.render.get_rna_type().properties
-    assert {"filepath", "view", "engine"} <= set(rna.keys())
+    assert {"filepath", "view", "engine", "backdrop"} <= set(rna.keys())
+    want = {"import_cloud": {"max_points", "proxy_seed"},
+            "density": {"cloud", "fraction", "rule", "sample", "use_source", "directory", "slice_map", "plane"},
+            "evaluate": {"plane", "mesh", "open_mode", "mesh_rule", "directory", "show_overlay"},
+            "section_curve": {"plane", "tolerance_px"},
+            "export_svg": {"filepath", "plane", "scale", "tolerance_px", "backdrop", "depth_limit", "shade"},
+            "export_dxf": {"filepath", "plane", "scale", "dxf_coords", "backdrop"},
+            "export_sheet": {"filepath", "plane", "scale", "fit_scale", "paper", "landscape", "dpi", "title",
+                             "grid", "backdrop", "write_pdf", "write_png"},
+            "backdrop": {"plane", "depth_limit", "shade", "fade", "gap_fill"},
+            "series": {"plane", "start", "stop", "step", "frame_mode", "place", "backdrop", "directory",
+                       "stages"}}
+    for op, names in want.items():
+        got = set(getattr(bpy.ops.xsection, op).get_rna_type().properties.keys())
+        assert names <= got, (op, names - got)
 
 
 def test_file_handler_and_menu_take_their_formats_from_the_readers():
@@ -74,13 +89,15 @@ def test_keymap_items_are_the_thesis_shortcuts_inactive_by_default():
     got = sorted((k.type, k.ctrl, k.idname) for k in items)
     assert got == sorted([('Z', True, "xsection.view_preset"), ('Y', True, "xsection.view_preset"),
                           ('X', True, "xsection.view_preset"), ('ONE', False, "xsection.display_mode"),
-                          ('TWO', False, "xsection.display_mode")])
+                          ('TWO', False, "xsection.display_mode"), ('FOUR', False, "xsection.display_mode")])
     assert not any(k.active for k in items)        # they shadow Undo/Redo/Delete until switched on
     bpy.context.window_manager.xsection_thesis_keys = True
     try:
         assert all(k.active for k in _addon_keymap_items())
         views = {k.type: k.properties.view for k in _addon_keymap_items() if k.idname.endswith("view_preset")}
         assert views == {'Z': 'TOP', 'Y': 'FRONT', 'X': 'SIDE'}
+        modes = {k.type: k.properties.mode for k in _addon_keymap_items() if k.idname.endswith("display_mode")}
+        assert modes == {'ONE': 'SLAB', 'TWO': 'BEHIND', 'FOUR': 'SPARSE'}
     finally:
         bpy.context.window_manager.xsection_thesis_keys = False
 

@@ -13,6 +13,8 @@ Modules:
 * :mod:`.ui`         the "Section" N-panel tab, import menu, file handler
 * :mod:`.gizmos`     the section plane's push / thickness gizmos
 * :mod:`.keymaps`    the thesis's shortcuts
+* :mod:`.analysis`   density (spacing attributes, sparse points) and mesh evaluation
+* :mod:`.drawings`   outline curve, SVG / DXF / sheet exports, backdrop, series
 * :mod:`.cloud`, :mod:`.nodes`, :mod:`.coords`, :mod:`.camera`,
   :mod:`.section`, :mod:`.render`, :mod:`.orient`, :mod:`.util`  the machinery
 """
@@ -27,6 +29,7 @@ classes = operators.classes + gizmos.classes
 
 def register():
     props.register()
+    operators.refresh_formats()
     for cls in classes:
         bpy.utils.register_class(cls)
     ui.register()

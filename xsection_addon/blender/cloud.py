@@ -34,6 +34,10 @@ from . import coords
 
 COLOR_ATTR = "Col"
 PALETTE_ATTR = "xs_palette"
+#: display proxies: each vertex's position in the full-resolution source file (INT)
+SOURCE_INDEX_ATTR = "xs_source_index"
+#: names the add-on writes itself (a file's scalar field of that name is renamed src_<name>)
+_RESERVED = ("position", COLOR_ATTR, PALETTE_ATTR, SOURCE_INDEX_ATTR, "xs_spacing", "xs_sparse")
 #: a neutral stone colour for clouds with neither rgb nor intensity
 STONE = (178, 170, 156)
 
@@ -107,7 +111,7 @@ def read_byte_colors(mesh, name: str = COLOR_ATTR) -> Optional[np.ndarray]:
 
 def _attr_name(name: str) -> str:
     name = re.sub(r"[^0-9A-Za-z_]+", "_", name).strip("_") or "field"
-    return name if name not in ("position", COLOR_ATTR, PALETTE_ATTR) else "src_" + name
+    return name if name not in _RESERVED else "src_" + name
 
 
 def _intensity_rgb(values: np.ndarray) -> np.ndarray:
@@ -234,13 +238,30 @@ def compute_palette(rgb: np.ndarray, size: int = 48, seed: int = 0):
     return centres, index
 
 
-def set_int_attribute(mesh, name: str, values: np.ndarray):
+def set_point_attribute(mesh, name: str, values: np.ndarray, data_type: str):
+    """A POINT attribute of ``data_type`` ('INT', 'FLOAT', 'BOOLEAN') set from ``values``
+    (an existing attribute of another type or domain is replaced)."""
+    dtype = {'INT': np.int32, 'FLOAT': np.float32, 'BOOLEAN': bool}[data_type]
     attr = mesh.attributes.get(name)
-    if attr is not None and (attr.data_type != 'INT' or attr.domain != 'POINT'):
+    if attr is not None and (attr.data_type != data_type or attr.domain != 'POINT'):
         mesh.attributes.remove(attr)
         attr = None
     if attr is None:
-        attr = mesh.attributes.new(name, 'INT', 'POINT')
-    attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.int32))
+        attr = mesh.attributes.new(name, data_type, 'POINT')
+    attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=dtype))
     mesh.update()
     return attr
+
+
+def set_int_attribute(mesh, name: str, values: np.ndarray):
+    return set_point_attribute(mesh, name, values, 'INT')
+
+
+def get_point_attribute(mesh, name: str, dtype=np.float32) -> Optional[np.ndarray]:
+    """The values of a POINT attribute (None when the mesh has none of that name)."""
+    attr = mesh.attributes.get(name)
+    if attr is None or attr.domain != 'POINT':
+        return None
+    out = np.empty(len(attr.data), dtype=dtype)
+    attr.data.foreach_get("value", out)
+    return out

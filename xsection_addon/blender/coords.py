@@ -27,6 +27,8 @@ from .util import clean_float
 
 SHIFT_KEY = "xsection_shift"
 SOURCE_KEY = "xsection_source"
+#: on display proxies: the point count of the full-resolution source (a double: counts pass 2^31)
+PROXY_KEY = "xsection_proxy_of"
 
 #: direction tolerance for recognising axis planes
 _AXIS_TOL = 1e-6
@@ -45,6 +47,13 @@ def set_shift(obj, shift) -> None:
 
 def source_of(obj) -> str:
     return str(obj.get(SOURCE_KEY, "")) if obj is not None else ""
+
+
+def proxy_of(obj) -> int:
+    """Point count of the full source when ``obj`` is a display proxy, else 0."""
+    if obj is None or PROXY_KEY not in obj:
+        return 0
+    return int(obj[PROXY_KEY])
 
 
 def matrix_np(mat) -> np.ndarray:

@@ -1,7 +1,7 @@
 """The thesis's shortcuts in the 3D view.
 
-Ctrl+Z / Ctrl+Y / Ctrl+X: top / front / side section views; 1 / 2: slab /
-behind display.  These shadow Blender's Undo, Redo, Delete and the
+Ctrl+Z / Ctrl+Y / Ctrl+X: top / front / side section views; 1 / 2 / 4: slab /
+behind / sparse-points display.  These shadow Blender's Undo, Redo, Delete and the
 collection-visibility keys while the mouse is over a 3D view, so they are
 registered *inactive*; ``WindowManager.xsection_thesis_keys`` (the
 "Thesis Shortcuts" checkbox in the Presentation Render panel) switches them
@@ -18,6 +18,7 @@ ITEMS = (
     ("xsection.view_preset", 'X', {"ctrl": True}, {"view": 'SIDE'}),
     ("xsection.display_mode", 'ONE', {}, {"mode": 'SLAB'}),
     ("xsection.display_mode", 'TWO', {}, {"mode": 'BEHIND'}),
+    ("xsection.display_mode", 'FOUR', {}, {"mode": 'SPARSE'}),
 )
 
 _items = []   # (keymap, keymap item)

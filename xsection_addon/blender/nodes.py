@@ -5,15 +5,17 @@ Nodes modifier, ``XSection Points``, running a node group built here
 (one group per cloud, because the Workbench palette branch is per cloud):
 
     mesh ─ delete (display ratio; "behind": d > 0) ─ Mesh to Points (Radius)
-         ─ separate (mode "slab": |d| <= t/2) ─┬─ Set Material (Slab Material)
-                                              └─ Set Material (Material) or palette split
+         ─ separate (mode "slab": |d| <= t/2; mode "sparse": xs_sparse)
+             ─┬─ Set Material (Slab Material, or Sparse Material in mode "sparse")
+              └─ Set Material (Material) or palette split
          ─ Geometry to Instance ─ output
 
 ``d`` is the signed distance to the section plane object given as the
 ``Plane`` input (its local +Z is the normal; Object Info in RELATIVE space,
 so the cloud's own transform is accounted for).  Modes: 0 all points,
 1 slab highlighted (the thesis's key 1), 2 only the points behind the plane
-(key 2, the cut model).
+(key 2, the cut model), 3 the sparse points highlighted (key 4: the boolean
+``xs_sparse`` attribute written by the density analysis).
 
 Workbench draws a point cloud in a single material colour (its "Attribute"
 colour type falls back to the object colour for non-meshes), so for
@@ -32,9 +34,13 @@ from .cloud import COLOR_ATTR, PALETTE_ATTR
 from .util import srgb_to_linear
 
 MODIFIER_NAME = "XSection Points"
-MODES = {"ALL": 0, "SLAB": 1, "BEHIND": 2}
+MODES = {"ALL": 0, "SLAB": 1, "BEHIND": 2, "SPARSE": 3}
 POINTS_MATERIAL = "XS Points"
 SLAB_MATERIAL = "XS Slab"
+SPARSE_MATERIAL = "XS Sparse"
+#: the density analysis' per-point attributes (see :mod:`.analysis`)
+SPACING_ATTR = "xs_spacing"
+SPARSE_ATTR = "xs_sparse"
 _PALETTE_TAG = "xs_palette_node"
 
 #: name -> (socket type, default)
@@ -47,6 +53,7 @@ INPUTS = (
     ("Palette", "NodeSocketBool", False),
     ("Material", "NodeSocketMaterial", None),
     ("Slab Material", "NodeSocketMaterial", None),
+    ("Sparse Material", "NodeSocketMaterial", None),
 )
 
 
@@ -84,6 +91,19 @@ def slab_material():
         bsdf.inputs["Emission Color"].default_value = (1.0, 0.12, 0.03, 1.0)
         bsdf.inputs["Emission Strength"].default_value = 1.0
         mat.diffuse_color = (1.0, 0.12, 0.03, 1.0)
+    return mat
+
+
+def sparse_material():
+    mat = bpy.data.materials.get(SPARSE_MATERIAL)
+    if mat is None:
+        mat = bpy.data.materials.new(SPARSE_MATERIAL)
+        rgba = (0.9, 0.0, 0.75, 1.0)
+        bsdf = mat.node_tree.nodes.get("Principled BSDF")
+        bsdf.inputs["Base Color"].default_value = rgba
+        bsdf.inputs["Emission Color"].default_value = rgba
+        bsdf.inputs["Emission Strength"].default_value = 1.0
+        mat.diffuse_color = rgba
     return mat
 
 
@@ -163,7 +183,7 @@ def build_group(name: str):
         if default is not None:
             s.default_value = default
         if sname == "Mode":
-            s.min_value, s.max_value = 0, 2
+            s.min_value, s.max_value = 0, 3
         elif sname in ("Thickness", "Radius"):
             s.min_value = 0.0
         elif sname == "Display Ratio":
@@ -201,17 +221,26 @@ def build_group(name: str):
     m2p = b.node("GeometryNodeMeshToPoints", (0, 200))
     b.link(delete.outputs[0], m2p.inputs["Mesh"])
     b.link(gi.outputs["Radius"], m2p.inputs["Radius"])
-    # slab highlight
+    # slab highlight (mode 1) or sparse highlight (mode 3)
     is_slab_mode = b.compare('INT', 'EQUAL', gi.outputs["Mode"], 1, (-200, -200))
     half = b.math('MULTIPLY', gi.outputs["Thickness"], 0.5, (-400, -350))
     in_slab = b.compare('FLOAT', 'LESS_EQUAL', b.math('ABSOLUTE', d, None, (-400, -250)), half, (-200, -350))
+    is_sparse_mode = b.compare('INT', 'EQUAL', gi.outputs["Mode"], 3, (-200, -500))
+    sparse = b.node("GeometryNodeInputNamedAttribute", (-400, -550), data_type='BOOLEAN')
+    sparse.inputs["Name"].default_value = SPARSE_ATTR
+    pick = b.boolean('OR', b.boolean('AND', is_slab_mode, in_slab, (0, -250)),
+                     b.boolean('AND', is_sparse_mode, sparse.outputs["Attribute"], (0, -500)), (100, -350))
     sep = b.node("GeometryNodeSeparateGeometry", (200, 0), domain='POINT')
     sep.name = "xs_slab_split"
     b.link(m2p.outputs[0], sep.inputs["Geometry"])
-    b.link(b.boolean('AND', is_slab_mode, in_slab, (0, -250)), sep.inputs["Selection"])
+    b.link(pick, sep.inputs["Selection"])
+    hi_mat = b.node("GeometryNodeSwitch", (250, -400), input_type='MATERIAL')
+    b.link(is_sparse_mode, hi_mat.inputs["Switch"])
+    b.link(gi.outputs["Slab Material"], hi_mat.inputs["False"])
+    b.link(gi.outputs["Sparse Material"], hi_mat.inputs["True"])
     hi = b.node("GeometryNodeSetMaterial", (400, -200))
     b.link(sep.outputs["Selection"], hi.inputs["Geometry"])
-    b.link(gi.outputs["Slab Material"], hi.inputs["Material"])
+    b.link(hi_mat.outputs[0], hi.inputs["Material"])
     base = b.node("GeometryNodeSetMaterial", (400, 150))
     base.name = "xs_base_material"
     b.link(sep.outputs["Inverted"], base.inputs["Geometry"])
@@ -273,14 +302,35 @@ def get_modifier(obj):
 
 
 def ensure_modifier(obj, radius: float = 0.01):
-    """Give a cloud object its points modifier (idempotent)."""
+    """Give a cloud object its points modifier (idempotent; a node group from an
+    older version of the add-on, lacking an input, is rebuilt with its values)."""
     mod = get_modifier(obj)
     if mod is None:
         ng = build_group(f"XSection {obj.name}")
         mod = obj.modifiers.new(MODIFIER_NAME, 'NODES')
         mod.node_group = ng
-        set_inputs(obj, Radius=float(radius), Material=points_material(), **{"Slab Material": slab_material()})
+        set_inputs(obj, Radius=float(radius), Material=points_material(), **{"Slab Material": slab_material(),
+                                                                         "Sparse Material": sparse_material()})
+    elif set(name for name, _, _ in INPUTS) - set(_identifiers(mod.node_group)):
+        upgrade(obj)
     return mod
+
+
+def upgrade(obj) -> None:
+    """Rebuild an outdated points node group, keeping the modifier's input values."""
+    mod = get_modifier(obj)
+    old = mod.node_group
+    values = {name: mod.get(ident) for name, ident in _identifiers(old).items()}
+    ng = build_group(old.name)
+    mod.node_group = ng
+    if old.users == 0:
+        bpy.data.node_groups.remove(old)
+    ng.name = f"XSection {obj.name}"
+    values = {k: v for k, v in values.items() if v is not None and k in _identifiers(ng)}
+    values.setdefault("Material", points_material())
+    values.setdefault("Slab Material", slab_material())
+    values["Sparse Material"] = sparse_material()
+    set_inputs(obj, **values)
 
 
 def set_inputs(obj, **values) -> None:
@@ -289,6 +339,10 @@ def set_inputs(obj, **values) -> None:
     if mod is None:
         return
     ids = _identifiers(mod.node_group)
+    if any(name.replace("_", " ").lower() not in {k.lower() for k in ids} for name in values) and \
+            set(n for n, _, _ in INPUTS) - set(ids):
+        upgrade(obj)                                  # a group from an older version
+        ids = _identifiers(mod.node_group)
     for name, value in values.items():
         key = name.replace("_", " ")
         key = next((k for k in ids if k.lower() == key.lower()), None)
@@ -303,7 +357,7 @@ def get_input(obj, name: str):
     if mod is None:
         return None
     ids = _identifiers(mod.node_group)
-    return mod.get(ids[name])
+    return mod.get(ids[name]) if name in ids else None
 
 
 def has_palette_branch(obj) -> bool:

@@ -10,18 +10,22 @@ groups (``self.properties.is_property_set``).
 
 import os
 
+import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        IntProperty, StringProperty)
 from bpy.types import Operator, OperatorFileListElement
-from bpy_extras.io_utils import ImportHelper
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.errors import XSectionError
 from ..core.plane import parse_vector
 from ..core.readers import supported_extensions
+from . import analysis
+from . import drawings as draw_mod
 from . import render as render_mod
 from . import scene as xscene
 from . import section as section_mod
-from .props import DISPLAY_MODES, METHODS
+from .props import (DISPLAY_MODES, DXF_COORDS, FRAME_MODES, MESH_RULES, METHODS, OPEN_MODES, PAPERS,
+                    SERIES_PLACE, SHADES, SPARSE_RULES)
 from .util import Log, Progress, logger, transaction
 
 VIEW_ITEMS = (('TOP', "Top", "plan: the plane z = c, looking down"),
@@ -31,6 +35,13 @@ VIEW_ITEMS = (('TOP', "Top", "plan: the plane z = c, looking down"),
 
 def extensions_glob() -> str:
     return ";".join(f"*.{e}" for e in supported_extensions())
+
+
+def refresh_formats() -> None:
+    """The import filter from the core readers as they are at registration (a reader
+    added later plugs in, as for the file handler)."""
+    XSECTION_OT_import_cloud.__annotations__["filter_glob"] = StringProperty(
+        default=extensions_glob(), options={'HIDDEN'})
 
 
 class _XSOperator:
@@ -63,7 +74,7 @@ class _XSOperator:
 
 
 class XSECTION_OT_import_cloud(_XSOperator, Operator, ImportHelper):
-    """Import a point cloud (PLY, OBJ) as a vertex mesh drawn as points"""
+    """Import a point cloud (PLY, OBJ, LAS/LAZ/COPC, E57, PTS/XYZ/TXT/CSV, .xsidx) as a vertex mesh drawn as points"""
 
     bl_idname = "xsection.import_cloud"
     bl_label = "Import Point Cloud"
@@ -79,6 +90,12 @@ class XSECTION_OT_import_cloud(_XSOperator, Operator, ImportHelper):
                               description="Level the ground and square the walls to X/Y (object transform)")
     translate_to_origin: BoolProperty(name="Move to Origin", default=False,
                                       description="With Auto Orient: put the ground centre at the origin")
+    max_points: IntProperty(
+        name="Max Display Points", default=xscene.MAX_DISPLAY_POINTS, min=0,
+        description="A file with more points comes in as a random display proxy of this many "
+                    "(sections still use the file at full resolution); 0 = no limit")
+    proxy_seed: IntProperty(name="Proxy Seed", default=0, min=0,
+                            description="Random seed of the display proxy's subsample")
 
     def invoke(self, context, event):
         return ImportHelper.invoke_popup(self, context)
@@ -97,7 +114,8 @@ class XSECTION_OT_import_cloud(_XSOperator, Operator, ImportHelper):
             sub = progress.sub(i / len(paths), (i + 1) / len(paths))
             xscene.import_cloud(context, path, radius=kw["point_radius"],
                                 display_ratio=kw["display_ratio"], auto_orient=kw["auto_orient"],
-                                translate_to_origin=kw["translate_to_origin"], log=log, progress=sub)
+                                translate_to_origin=kw["translate_to_origin"], log=log, progress=sub,
+                                max_points=kw["max_points"], seed=kw["proxy_seed"])
 
 
 class XSECTION_OT_add_section_plane(_XSOperator, Operator):
@@ -177,6 +195,9 @@ class XSECTION_OT_render(_XSOperator, Operator):
     resolution: IntProperty(name="Resolution", default=1600, min=64, max=16384)
     samples: IntProperty(name="Samples", default=32, min=1, description="Cycles samples")
     plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
+    backdrop: BoolProperty(name="Elevation Backdrop", default=False,
+                           description="Orthographic view: the elevation behind the cut as an image just "
+                                       "behind the section (default: the scene's setting)")
 
     def run(self, context, log, progress):
         ps = context.scene.xsection
@@ -186,7 +207,8 @@ class XSECTION_OT_render(_XSOperator, Operator):
             raise XSectionError("no file to render to")
         render_mod.render_section(context, plane_obj, path, self.option("view", ps.render_view),
                                   self.option("engine", ps.render_engine),
-                                  self.option("resolution", ps.render_resolution), self.samples, log=log)
+                                  self.option("resolution", ps.render_resolution), self.samples, log=log,
+                                  backdrop=self.option("backdrop", ps.render_backdrop))
 
 
 class XSECTION_OT_auto_orient(_XSOperator, Operator):
@@ -271,6 +293,239 @@ class XSECTION_OT_fit_camera(_XSOperator, Operator):
         xscene.fit_camera(context, plane_obj, self.set_scene_camera)
 
 
+# -- issue 4: density and evaluation ----------------------------------------------------------
+class XSECTION_OT_density(_XSOperator, Operator):
+    """Point spacing statistics and peak density of the cloud; mark the sparse points (spacing above 75 % of the maximum)"""
+
+    bl_idname = "xsection.density"
+    bl_label = "Density"
+
+    cloud: StringProperty(name="Cloud", default="", description="Cloud object (default: the active one)")
+    fraction: FloatProperty(name="Sparse Fraction", default=0.75, min=0.01, max=1.0, subtype='FACTOR',
+                            description="Sparse: spacing above this share of the maximum "
+                                        "(default: the cloud's setting)")
+    rule: EnumProperty(name="Maximum", items=SPARSE_RULES, default='ROBUST',
+                       description="Which maximum (default: the cloud's setting)")
+    sample: IntProperty(name="Sample", default=0, min=0,
+                        description="Spacing statistics of a random sample of this many points "
+                                    "(0: every point up to 3 M, 1 M above)")
+    use_source: BoolProperty(name="Use Source File", default=True,
+                             description="A display proxy is measured against its full-resolution file")
+    directory: StringProperty(name="Output Folder", subtype='DIR_PATH', default="",
+                              description="Also write density.json, the histogram and sparse_points.ply here")
+    slice_map: BoolProperty(name="Slice Spacing Map", default=False,
+                            description="Also map the spacing of the section plane's slab, as an image at the cut")
+    plane: StringProperty(name="Plane", default="",
+                          description="Section plane of the slice map (default: the cloud's preview plane)")
+
+    def run(self, context, log, progress):
+        cloud_obj = xscene.find_cloud(context, self.cloud)
+        c = cloud_obj.xsection.cloud
+        plane_obj = None
+        if self.slice_map:
+            plane_obj = (xscene.find_plane(context, self.plane) if self.plane
+                         else c.plane or xscene.find_plane(context))
+        analysis.density(context, cloud_obj, fraction=self.option("fraction", c.density_fraction),
+                         rule=self.option("rule", c.density_rule), sample=self.sample,
+                         use_source=self.use_source, directory=self.directory, slice_plane=plane_obj,
+                         log=log, progress=progress)
+
+
+class XSECTION_OT_evaluate(_XSOperator, Operator):
+    """Evaluate a mesh: the point section of its vertices against the exact section of its faces (IoU, FP, FN)"""
+
+    bl_idname = "xsection.evaluate"
+    bl_label = "Evaluate Mesh"
+
+    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
+    mesh: StringProperty(name="Mesh", default="",
+                         description="Mesh object with faces (default: the plane's Evaluation Mesh, "
+                                     "else the selected mesh)")
+    open_mode: EnumProperty(name="Open Borders", items=OPEN_MODES, default='CLOSED',
+                            description="Open borders of the mesh section (default: the plane's setting)")
+    mesh_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO',
+                            description="Polygon fill rule of the mesh section (default: the plane's setting)")
+    directory: StringProperty(name="Output Folder", subtype='DIR_PATH', default="",
+                              description="Evaluation files (default: 'evaluation' in the plane's section folder)")
+    show_overlay: BoolProperty(name="Show Overlay", default=True,
+                               description="Show the overlay (green both, red point-only, blue mesh-only) at the cut")
+
+    def run(self, context, log, progress):
+        plane_obj = xscene.find_plane(context, self.plane)
+        d = plane_obj.xsection.drawing
+        if self.mesh:
+            mesh_obj = bpy.data.objects.get(self.mesh)
+            if mesh_obj is None:
+                raise XSectionError(f"no object named '{self.mesh}'")
+        else:
+            mesh_obj = d.eval_mesh or _selected_mesh(context)
+        analysis.evaluate(context, plane_obj, mesh_obj, self.option("open_mode", d.eval_open),
+                          self.option("mesh_rule", d.eval_rule), self.directory, self.show_overlay,
+                          log=log, progress=progress)
+
+
+def _selected_mesh(context):
+    act = context.active_object
+    cands = ([act] if act is not None else []) + list(getattr(context, "selected_objects", []) or [])
+    for ob in cands:
+        if ob is not None and ob.type == 'MESH' and ob.xsection.role == 'NONE':
+            return ob
+    return None
+
+
+# -- issue 6: drawings ---------------------------------------------------------------------------
+class _DrawingOptions:
+    """Settings shared by the drawing operators; unset ones come from the plane's drawing settings."""
+
+    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
+    scale: IntProperty(name="Scale 1:", default=100, min=1, max=100000,
+                       description="Drawing scale 1:N (default: the plane's setting)")
+    tolerance_px: FloatProperty(name="Tolerance (px)", default=0.5, min=0.0,
+                                description="Outline simplification in pixels; 0 = the exact staircase")
+    backdrop: BoolProperty(name="Backdrop", default=True,
+                           description="Draw the elevation behind the cut (made when missing)")
+    depth_limit: FloatProperty(name="Depth Limit", default=10.0, min=0.01, unit='LENGTH',
+                               description="Backdrop: points up to this far behind the plane")
+    shade: EnumProperty(name="Shading", items=SHADES, default='DEPTH')
+
+    def plane_obj(self, context):
+        return xscene.find_plane(context, self.plane)
+
+    def settings(self, plane_obj):
+        d = plane_obj.xsection.drawing
+        spec = draw_mod.backdrop_spec(plane_obj, self.option("depth_limit", d.backdrop_depth),
+                                      self.option("shade", d.backdrop_shade))
+        return (self.option("scale", d.scale), self.option("tolerance_px", d.tolerance_px),
+                self.option("backdrop", d.use_backdrop), spec)
+
+
+class XSECTION_OT_section_curve(_XSOperator, Operator):
+    """The current section's outline as a filled 2-D curve at the cut (holes as holes)"""
+
+    bl_idname = "xsection.section_curve"
+    bl_label = "Section Curve"
+
+    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
+    tolerance_px: FloatProperty(name="Tolerance (px)", default=0.5, min=0.0,
+                                description="Outline simplification in pixels; 0 = the exact staircase "
+                                            "(default: the plane's setting)")
+
+    def run(self, context, log, progress):
+        plane_obj = xscene.find_plane(context, self.plane)
+        draw_mod.section_curve(context, plane_obj,
+                               self.option("tolerance_px", plane_obj.xsection.drawing.tolerance_px), log=log)
+
+
+class XSECTION_OT_export_svg(_DrawingOptions, _XSOperator, Operator, ExportHelper):
+    """Export the current section as a true-scale SVG (1 unit = 1 mm on paper)"""
+
+    bl_idname = "xsection.export_svg"
+    bl_label = "Export SVG"
+
+    filename_ext = ".svg"
+    filter_glob: StringProperty(default="*.svg", options={'HIDDEN'})
+
+    def run(self, context, log, progress):
+        plane_obj = self.plane_obj(context)
+        scale, tol, bd, spec = self.settings(plane_obj)
+        draw_mod.export_svg(context, plane_obj, self.filepath, scale, tol, bd, spec, log=log)
+
+
+class XSECTION_OT_export_dxf(_DrawingOptions, _XSOperator, Operator, ExportHelper):
+    """Export the current section as DXF in metres (hatch, outline, backdrop image, caption)"""
+
+    bl_idname = "xsection.export_dxf"
+    bl_label = "Export DXF"
+
+    filename_ext = ".dxf"
+    filter_glob: StringProperty(default="*.dxf", options={'HIDDEN'})
+    dxf_coords: EnumProperty(name="Coordinates", items=DXF_COORDS, default='BOTH',
+                             description="DXF coordinates (default: the plane's setting)")
+
+    def run(self, context, log, progress):
+        plane_obj = self.plane_obj(context)
+        scale, tol, bd, spec = self.settings(plane_obj)
+        draw_mod.export_dxf(context, plane_obj, self.filepath, scale, tol,
+                            self.option("dxf_coords", plane_obj.xsection.drawing.dxf_coords), bd, spec, log=log)
+
+
+class XSECTION_OT_export_sheet(_DrawingOptions, _XSOperator, Operator, ExportHelper):
+    """Export a PDF and/or PNG drawing sheet of the current section (needs matplotlib)"""
+
+    bl_idname = "xsection.export_sheet"
+    bl_label = "Export Sheet"
+
+    filename_ext = ".pdf"
+    filter_glob: StringProperty(default="*.pdf;*.png", options={'HIDDEN'})
+    paper: EnumProperty(name="Paper", items=PAPERS, default='A3')
+    landscape: BoolProperty(name="Landscape", default=True)
+    fit_scale: BoolProperty(name="Fit Scale", default=False,
+                            description="The largest standard scale at which the drawing fits the paper")
+    dpi: IntProperty(name="DPI", default=200, min=50, max=1200)
+    title: StringProperty(name="Title", default="")
+    grid: BoolProperty(name="Grid", default=True)
+    write_pdf: BoolProperty(name="PDF", default=True, description="Write <file>.pdf")
+    write_png: BoolProperty(name="PNG", default=True, description="Write <file>.png beside the PDF")
+
+    def run(self, context, log, progress):
+        plane_obj = self.plane_obj(context)
+        d = plane_obj.xsection.drawing
+        scale, tol, bd, spec = self.settings(plane_obj)
+        draw_mod.export_sheet(context, plane_obj, self.filepath, scale, self.option("fit_scale", d.fit_scale),
+                              self.option("paper", d.paper), self.option("landscape", d.landscape),
+                              self.option("dpi", d.dpi), self.option("title", d.title),
+                              self.option("grid", d.grid), bd, self.write_pdf, self.write_png, tol, spec, log=log)
+
+
+class XSECTION_OT_backdrop(_XSOperator, Operator):
+    """The elevation behind the cut, on the section's grid: backdrop.png and an image just behind the section"""
+
+    bl_idname = "xsection.backdrop"
+    bl_label = "Elevation Backdrop"
+
+    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
+    depth_limit: FloatProperty(name="Depth Limit", default=10.0, min=0.01, unit='LENGTH',
+                               description="Points up to this far behind the plane (default: the plane's setting)")
+    shade: EnumProperty(name="Shading", items=SHADES, default='DEPTH')
+    fade: FloatProperty(name="Fade", default=0.4, min=0.0, max=1.0, subtype='FACTOR')
+    gap_fill: IntProperty(name="Gap Fill", default=1, min=0, max=5)
+
+    def run(self, context, log, progress):
+        plane_obj = xscene.find_plane(context, self.plane)
+        d = plane_obj.xsection.drawing
+        spec = draw_mod.backdrop_spec(plane_obj, self.option("depth_limit", d.backdrop_depth),
+                                      self.option("shade", d.backdrop_shade), self.option("fade", d.backdrop_fade),
+                                      self.option("gap_fill", d.backdrop_gap_fill))
+        draw_mod.place_backdrop(context, plane_obj, spec, log=log, progress=progress)
+
+
+class XSECTION_OT_series(_XSOperator, Operator):
+    """Many parallel sections along the plane's normal from one pass over the cloud"""
+
+    bl_idname = "xsection.series"
+    bl_label = "Section Series"
+
+    plane: StringProperty(name="Plane", default="", description="Base section plane (default: the active one)")
+    start: FloatProperty(name="From", default=-1.0, unit='LENGTH',
+                         description="First offset along the normal (default: the plane's setting)")
+    stop: FloatProperty(name="To", default=1.0, unit='LENGTH', description="Last offset along the normal")
+    step: FloatProperty(name="Step", default=0.5, min=0.001, unit='LENGTH')
+    frame_mode: EnumProperty(name="Frame", items=FRAME_MODES, default='COMMON')
+    place: EnumProperty(name="Result", items=SERIES_PLACE, default='SCENE')
+    backdrop: BoolProperty(name="Backdrops", default=False, description="A backdrop behind every cut")
+    directory: StringProperty(name="Series Folder", subtype='DIR_PATH', default="",
+                              description="Default: the plane's setting, else '<section folder>_series'")
+    stages: BoolProperty(name="Stage Images", default=False, description="Also write stage_*.png")
+
+    def run(self, context, log, progress):
+        plane_obj = xscene.find_plane(context, self.plane)
+        d = plane_obj.xsection.drawing
+        draw_mod.series(context, plane_obj, self.option("start", d.series_start), self.option("stop", d.series_stop),
+                        self.option("step", d.series_step), self.option("frame_mode", d.series_frame),
+                        self.option("place", d.series_place), self.option("backdrop", d.series_backdrop),
+                        self.directory, self.stages, log=log, progress=progress)
+
+
 classes = (
     XSECTION_OT_import_cloud,
     XSECTION_OT_add_section_plane,
@@ -281,4 +536,12 @@ classes = (
     XSECTION_OT_step_plane,
     XSECTION_OT_display_mode,
     XSECTION_OT_fit_camera,
+    XSECTION_OT_density,
+    XSECTION_OT_evaluate,
+    XSECTION_OT_section_curve,
+    XSECTION_OT_export_svg,
+    XSECTION_OT_export_dxf,
+    XSECTION_OT_export_sheet,
+    XSECTION_OT_backdrop,
+    XSECTION_OT_series,
 )

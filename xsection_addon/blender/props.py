@@ -23,10 +23,36 @@ _D = SectionParams()
 
 ROLES = (('NONE', "None", ""), ('CLOUD', "Cloud", "a point cloud"),
          ('PLANE', "Section Plane", "a section plane (local +Z is the normal)"),
-         ('SECTION', "Section", "a filled section placed at its cut"))
+         ('SECTION', "Section", "a filled section placed at its cut"),
+         ('OUTLINE', "Section Outline", "the section's outline as a filled 2-D curve at the cut"),
+         ('OVERLAY', "Overlay", "an analysis image at the cut (evaluation overlay, spacing map)"),
+         ('BACKDROP', "Backdrop", "the elevation behind the cut, as an image just behind it"),
+         ('SERIES', "Series Section", "one section of a series, placed at its cut"))
+#: roles of the objects a section plane makes (each parented to its plane)
+PLANE_CHILD_ROLES = ('SECTION', 'OUTLINE', 'OVERLAY', 'BACKDROP', 'SERIES')
 DISPLAY_MODES = (('ALL', "All Points", "show every point"),
                  ('SLAB', "Slab", "highlight the points in the section slab (key 1)"),
-                 ('BEHIND', "Behind", "show only the points behind the plane: the cut model (key 2)"))
+                 ('BEHIND', "Behind", "show only the points behind the plane: the cut model (key 2)"),
+                 ('SPARSE', "Sparse", "highlight the points whose spacing exceeds the sparse threshold "
+                  "(75 % of the maximum; key 4; run Density first)"))
+SPARSE_RULES = (('ROBUST', "Robust", "maximum over the points inside the robust extent (far outliers "
+                 "do not set it)"),
+                ('THESIS', "Thesis", "maximum over all points, as in the thesis"))
+SCALE_HELP = "Drawing scale 1:N"
+PAPERS = tuple((p, p, f"ISO {p}") for p in ("A4", "A3", "A2", "A1", "A0"))
+SHADES = (('DEPTH', "Depth", "grey by depth: near dark, far light"),
+          ('RGB', "Colour", "the scan's colours, faded towards white with depth"))
+DXF_COORDS = (('BOTH', "Both", "world in model space and the 2-D drawing as block SECTION_2D"),
+              ('WORLD', "World", "in the section plane at its true 3-D place (file coordinates)"),
+              ('PLANE', "Plane", "the 2-D drawing: x = u, y = v in plane metres"))
+FRAME_MODES = (('COMMON', "Common", "one frame for the whole series: the masks stack pixel for pixel"),
+               ('OWN', "Own", "each section its own extent, as separate sections"))
+SERIES_PLACE = (('SCENE', "Scene", "write the files and place every section at its cut"),
+                ('FILES', "Files Only", "only write the section folders, index.json and contact.png"))
+OPEN_MODES = (('CLOSED', "Closed", "fill the closed loops of the mesh section only"),
+              ('JOIN', "Join", "join open chains end to end, close the rest by its chord"))
+MESH_RULES = (('NONZERO', "Non-zero", "union of overlapping parts"),
+              ('EVENODD', "Even-odd", "ignore the orientation"))
 METHODS = (('CORE', "Core", "section the cloud (its source file at full resolution when it has one)"),
            ('CAMERA', "Camera Projection",
             "project the points with the section camera's own matrices, then close and fill"),
@@ -40,6 +66,10 @@ def _is_cloud(_self, obj):
 
 def _is_plane(_self, obj):
     return obj.xsection.role == 'PLANE'
+
+
+def _is_mesh(_self, obj):
+    return obj.type == 'MESH' and obj.xsection.role == 'NONE'
 
 
 # -- update callbacks: keep the points modifier in step ------------------------------------------
@@ -77,6 +107,11 @@ class XSECTION_PG_cloud(PropertyGroup):
         name="Use Source File", default=True,
         description="Section the source file at full resolution when it is still there "
                     "(otherwise the mesh's vertices)")
+    density_fraction: FloatProperty(
+        name="Sparse Fraction", default=0.75, min=0.01, max=1.0, subtype='FACTOR',
+        description="Sparse points: spacing above this share of the maximum spacing (the thesis: 0.75)")
+    density_rule: EnumProperty(name="Maximum", items=SPARSE_RULES, default='ROBUST',
+                               description="Which maximum the sparse threshold is a share of")
 
 
 class XSECTION_PG_section(PropertyGroup):
@@ -137,6 +172,8 @@ class XSECTION_PG_section(PropertyGroup):
     camera: PointerProperty(name="Section Camera", type=bpy.types.Object)
     section_object: PointerProperty(name="Section", type=bpy.types.Object)
     last_output: StringProperty(name="Last Output", subtype='DIR_PATH', default="")
+    last_source: StringProperty(name="Sectioned", default="",
+                                description="What the last section was computed from, and how many points")
 
     def to_params(self) -> SectionParams:
         """The core parameters (floats cleaned of their float32 noise)."""
@@ -216,10 +253,55 @@ for _name, _default in EXTRA_PARAMS.items():
     XSECTION_PG_section.__annotations__[_name] = _prop
 
 
+class XSECTION_PG_drawing(PropertyGroup):
+    """A section plane's drawing, backdrop, series and evaluation settings."""
+
+    scale: IntProperty(name="Scale 1:", default=100, min=1, max=100000, description=SCALE_HELP)
+    tolerance_px: FloatProperty(
+        name="Tolerance (px)", default=0.5, min=0.0, soft_max=5.0,
+        description="Outline simplification in pixels (Douglas-Peucker; 0 = the exact pixel staircase)")
+    dxf_coords: EnumProperty(name="DXF Coordinates", items=DXF_COORDS, default='BOTH')
+    paper: EnumProperty(name="Paper", items=PAPERS, default='A3')
+    landscape: BoolProperty(name="Landscape", default=True)
+    fit_scale: BoolProperty(name="Fit Scale", default=False,
+                            description="Sheet: the largest standard scale at which the drawing fits the paper")
+    dpi: IntProperty(name="DPI", default=200, min=50, max=1200, description="PNG sheet resolution")
+    grid: BoolProperty(name="Grid", default=True, description="Metre grid on the sheet")
+    title: StringProperty(name="Title", default="", description="Site name for the title block "
+                                                               "(default: the file name)")
+    use_backdrop: BoolProperty(name="Backdrop", default=True,
+                               description="Draw the elevation behind the cut under the poché")
+    backdrop_depth: FloatProperty(name="Depth Limit", default=10.0, min=0.01, unit='LENGTH',
+                                  description="Backdrop: points up to this far behind the plane")
+    backdrop_shade: EnumProperty(name="Shading", items=SHADES, default='DEPTH')
+    backdrop_fade: FloatProperty(name="Fade", default=0.4, min=0.0, max=1.0, subtype='FACTOR',
+                                 description="Colour shading: fade towards white at the depth limit")
+    backdrop_gap_fill: IntProperty(name="Gap Fill", default=1, min=0, max=5,
+                                   description="Fill empty pixels from neighbours within this many pixels")
+    series_start: FloatProperty(name="From", default=-1.0, unit='LENGTH',
+                                description="First section: offset from the plane along its normal")
+    series_stop: FloatProperty(name="To", default=1.0, unit='LENGTH',
+                               description="Last section: offset from the plane along its normal")
+    series_step: FloatProperty(name="Step", default=0.5, min=0.001, unit='LENGTH',
+                               description="Distance between the sections")
+    series_frame: EnumProperty(name="Frame", items=FRAME_MODES, default='COMMON')
+    series_place: EnumProperty(name="Result", items=SERIES_PLACE, default='SCENE')
+    series_backdrop: BoolProperty(name="Backdrops", default=False,
+                                  description="A backdrop behind every cut of the series (same pass)")
+    series_directory: StringProperty(
+        name="Series Folder", subtype='DIR_PATH', default="",
+        description="Where the series goes (empty: '<plane>_series' beside the section folder)")
+    eval_mesh: PointerProperty(name="Mesh", type=bpy.types.Object, poll=_is_mesh,
+                               description="The mesh (with faces) to evaluate the point section against")
+    eval_open: EnumProperty(name="Open Borders", items=OPEN_MODES, default='CLOSED')
+    eval_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO')
+
+
 class XSECTION_PG_object(PropertyGroup):
     role: EnumProperty(name="Role", items=ROLES, default='NONE')
     cloud: PointerProperty(type=XSECTION_PG_cloud)
     section: PointerProperty(type=XSECTION_PG_section)
+    drawing: PointerProperty(type=XSECTION_PG_drawing)
 
 
 def _keys_update(self, context):
@@ -237,9 +319,14 @@ class XSECTION_PG_scene(PropertyGroup):
     render_resolution: IntProperty(name="Resolution", default=1600, min=64, max=16384,
                                    description="Longest side of the render in pixels")
     render_path: StringProperty(name="Render File", subtype='FILE_PATH', default="//xsection_render.png")
+    render_backdrop: BoolProperty(
+        name="Elevation Backdrop", default=False,
+        description="Orthographic render: the elevation behind the cut (the plane's backdrop settings) "
+                    "as an image just behind the section")
 
 
-classes = (XSECTION_PG_cloud, XSECTION_PG_section, XSECTION_PG_object, XSECTION_PG_scene)
+classes = (XSECTION_PG_cloud, XSECTION_PG_section, XSECTION_PG_drawing, XSECTION_PG_object,
+           XSECTION_PG_scene)
 
 
 def register():
@@ -249,8 +336,8 @@ def register():
     bpy.types.Scene.xsection = PointerProperty(type=XSECTION_PG_scene)
     bpy.types.WindowManager.xsection_thesis_keys = BoolProperty(
         name="Thesis Shortcuts", default=False, update=_keys_update,
-        description="Ctrl+Z / Ctrl+Y / Ctrl+X for the top / front / side views and 1 / 2 for the "
-                    "slab / behind display in the 3D view (they override Undo, Redo and Delete there)")
+        description="Ctrl+Z / Ctrl+Y / Ctrl+X for the top / front / side views and 1 / 2 / 4 for the "
+                    "slab / behind / sparse display in the 3D view (they override Undo, Redo and Delete there)")
 
 
 def unregister():

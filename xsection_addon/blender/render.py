@@ -172,12 +172,17 @@ def cut_model_box(cloud_obj, plane_origin, n) -> np.ndarray:
 def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
                    engine: str = 'WORKBENCH', resolution: int = 1600, samples: int = 32,
                    point_scale: float = 1.4, antialias: str = 'FXAA',
-                   log: Optional[Log] = None) -> str:
+                   log: Optional[Log] = None, backdrop: bool = False,
+                   backdrop_spec: Optional[dict] = None) -> str:
     """Render one plane's cut model and section to ``filepath`` (PNG); returns the path.
 
     ``point_scale`` enlarges the points for the render (closed surfaces from
     the display radius); ``antialias`` is Workbench's ``render_aa`` ('FXAA'
     is fast; '8' or '16' are smoother and several times slower here).
+    ``backdrop`` (orthographic view): the elevation behind the cut
+    (:func:`.drawings.place_backdrop`, settings ``backdrop_spec`` or the
+    plane's) as an image just behind the section, so the drawing shows the
+    section-elevation; the *Backdrop <plane>* object stays in the scene.
     """
     log = log or Log()
     scene = context.scene
@@ -198,6 +203,11 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
         raise XSectionError(f"unknown view '{view}' (use ORTHO or PERSPECTIVE)")
     if engine not in ('WORKBENCH', 'CYCLES'):
         raise XSectionError(f"unknown engine '{engine}' (use WORKBENCH or CYCLES)")
+    if backdrop and view != 'ORTHO':
+        log.warning("the elevation backdrop is for the orthographic drawing: left out of the perspective render")
+        backdrop = False
+    if backdrop and section_obj is None:
+        raise XSectionError(f"the elevation backdrop needs a section: run Section on '{plane_obj.name}' first")
     path = os.path.abspath(bpy.path.abspath(filepath))
     folder = os.path.dirname(path)
     try:
@@ -206,6 +216,10 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
         raise XSectionError(f"cannot write to {folder}: {exc.strerror or exc}")
     if not os.access(folder, os.W_OK):
         raise XSectionError(f"cannot write to {folder}")
+    backdrop_obj = None
+    if backdrop:
+        from .drawings import place_backdrop
+        backdrop_obj = place_backdrop(context, plane_obj, backdrop_spec, log)
     context.view_layer.update()      # matrices of objects created since the last evaluation
     # geometry of the view
     plane = coords.plane_from_object(plane_obj, cloud_obj)
@@ -252,7 +266,10 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
                          Palette=(engine == 'WORKBENCH'), **{"Display Ratio": ratio, "Radius": radius})
         for ob in scene.objects:
             role = ob.xsection.role
-            if (role == 'SECTION' and ob != section_obj) or role == 'PLANE':
+            if ob == backdrop_obj:
+                keep.set(ob, "hide_render", False)
+            elif (role == 'SECTION' and ob != section_obj) or role in ('PLANE', 'OUTLINE', 'OVERLAY',
+                                                                       'BACKDROP', 'SERIES'):
                 keep.set(ob, "hide_render", True)
         keep.set(scene, "camera", cam_obj)
         keep.set(scene, "world", _presentation_world())
@@ -308,5 +325,6 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
         nodes.set_inputs(cloud_obj, **restore)
     if not os.path.isfile(path):
         raise XSectionError(f"the render did not write {path}")
-    log.info(f"rendered {plane_obj.name} ({view.lower()}, {engine.lower()}, {res_x}x{res_y}) -> {path}")
+    log.info(f"rendered {plane_obj.name} ({view.lower()}, {engine.lower()}, {res_x}x{res_y}"
+             f"{', with the elevation backdrop' if backdrop_obj is not None else ''}) -> {path}")
     return path

@@ -36,6 +36,7 @@ from . import cloud as cloud_mod
 from . import coords, nodes, orient
 from . import render as render_mod
 from . import section as section_mod
+from .props import PLANE_CHILD_ROLES
 from .util import Log, collection_of
 
 VIEWS = {"TOP": "z", "FRONT": "y", "SIDE": "x"}
@@ -62,7 +63,7 @@ def find_cloud(context, name: str = ""):
             return obj
         if role == 'PLANE' and obj.xsection.section.cloud is not None:
             return obj.xsection.section.cloud
-        if role == 'SECTION' and obj.parent is not None:
+        if role in PLANE_CHILD_ROLES and obj.parent is not None and obj.parent.xsection.role == 'PLANE':
             return obj.parent.xsection.section.cloud
     if not name:
         clouds = [o for o in context.scene.objects if o.xsection.role == 'CLOUD']
@@ -82,7 +83,8 @@ def find_plane(context, name: str = "", create: bool = False):
     if obj is not None:
         if obj.xsection.role == 'PLANE':
             return obj
-        if obj.xsection.role == 'SECTION' and obj.parent is not None:
+        if (obj.xsection.role in PLANE_CHILD_ROLES and obj.parent is not None
+                and obj.parent.xsection.role == 'PLANE'):
             return obj.parent
         if obj.xsection.role == 'CLOUD' and obj.xsection.cloud.plane is not None:
             return obj.xsection.cloud.plane
@@ -106,14 +108,30 @@ def _select_only(context, obj) -> None:
 
 
 # -- import ---------------------------------------------------------------------------------------
-def read_points(src) -> PointCloud:
-    """``src.load()`` without faces, with a fast path for the usual all-finite cloud.
+#: default display limit of an import: above it a random proxy is shown (sections use the file)
+MAX_DISPLAY_POINTS = 3_000_000
 
-    ``CloudSource.load`` checks finiteness row by row (``isfinite(xyz).all(axis=1)``,
-    about 0.1 s on 5 M points) and triangulates faces the points-only import
-    does not use; one flat ``isfinite(...).all()`` decides whether that check
-    is needed at all.
+
+def _memory_mapped(src) -> bool:
+    """Sources whose coordinates are memory-mapped columns (PLY): the fast import path."""
+    from ..core.index import IndexedSource
+    from ..core.readers.stream import StreamSource
+    return not isinstance(src, (StreamSource, IndexedSource))
+
+
+def read_points(src) -> PointCloud:
+    """All points of ``src`` without faces, reading the file once.
+
+    Streamed formats (LAS/LAZ/COPC, E57, text, ``.xsidx``) are decoded in one
+    pass by ``src.load()``.  Memory-mapped PLY keeps its fast path:
+    ``CloudSource.load`` checks finiteness row by row (about 0.1 s on 5 M
+    points) and triangulates faces the points-only import does not use, so one
+    flat ``isfinite(...).all()`` decides whether that check is needed at all.
     """
+    if not _memory_mapped(src):
+        cloud = src.load()
+        cloud.faces = None
+        return cloud
     xyz = src.local_xyz()
     if not np.isfinite(xyz.reshape(-1)).all():
         cloud = src.load()
@@ -125,16 +143,33 @@ def read_points(src) -> PointCloud:
 
 def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: float = 1.0,
                  auto_orient: bool = False, translate_to_origin: bool = False,
-                 log: Optional[Log] = None, progress=None):
-    """A cloud object from a point file; returns the object."""
+                 log: Optional[Log] = None, progress=None, max_points: int = MAX_DISPLAY_POINTS,
+                 seed: int = 0):
+    """A cloud object from a point file; returns the object.
+
+    A file with more than ``max_points`` points (0: no limit) comes in as a
+    *display proxy*: a uniform random subsample of ``max_points`` points
+    (``core.index.proxy_points``), with each vertex's position in the file in
+    the INT attribute ``xs_source_index`` and the file's point count in
+    ``obj["xsection_proxy_of"]``.  Sections are computed from the file at
+    full resolution (*Use Source File*).
+    """
     log = log or Log()
     say = progress or (lambda f, m="": None)
     t0 = time.perf_counter()
     path = os.path.abspath(bpy.path.abspath(filepath))
+    if max_points < 0:
+        raise XSectionError(f"max display points must be >= 0 (0: no limit), got {max_points}")
     say(0.02, "opening")
     src = open_cloud(path)
+    total = int(src.count)
+    index = None
     say(0.1, "reading")
-    cloud = read_points(src)
+    if max_points and total > max_points:
+        from ..core.index import proxy_points
+        cloud, index = proxy_points(src, int(max_points), seed=int(seed))
+    else:
+        cloud = read_points(src)
     if len(cloud) == 0:
         raise XSectionError(f"{os.path.basename(path)} holds no points")
     say(0.5, "building the mesh")
@@ -145,6 +180,10 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
     coll.objects.link(obj)
     coords.set_shift(obj, cloud.shift)
     obj[coords.SOURCE_KEY] = path
+    if index is not None:
+        obj[coords.PROXY_KEY] = float(total)
+        if total < 2 ** 31:
+            cloud_mod.set_int_attribute(me, cloud_mod.SOURCE_INDEX_ATTR, index)
     obj.xsection.role = 'CLOUD'
     r = float(radius) if radius > 0 else cloud_mod.auto_radius(cloud.xyz)
     nodes.ensure_modifier(obj, r)
@@ -155,14 +194,19 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
     say(0.9, "done")
     if cloud.dropped_nonfinite:
         log.warning(f"dropped {cloud.dropped_nonfinite} points with NaN/inf coordinates")
-    if src.faces() is not None:
+    if index is None and src.faces() is not None:
         log.info("the file's faces were left out (points only)")
     if auto_orient:
         auto_orient_object(obj, translate_to_origin=translate_to_origin, log=log)
     shift = "" if not np.any(cloud.shift) else f", shift {[round(x, 3) for x in cloud.shift]}"
-    log.info(f"imported {len(cloud)} points from {os.path.basename(path)} "
+    count = (f"a display proxy of {len(cloud)} of {total} points" if index is not None
+             else f"{len(cloud)} points")
+    log.info(f"imported {count} from {os.path.basename(path)} "
              f"({src.format}{shift}, attributes: {', '.join(cloud.attributes) or 'none'}) "
              f"in {time.perf_counter() - t0:.2f} s")
+    if index is not None:
+        log.info(f"sections use the file at full resolution ({total} points); the mesh shows "
+                 f"{len(cloud)} (max display points {max_points})")
     say(1.0, "done")
     return obj
 
@@ -389,10 +433,14 @@ def step_plane(plane_obj, direction: int = 1, distance: float = 0.0) -> float:
 
 
 def set_display(cloud_obj, mode: str, plane_obj=None) -> None:
+    nodes.ensure_modifier(cloud_obj, cloud_obj.xsection.cloud.point_radius)   # upgrades an older one
     c = cloud_obj.xsection.cloud
     if plane_obj is not None:
         c.plane = plane_obj
-    if mode != 'ALL' and c.plane is None:
+    if mode == 'SPARSE':
+        if nodes.SPARSE_ATTR not in cloud_obj.data.attributes:
+            raise XSectionError(f"'{cloud_obj.name}' has no sparse-point attribute yet: run Density first")
+    elif mode != 'ALL' and c.plane is None:
         raise XSectionError("the slab and behind displays need a section plane")
     c.display_mode = mode
 

@@ -62,19 +62,51 @@ def plane_cloud(plane_obj):
     return cloud_obj
 
 
+def describe_source(cloud_obj, src: CloudSource) -> dict:
+    """What a section of ``cloud_obj`` reads: ``used`` is ``"source"`` (the file at full
+    resolution), ``"proxy"`` (the mesh, a display proxy of the file) or ``"mesh"``
+    (the mesh's vertices), with the point counts; goes into section.json's ``source``."""
+    shown = len(cloud_obj.data.vertices)
+    total = coords.proxy_of(cloud_obj)
+    if isinstance(src, MemorySource):
+        used = "proxy" if total else "mesh"
+    else:
+        used = "source"
+    info = {"used": used, "blender_object": cloud_obj.name, "display_points": int(shown),
+            "points_used": int(src.count)}
+    if total:
+        info["source_points"] = int(total)
+    return info
+
+
+def source_label(info: dict) -> str:
+    """One line for the panel: what was sectioned and how many points."""
+    n = info["points_used"]
+    if info["used"] == "source":
+        return f"full source: {n:,} points"
+    if info["used"] == "proxy":
+        return f"display proxy: {n:,} of {info.get('source_points', 0):,} points"
+    return f"mesh vertices: {n:,} points"
+
+
 def source_for(cloud_obj, log: Optional[Log] = None) -> CloudSource:
     """The cloud's source file when it is there (and wanted), else its mesh's points."""
     path = coords.source_of(cloud_obj)
+    proxy = coords.proxy_of(cloud_obj)
     if cloud_obj.xsection.cloud.use_source and path:
         full = bpy.path.abspath(path)
         if os.path.isfile(full):
             src = open_cloud(full)
-            if log is not None and src.count != len(cloud_obj.data.vertices):
+            if log is not None and not proxy and src.count != len(cloud_obj.data.vertices):
                 log.warning(f"the source file has {src.count} points, the mesh "
                             f"{len(cloud_obj.data.vertices)}: sectioning the file")
             return src
         if log is not None:
-            log.warning(f"source file {full} not found: sectioning the mesh's points")
+            what = "the display proxy's" if proxy else "the mesh's"
+            log.warning(f"source file {full} not found: sectioning {what} points")
+    elif log is not None and proxy:
+        log.warning(f"Use Source File is off: sectioning the display proxy "
+                    f"({len(cloud_obj.data.vertices)} of {proxy} points)")
     if len(cloud_obj.data.vertices) == 0:
         raise XSectionError(f"cloud '{cloud_obj.name}' has no points")
     return MemorySource(cloud_mod.cloud_from_object(cloud_obj))
@@ -208,20 +240,23 @@ def _section_material(name: str, image, color_hex: str):
     return mat
 
 
-def place_section(plane_obj, cloud_obj, result: SectionResult, png_path: str, pack: bool = False):
-    """The textured section quad at the cut, parented to the plane object."""
-    name = SECTION_PREFIX + plane_obj.name
-    s = plane_obj.xsection.section
-    old = s.section_object
-    corners = coords.frame_corners_world(result.plane, result.frame, cloud_obj)   # TL TR BR BL
+def frame_quad(name: str, plane_obj, cloud_obj, plane: Plane, frame, offset: float = 0.0):
+    """A mesh quad covering ``frame`` on ``plane`` (file coordinates), ``offset``
+    metres along the normal, in ``plane_obj``'s local space; UVs (0, 0)..(1, 1)
+    with image row 0 at the top (v = 1)."""
+    corners = coords.frame_corners_world(plane.shifted(offset) if offset else plane, frame, cloud_obj)
     inv = np.linalg.inv(coords.matrix_np(plane_obj.matrix_world))
-    local = corners @ inv[:3, :3].T + inv[:3, 3]
+    local = corners @ inv[:3, :3].T + inv[:3, 3]                        # TL TR BR BL
     bl, br, tr, tl = local[3], local[2], local[1], local[0]
     me = bpy.data.meshes.new(name)
     me.from_pydata([tuple(bl), tuple(br), tuple(tr), tuple(tl)], [], [(0, 1, 2, 3)])
     uv = me.uv_layers.new(name="UVMap")
     uv.data.foreach_set("uv", [0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 1.0])
     me.update()
+    return me
+
+
+def load_image(name: str, png_path: str, pack: bool = False):
     image = bpy.data.images.load(png_path, check_existing=False)
     image.name = name
     image.alpha_mode = 'STRAIGHT'
@@ -232,30 +267,83 @@ def place_section(plane_obj, cloud_obj, result: SectionResult, png_path: str, pa
             pass
     if pack:
         image.pack()
-    mat = _section_material(name + " (new)", image, result.params.get("color", "#1e1e1e"))
+    return image
+
+
+def image_from_rgba(name: str, rgba: np.ndarray):
+    """A packed Blender image from (H, W, 4) uint8 sRGB (row 0 at the top)."""
+    h, w = rgba.shape[:2]
+    image = bpy.data.images.new(name, w, h, alpha=True)
+    px = np.ascontiguousarray(rgba[::-1], dtype=np.float32).reshape(-1) * np.float32(1 / 255)
+    image.pixels.foreach_set(px)
+    image.alpha_mode = 'STRAIGHT'
+    image.pack()
+    return image
+
+
+def image_object(name: str, plane_obj, cloud_obj, plane: Plane, frame, image, role: str,
+                 color_hex: str = "#1e1e1e", offset: float = 0.0, collection=None):
+    """A textured quad (see :func:`frame_quad`) showing ``image``, parented to ``plane_obj``."""
+    me = frame_quad(name, plane_obj, cloud_obj, plane, frame, offset)
+    mat = _section_material(name, image, color_hex)
     me.materials.append(mat)
-    obj = bpy.data.objects.new(name + " (new)", me)
-    collection_of(plane_obj, bpy.context.scene).objects.link(obj)
+    obj = bpy.data.objects.new(name, me)
+    (collection or collection_of(plane_obj, bpy.context.scene)).objects.link(obj)
     obj.parent = plane_obj
     obj.matrix_parent_inverse.identity()
-    obj.xsection.role = 'SECTION'
+    obj.xsection.role = role
+    return obj
+
+
+def remove_with_data(obj) -> None:
+    """Remove an object with its mesh/curve, materials and images when nothing else uses them."""
+    if obj is None or obj.name not in bpy.data.objects:
+        return
+    data = obj.data
+    mats = [m for m in getattr(data, "materials", []) if m is not None] if data is not None else []
+    imgs = [n.image for m in mats if m.node_tree for n in m.node_tree.nodes
+            if n.type == 'TEX_IMAGE' and n.image is not None]
+    bpy.data.objects.remove(obj, do_unlink=True)
+    if data is not None and data.users == 0:
+        if isinstance(data, bpy.types.Mesh):
+            bpy.data.meshes.remove(data)
+        elif isinstance(data, bpy.types.Curve):
+            bpy.data.curves.remove(data)
+    for m in mats:
+        if m.users == 0:
+            bpy.data.materials.remove(m)
+    for im in imgs:
+        if im.users == 0:
+            bpy.data.images.remove(im)
+
+
+def place_section(plane_obj, cloud_obj, result: SectionResult, png_path: str, pack: bool = False):
+    """The textured section quad at the cut, parented to the plane object."""
+    name = SECTION_PREFIX + plane_obj.name
+    s = plane_obj.xsection.section
+    old = s.section_object
+    image = load_image(name, png_path, pack)
+    obj = image_object(name + " (new)", plane_obj, cloud_obj, result.plane, result.frame, image, 'SECTION',
+                       result.params.get("color", "#1e1e1e"))
     obj["xsection_section_json"] = os.path.join(os.path.dirname(png_path), "section.json")
-    # swap in the new section only now that everything is built
-    if old is not None and old.name in bpy.data.objects:
-        old_mats = [m for m in old.data.materials if m is not None] if old.data else []
-        old_imgs = [n.image for m in old_mats for n in m.node_tree.nodes
-                    if n.type == 'TEX_IMAGE' and n.image is not None]
-        remove_object(old)
-        for m in old_mats:
-            if m.users == 0:
-                bpy.data.materials.remove(m)
-        for im in old_imgs:
-            if im.users == 0:
-                bpy.data.images.remove(im)
-    for idb in (obj, me, mat, image):
-        idb.name = name
+    swap_in(old, obj, name)
     s.section_object = obj
     return obj
+
+
+def swap_in(old, new, name: str) -> None:
+    """Replace ``old`` (may be None) by ``new`` (built completely first) and give ``new``,
+    its data, material and image the name ``name``."""
+    if old is not None and old.name in bpy.data.objects and old != new:
+        remove_with_data(old)
+    ids = [new, new.data]
+    for m in getattr(new.data, "materials", []):
+        if m is not None:
+            ids.append(m)
+            if m.node_tree:
+                ids += [n.image for n in m.node_tree.nodes if n.type == 'TEX_IMAGE' and n.image is not None]
+    for idb in ids:
+        idb.name = name
 
 
 _CAMERA_FIELDS = ("type", "sensor_fit", "ortho_scale", "shift_x", "shift_y", "clip_start", "clip_end")
@@ -304,6 +392,8 @@ def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
                                    float(result.params["thickness"]), cloud_obj)
         for w in result.warnings:
             log.warning(w)
+        used = describe_source(cloud_obj, src)
+        result.source.update(used)
         out = output_dir(plane_obj, directory, log)
         files = write_section(result, out, stages=stages)
         say(0.95, "placing the section")
@@ -312,6 +402,7 @@ def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
         _restore_camera(cam, saved)
         raise
     s.last_output = out
+    s.last_source = source_label(used)
     if show_cut:
         c = cloud_obj.xsection.cloud
         c.plane = plane_obj
@@ -320,6 +411,6 @@ def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
     log.info(f"section {plane_obj.name}: {f.width}x{f.height} px at {f.pixel:g} m, "
              f"{result.slab_points} slab points, {result.stats['section_area_m2']:.2f} m² filled, "
              f"K={result.params['k']} n={result.params['depth']} t={result.params['thickness']:g} "
-             f"-> {out}")
+             f"from the {source_label(used)} -> {out}")
     say(1.0, "done")
     return Outcome(result, files, obj, out)

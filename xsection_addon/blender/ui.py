@@ -14,15 +14,17 @@ def _active(context, role):
         return None
     if obj.xsection.role == role:
         return obj
+    child = (obj.xsection.role in props.PLANE_CHILD_ROLES and obj.parent is not None
+             and obj.parent.xsection.role == 'PLANE')
     if role == 'PLANE':
         if obj.xsection.role == 'CLOUD':
             return obj.xsection.cloud.plane
-        if obj.xsection.role == 'SECTION':
+        if child:
             return obj.parent
     if role == 'CLOUD':
         if obj.xsection.role == 'PLANE':
             return obj.xsection.section.cloud
-        if obj.xsection.role == 'SECTION' and obj.parent is not None:
+        if child:
             return obj.parent.xsection.section.cloud
     return None
 
@@ -47,6 +49,9 @@ class XSECTION_PT_cloud(_SectionTab, Panel):
         c = cloud.xsection.cloud
         box = layout.box()
         box.label(text=f"{cloud.name}: {len(cloud.data.vertices):,} points", icon='POINTCLOUD_DATA')
+        total = coords.proxy_of(cloud)
+        if total:
+            box.label(text=f"display proxy of {total:,} points (sections: the file)", icon='INFO')
         shift = coords.shift_of(cloud)
         if shift.any():
             box.label(text="shift " + ", ".join(f"{x:.1f}" for x in shift))
@@ -123,6 +128,129 @@ class XSECTION_PT_plane(_SectionTab, Panel):
         layout.operator("xsection.fit_camera", icon='VIEW_CAMERA').plane = plane.name
         if s.last_output:
             layout.label(text=s.last_output, icon='FILE_FOLDER')
+        if s.last_source:
+            layout.label(text=f"sectioned: {s.last_source}", icon='POINTCLOUD_DATA')
+
+
+class XSECTION_PT_density(_SectionTab, Panel):
+    bl_label = "Density"
+    bl_idname = "XSECTION_PT_density"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    @classmethod
+    def poll(cls, context):
+        return _active(context, 'CLOUD') is not None
+
+    def draw(self, context):
+        layout = self.layout
+        cloud = _active(context, 'CLOUD')
+        c = cloud.xsection.cloud
+        row = layout.row(align=True)
+        row.prop(c, "density_fraction")
+        row.prop(c, "density_rule", text="")
+        op = layout.operator("xsection.density", icon='STICKY_UVS_DISABLE')
+        op.cloud = cloud.name
+        info = cloud.get("xsection_density")
+        if info is None:
+            layout.label(text="Spacing statistics: run Density", icon='INFO')
+            return
+        box = layout.box()
+        col = box.column(align=True)
+        used = {"source": "source file", "proxy": "display proxy", "mesh": "mesh"}.get(info.get("used"), "")
+        col.label(text=f"{int(info['points']):,} points ({used}"
+                       f"{', sampled' if info.get('sampled') else ''})")
+        for key, label in (("mode_m", "mode"), ("median_m", "median"), ("mean_m", "mean"), ("p75_m", "p75"),
+                           ("max_m", "max")):
+            col.label(text=f"{label}: {float(info[key]) * 100:.2f} cm")
+        col.label(text=f"peak density: {float(info['peak_points_per_m3']):,.0f} points/m³")
+        col.label(text=f"sparse (> {float(info['threshold_m']) * 100:.2f} cm): "
+                       f"{int(info['sparse_shown']):,} shown points")
+        row = layout.row()
+        row.prop(c, "display_mode", expand=True)
+
+
+class XSECTION_PT_drawings(_SectionTab, Panel):
+    bl_label = "Drawings"
+    bl_idname = "XSECTION_PT_drawings"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    @classmethod
+    def poll(cls, context):
+        return _active(context, 'PLANE') is not None
+
+    def draw(self, context):
+        layout = self.layout
+        plane = _active(context, 'PLANE')
+        d = plane.xsection.drawing
+        has = bool(plane.xsection.section.last_output)
+        col = layout.column(align=True)
+        col.prop(d, "scale")
+        col.prop(d, "tolerance_px")
+        layout.operator("xsection.section_curve", icon='CURVE_NCIRCLE').plane = plane.name
+        box = layout.box()
+        box.prop(d, "use_backdrop")
+        col = box.column(align=True)
+        col.prop(d, "backdrop_depth")
+        col.prop(d, "backdrop_shade")
+        if d.backdrop_shade == 'RGB':
+            col.prop(d, "backdrop_fade")
+        col.prop(d, "backdrop_gap_fill")
+        box.operator("xsection.backdrop", icon='IMAGE_BACKGROUND').plane = plane.name
+        box = layout.box()
+        box.label(text="Export", icon='EXPORT')
+        box.prop(d, "dxf_coords")
+        row = box.row(align=True)
+        row.prop(d, "paper", text="")
+        row.prop(d, "landscape")
+        row.prop(d, "fit_scale")
+        row = box.row(align=True)
+        row.prop(d, "dpi")
+        row.prop(d, "grid")
+        box.prop(d, "title")
+        row = box.row(align=True)
+        row.enabled = has
+        row.operator("xsection.export_svg", text="SVG").plane = plane.name
+        row.operator("xsection.export_dxf", text="DXF").plane = plane.name
+        row.operator("xsection.export_sheet", text="Sheet").plane = plane.name
+        box = layout.box()
+        box.label(text="Series", icon='MOD_ARRAY')
+        row = box.row(align=True)
+        row.prop(d, "series_start")
+        row.prop(d, "series_stop")
+        row.prop(d, "series_step")
+        row = box.row(align=True)
+        row.prop(d, "series_frame", text="")
+        row.prop(d, "series_place", text="")
+        row.prop(d, "series_backdrop")
+        box.prop(d, "series_directory")
+        box.operator("xsection.series", icon='MOD_ARRAY').plane = plane.name
+
+
+class XSECTION_PT_evaluation(_SectionTab, Panel):
+    bl_label = "Mesh Evaluation"
+    bl_idname = "XSECTION_PT_evaluation"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    @classmethod
+    def poll(cls, context):
+        return _active(context, 'PLANE') is not None
+
+    def draw(self, context):
+        layout = self.layout
+        plane = _active(context, 'PLANE')
+        d = plane.xsection.drawing
+        layout.prop(d, "eval_mesh")
+        row = layout.row(align=True)
+        row.prop(d, "eval_open", text="")
+        row.prop(d, "eval_rule", text="")
+        layout.operator("xsection.evaluate", icon='CHECKMARK').plane = plane.name
+        ev = plane.get("xsection_evaluation")
+        if ev is not None:
+            box = layout.box()
+            col = box.column(align=True)
+            col.label(text=f"{ev['mesh']}: IoU {float(ev['iou']):.4f}")
+            col.label(text=f"FP {int(ev['fp']):,} px (point only), FN {int(ev['fn']):,} px (mesh only)")
+            col.label(text=str(ev["directory"]), icon='FILE_FOLDER')
 
 
 class XSECTION_PT_render(_SectionTab, Panel):
@@ -137,9 +265,11 @@ class XSECTION_PT_render(_SectionTab, Panel):
         layout.prop(ps, "render_engine", expand=True)
         layout.prop(ps, "render_resolution")
         layout.prop(ps, "render_path")
+        layout.prop(ps, "render_backdrop")
         op = layout.operator("xsection.render", icon='RENDER_STILL')
         op.view, op.engine, op.resolution = ps.render_view, ps.render_engine, ps.render_resolution
         op.filepath = ps.render_path
+        op.backdrop = ps.render_backdrop
         layout.prop(context.window_manager, "xsection_thesis_keys")
 
 
@@ -158,7 +288,8 @@ class XSECTION_FH_import_cloud(FileHandler):
         return poll_file_object_drop(context)
 
 
-panels = (XSECTION_PT_cloud, XSECTION_PT_plane, XSECTION_PT_render)
+panels = (XSECTION_PT_cloud, XSECTION_PT_plane, XSECTION_PT_density, XSECTION_PT_drawings,
+          XSECTION_PT_evaluation, XSECTION_PT_render)
 
 
 def register():
