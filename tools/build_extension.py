@@ -85,6 +85,14 @@ WHEEL_SHA256: Dict[str, str] = {
         "56175b0424edb0624dad83a973f5d6c1e974f521d263d0230665e23e430a6703",
     "pyquaternion-0.9.9-py3-none-any.whl":
         "e65f6e3f7b1fdf1a9e23f82434334a1ae84f14223eee835190cd2e841f8172ec",
+    "ezdxf-1.4.5-py3-none-any.whl":
+        "70a79ec7d40990f60453e3c87ffe9f668907ee061cf6f4c0a3794d032ec2b40e",
+    "fonttools-4.69.1-py3-none-any.whl":
+        "20e9dfac71694d9eeae48bb53c877bdf43b914794d69a769940728a1929cc835",
+    "pyparsing-3.3.3-py3-none-any.whl":
+        "ece8c00a69cf01b45d0b1dedabb469c90d8caf996d4fda40f147627a122849a4",
+    "typing_extensions-4.16.0-py3-none-any.whl":
+        "481caa481374e813c1b176ada14e97f1f67a4539ce9cfeb3f350d78d6370c2e8",
 }
 
 # Substrings of pip's output that mean "no network", as opposed to "no such wheel".
