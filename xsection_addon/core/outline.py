@@ -13,8 +13,9 @@ direction from the last pixels of its skeleton line.  Every free end is then
 *extended* along its direction — as a draughtsman extends a line in CAD —
 stopping where it first meets the outline or another extension (a corner
 whose vertex was not scanned).  It may run up to ``max_gap`` only when it
-lands on the other piece of a broken face (a free end facing it); otherwise
-only ``max_side``.  Extensions that meet nothing are dropped.  Two free ends side by side (a
+lands on the other piece of a broken face (a free end facing it), up to a
+wall thickness to meet another extension at a corner, and otherwise only
+half of that.  Extensions that meet nothing are dropped.  Two free ends side by side (a
 wall's two faces whose end face was hidden) are joined by a cap first, so a
 doorway whose reveals were missed is capped on both sides rather than
 bridged.  Extensions only help find holes:
@@ -45,13 +46,28 @@ def _neighbours(sk: np.ndarray) -> np.ndarray:
 
 def free_ends(closed: np.ndarray, min_length: int):
     """Free ends of the outline skeleton: (x, y) positions and unit directions
-    pointing out of their line, for skeleton parts of ``min_length`` pixels or more."""
-    scale = 1
+    pointing out of their line, for skeleton parts of ``min_length`` pixels or more.
+
+    The outline is thinned at full and at half resolution and the ends of both
+    are kept (an end found by both, once): the coarse
+    skeleton merges one-pixel gaps and ragged spurs, so it finds ends and
+    directions the fine one misses at broken corners, and vice versa.  Above
+    ``THIN_FULL`` pixels only the half-resolution skeleton is made (cost)."""
     if closed.size > THIN_FULL:
-        # thinning costs grow with the image: above a few megapixels, thin at half resolution
-        # (free ends found there are precise to a pixel of the full image, which is enough to
-        # aim an extension; the extensions themselves are traced on the full image)
-        scale = 2
+        return _free_ends(closed, min_length, 2)
+    pos, dirs = _free_ends(closed, min_length, 1)
+    p2, d2 = _free_ends(closed, min_length, 2)
+    if len(pos) and len(p2):
+        # the same end seen twice: the coarse one sits up to 2·PRUNE + 2 pixels further back
+        dist = np.hypot(*(p2[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+        same = (dist <= 2 * PRUNE + 4) & (d2 @ dirs.T > 0.7)
+        keep = ~same.any(axis=1)
+        p2, d2 = p2[keep], d2[keep]
+    return np.concatenate([pos, p2]), np.concatenate([dirs, d2])
+
+
+def _free_ends(closed: np.ndarray, min_length: int, scale: int):
+    if scale > 1:
         h, w = closed.shape
         small = cv2.resize(closed, ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA)
         closed = cv2.compare(small, 0, cv2.CMP_GT)
@@ -133,8 +149,8 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
 
     An extension may run up to ``max_gap`` when it ends at the other piece of a
     broken face (a free end facing it, near where the ray meets the outline);
-    one that meets anything else (a reveal, a wall, furniture) or another
-    extension (a corner) may run only ``max_side``.
+    one that meets anything else (a reveal, a wall, furniture) may run only
+    ``max_side``, and two extensions meeting at a corner only ``max_cap``.
     Two free ends left side by side, pointing the same way and less than
     ``max_cap`` apart (a wall's two faces whose end was not scanned) are
     joined by a cap.
@@ -181,7 +197,7 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     with np.errstate(all="ignore"):
         s = (rel[..., 0] * dirs[None, :, 1] - rel[..., 1] * dirs[None, :, 0]) / cross
         t = (rel[..., 0] * dirs[:, None, 1] - rel[..., 1] * dirs[:, None, 0]) / cross
-        meet = (np.abs(cross) > 0.5) & (s > 0) & (t > 0) & (s <= side) & (t <= side) & \
+        meet = (np.abs(cross) > 0.5) & (s > 0) & (t > 0) & (s <= cap_px) & (t <= cap_px) & \
                (s <= first[:, None]) & (t <= first[None, :])
     meet &= ~capped[:, None] & ~capped[None, :]
     np.fill_diagonal(meet, False)
