@@ -1,6 +1,5 @@
 """Density analysis in the scene: spacing attributes, statistics, the Sparse display, the slice map."""
 import json
-import os
 
 import numpy as np
 import pytest

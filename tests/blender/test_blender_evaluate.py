@@ -1,6 +1,5 @@
 """Mesh evaluation in the scene: a hollow box room mesh against its own vertices' point section."""
 import json
-import os
 
 import cv2
 import numpy as np
@@ -8,7 +7,6 @@ import pytest
 
 bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not installed")
 
-from xsection_addon.core.export import read_section  # noqa: E402
 from xsection_addon.core.meshsection import evaluate_mesh  # noqa: E402
 from xsection_addon.core.cloud import PointCloud  # noqa: E402
 from xsection_addon.core.plane import Plane  # noqa: E402

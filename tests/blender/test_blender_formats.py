@@ -1,6 +1,5 @@
 """Survey formats and big clouds: the import filter, one-pass LAS/LAZ/text imports, display proxies."""
 import json
-import os
 
 import numpy as np
 import pytest
@@ -8,7 +7,7 @@ import pytest
 bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not installed")
 
 from xsection_addon.blender import cloud as cloud_mod  # noqa: E402
-from xsection_addon.blender import coords, operators, ui  # noqa: E402
+from xsection_addon.blender import coords, ui  # noqa: E402
 from xsection_addon.core.pipeline import run_section  # noqa: E402
 from xsection_addon.core.plane import Plane  # noqa: E402
 from xsection_addon.core.readers import open_cloud, supported_extensions  # noqa: E402
@@ -58,6 +57,36 @@ def test_las_and_laz_import_in_one_pass(las_files, room, monkeypatch, ext):
     assert np.abs(got - xyz).max() < 0.0006                  # mm quantisation
     assert np.array_equal(cloud_mod.read_byte_colors(obj.data), rgb)
     assert coords.proxy_of(obj) == 0 and cloud_mod.SOURCE_INDEX_ATTR not in obj.data.attributes
+
+
+def test_e57_import_merges_scans_in_one_pass(tmp_path, monkeypatch):
+    pye57 = pytest.importorskip("pye57")
+    rng = np.random.default_rng(4)
+    path = str(tmp_path / "two.e57")
+    e = pye57.E57(path, mode="w")
+    scans = []
+    for n, tx in ((3000, 0.0), (2000, 10.0)):
+        d = {"cartesianX": rng.random(n) * 4, "cartesianY": rng.random(n) * 3, "cartesianZ": rng.random(n) * 2,
+             "intensity": rng.random(n).astype(np.float32)}
+        e.write_scan_raw(d, rotation=np.array([1.0, 0, 0, 0]), translation=np.array([tx, 0.0, 0.0]))
+        scans.append(np.c_[d["cartesianX"] + tx, d["cartesianY"], d["cartesianZ"]])
+    e.close()
+    from xsection_addon.core.readers import e57 as e57_mod
+    passes = []
+    orig = e57_mod.E57Source._blocks
+
+    def counting(self, start=0, stop=None, attrs=()):
+        passes.append((start, stop))
+        return orig(self, start, stop, attrs)
+    monkeypatch.setattr(e57_mod.E57Source, "_blocks", counting)
+    obj = _import(path)
+    from xsection_addon.core.readers.stream import BLOCK
+    # one full pass (load); the core's shift looks at the first block only (E57 has no header bounds)
+    assert passes.count((0, None)) == 1
+    assert all(p == (0, None) or (p[0] == 0 and p[1] <= BLOCK) for p in passes), passes
+    assert len(obj.data.vertices) == 5000 and "intensity" in obj.data.attributes
+    got = cloud_mod.mesh_points(obj.data).astype(np.float64) + coords.shift_of(obj)
+    assert np.abs(got - np.concatenate(scans)).max() < 1e-4            # both poses applied
 
 
 def test_text_cloud_imports(tmp_path, room):

@@ -35,7 +35,7 @@ from ..core.readers import open_cloud
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords
-from .util import Log, collection_of, remove_object
+from .util import Log, collection_of
 
 SECTION_PREFIX = "Section "
 CAMERA_PREFIX = "XS Camera "
