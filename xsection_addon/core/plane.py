@@ -327,14 +327,34 @@ def select_points(cloud, plane: Plane, dmin: float, dmax: float,
     m = len(loc)
     u, v, d = np.empty(m), np.empty(m), np.empty(m, np.float32)
     o_loc = plane.origin - shift
+    axes = [_axis_of(vec) for vec in (plane.u, plane.v, plane.normal)]
     for s0 in range(0, m, 4_000_000):
-        blk = loc[s0:s0 + 4_000_000].astype(np.float64)
+        blk = loc[s0:s0 + 4_000_000]
+        e = s0 + len(blk)
+        if all(a is not None for a in axes):
+            # an axis plane: each plane coordinate is one column, ±, minus the origin's
+            for out, (k, sgn) in zip((u, v, d), axes):
+                col = blk[:, k].astype(np.float64)
+                col -= o_loc[k]
+                if sgn < 0:
+                    np.negative(col, out=col)
+                out[s0:e] = col
+            continue
+        blk = blk.astype(np.float64)
         blk -= o_loc
-        u[s0:s0 + len(blk)] = blk @ plane.u
-        v[s0:s0 + len(blk)] = blk @ plane.v
-        d[s0:s0 + len(blk)] = blk @ plane.normal
+        u[s0:e] = blk @ plane.u
+        v[s0:e] = blk @ plane.v
+        d[s0:e] = blk @ plane.normal
     del loc
     return Slab(plane, float(dmin), float(dmax), u, v, d, index, total, nonfinite)
+
+
+def _axis_of(vec: np.ndarray):
+    """(k, sign) when ``vec`` is ±e_k exactly, else None."""
+    k = int(np.argmax(np.abs(vec)))
+    if abs(abs(vec[k]) - 1.0) < 1e-15 and np.count_nonzero(vec) == 1:
+        return k, (1.0 if vec[k] > 0 else -1.0)
+    return None
 
 
 def select_slab(cloud, plane: Plane, thickness: float, progress: ProgressFn = None) -> Slab:
