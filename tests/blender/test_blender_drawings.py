@@ -205,7 +205,11 @@ def test_backdrop_plane_is_registered_to_the_frame_and_changes_the_render(room, 
     off = -draw_mod.backdrop_offset(meta["pixel"])
     world = helpers.pixel_centres_world(cloud, meta, rows[pick], cols[pick], off)
     rgba = helpers.texture_lookup(obj, world)
-    assert np.allclose(rgba[:, :3] * 255, bd[rows[pick], cols[pick]], atol=1.5)
+    assert np.allclose(rgba[:, :3] * 255, bd[rows[pick], cols[pick]], atol=1.5) and np.all(rgba[:, 3] == 1.0)
+    rows, cols = np.nonzero(np.all(bd == 255, axis=2))                      # nothing seen: transparent
+    pick = rng.choice(len(rows), size=min(200, len(rows)), replace=False)
+    world = helpers.pixel_centres_world(cloud, meta, rows[pick], cols[pick], off)
+    assert np.all(helpers.texture_lookup(obj, world)[:, 3] == 0.0)
     # the backdrop sits behind the section quad and covers its frame exactly
     sec = plane.xsection.section.section_object
     ms, mb = coords.matrix_np(sec.matrix_world), coords.matrix_np(obj.matrix_world)

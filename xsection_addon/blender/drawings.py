@@ -288,6 +288,12 @@ def ensure_backdrop(cur: Current, spec: Optional[dict] = None, log: Optional[Log
     return path
 
 
+def backdrop_rgba(rgb: np.ndarray) -> np.ndarray:
+    """The backdrop image with its empty (white) pixels transparent."""
+    alpha = np.where(np.all(rgb == 255, axis=2), 0, 255).astype(np.uint8)
+    return np.dstack([rgb, alpha])
+
+
 def backdrop_offset(pixel: float) -> float:
     """How far behind the cut the backdrop image sits (clear of the section quad)."""
     return max(0.002, 0.5 * float(pixel))
@@ -304,10 +310,9 @@ def place_backdrop(context, plane_obj, spec: Optional[dict] = None, log: Optiona
         stamp = f"{path}\n{fh.read()}"
     if old is not None and old.parent == plane_obj and old.get("xsection_backdrop") == stamp:
         return old                                   # already showing this backdrop
-    image = section_mod.load_image(name + " (new)", path)
-    image.alpha_mode = 'NONE'
+    image = section_mod.image_from_rgba(name + " (new)", backdrop_rgba(cur.backdrop_image()))
     obj = section_mod.image_object(name + " (new)", plane_obj, cur.cloud_obj, cur.plane, cur.frame, image,
-                                   'BACKDROP', offset=-backdrop_offset(cur.frame.pixel))
+                                   'BACKDROP', offset=-backdrop_offset(cur.frame.pixel), emit=True)
     obj["xsection_section_json"] = os.path.join(cur.dir, "section.json")
     obj["xsection_backdrop"] = stamp
     section_mod.swap_in(old, obj, name)

@@ -292,7 +292,8 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
             keep.set(r, "engine", 'BLENDER_WORKBENCH')
             keep.set(scene.display, "render_aa", antialias)
             sh = scene.display.shading
-            keep.set(sh, "light", 'STUDIO')
+            # the backdrop is a drawing: its own colours, unlit (the points behind it are hidden)
+            keep.set(sh, "light", 'FLAT' if backdrop_obj is not None else 'STUDIO')
             keep.set(sh, "color_type", 'TEXTURE')
             keep.set(sh, "show_cavity", True)
             keep.set(sh, "cavity_type", 'WORLD')

@@ -207,7 +207,10 @@ def camera_section(src: CloudSource, plane: Plane, params: SectionParams, cloud_
 
 
 # -- the textured section in the scene ----------------------------------------------------------
-def _section_material(name: str, image, color_hex: str):
+def _section_material(name: str, image, color_hex: str, emit: bool = False):
+    """An image material: a diffuse surface (the poché), or with ``emit`` the image's own
+    colours unlit (Emission, transparent where the image is; Cycles / EEVEE; Workbench
+    shows the texture either way)."""
     mat = bpy.data.materials.get(name)
     if mat is None:
         mat = bpy.data.materials.new(name)
@@ -215,19 +218,34 @@ def _section_material(name: str, image, color_hex: str):
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     out.location = (400, 0)
-    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-    bsdf.location = (100, 0)
     tex = nt.nodes.new("ShaderNodeTexImage")
     tex.location = (-300, 0)
     tex.image = image
     tex.interpolation = 'Closest'
     tex.extension = 'CLIP'
-    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    nt.links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
-    nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
-    bsdf.inputs["Roughness"].default_value = 1.0
-    if "Specular IOR Level" in bsdf.inputs:
-        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    if emit:
+        em = nt.nodes.new("ShaderNodeEmission")
+        em.location = (0, -100)
+        em.inputs["Strength"].default_value = 1.0
+        tr = nt.nodes.new("ShaderNodeBsdfTransparent")
+        tr.location = (0, 100)
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        mix.location = (200, 0)
+        nt.links.new(tex.outputs["Color"], em.inputs["Color"])
+        nt.links.new(tex.outputs["Alpha"], mix.inputs["Fac"])
+        nt.links.new(tr.outputs[0], mix.inputs[1])
+        nt.links.new(em.outputs[0], mix.inputs[2])
+        nt.links.new(mix.outputs[0], out.inputs["Surface"])
+    else:
+        bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        bsdf.location = (100, 0)
+        nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+        nt.links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
+        nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
+        bsdf.inputs["Roughness"].default_value = 1.0
+        if "Specular IOR Level" in bsdf.inputs:
+            bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    nt.nodes.active = tex
     c = color_hex.lstrip("#")
     from .util import srgb_to_linear
     lin = srgb_to_linear([int(c[i:i + 2], 16) / 255 for i in (0, 2, 4)])
@@ -282,10 +300,11 @@ def image_from_rgba(name: str, rgba: np.ndarray):
 
 
 def image_object(name: str, plane_obj, cloud_obj, plane: Plane, frame, image, role: str,
-                 color_hex: str = "#1e1e1e", offset: float = 0.0, collection=None):
-    """A textured quad (see :func:`frame_quad`) showing ``image``, parented to ``plane_obj``."""
+                 color_hex: str = "#1e1e1e", offset: float = 0.0, collection=None, emit: bool = False):
+    """A textured quad (see :func:`frame_quad`) showing ``image``, parented to ``plane_obj``
+    (``emit``: the image's colours unlit, see :func:`_section_material`)."""
     me = frame_quad(name, plane_obj, cloud_obj, plane, frame, offset)
-    mat = _section_material(name, image, color_hex)
+    mat = _section_material(name, image, color_hex, emit)
     me.materials.append(mat)
     obj = bpy.data.objects.new(name, me)
     (collection or collection_of(plane_obj, bpy.context.scene)).objects.link(obj)
