@@ -30,7 +30,7 @@ def _evaluated_points(cloud):
     return out
 
 
-def test_density_writes_spacing_attributes_and_statistics(room):
+def test_density_writes_spacing_attributes_and_statistics(room, helpers):
     path, xyz, _, _ = room
     cloud = _import(path)
     assert bpy.ops.xsection.density() == {'FINISHED'}
@@ -52,6 +52,13 @@ def test_density_writes_spacing_attributes_and_statistics(room):
     assert info["sparse_shown"] == int(flags.sum())
     assert 0.005 < info["median_m"] < 0.05 and info["mode_m"] <= info["p75_m"] <= info["max_m"]
     assert info["peak_points_per_m3"] > 0
+    # the panel shows them
+    from xsection_addon.blender import ui
+    labels = helpers.panel_labels(ui.XSECTION_PT_density)
+    for key, label in (("mode_m", "mode"), ("median_m", "median"), ("mean_m", "mean"), ("p75_m", "p75"),
+                       ("max_m", "max")):
+        assert f"{label}: {info[key] * 100:.2f} cm" in labels, labels
+    assert any(t.startswith("peak density:") and "points/m³" in t for t in labels)
 
 
 def test_sparse_display_colours_exactly_the_sparse_points(room):
