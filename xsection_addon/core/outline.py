@@ -207,8 +207,20 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     for i in np.flatnonzero(ok):
         a = (int(round(pos[i, 0])), int(round(pos[i, 1])))
         b = (int(round(pos[i, 0] + stop[i] * dirs[i, 0])), int(round(pos[i, 1] + stop[i] * dirs[i, 1])))
-        segs.append((a, b))
+        kind = "corner" if s_meet[i] < first[i] else ("gap" if meets_end[i] else "side")
+        segs.append(Segment(a, b, kind))
     return segs, pos[~(ok | capped)]
+
+
+class Segment(tuple):
+    """An extension (a, b) with its kind: ``gap`` (lands on the facing piece of
+    a broken face), ``side`` (meets a line side-on), ``corner`` (meets another
+    extension) or ``cap`` (closes a wall end)."""
+
+    def __new__(cls, a, b, kind):
+        seg = super().__new__(cls, (a, b))
+        seg.kind = kind
+        return seg
 
 
 def _caps(pos, dirs, cap_px, segs):
@@ -236,8 +248,8 @@ def _caps(pos, dirs, cap_px, segs):
         back, front = (a, b) if along[a, b] >= 0 else (b, a)
         q = pos[back] + abs(along[a, b]) * dirs[back]
         pb, qq, pf = (tuple(int(round(c)) for c in v) for v in (pos[back], q, pos[front]))
-        segs.append((pb, qq))
-        segs.append((qq, pf))
+        segs.append(Segment(pb, qq, "cap"))
+        segs.append(Segment(qq, pf, "cap"))
     return capped
 
 
