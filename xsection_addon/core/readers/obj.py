@@ -2,7 +2,8 @@
 
 Face entries may be ``i``, ``i/t``, ``i//n`` or ``i/t/n`` and negative
 (relative) indices; polygons are fan-triangulated.  The whole file is parsed
-with NumPy in a few vectorised passes (about 1.5M vertex lines per second).
+with NumPy in a few vectorised passes (no Python loop per vertex; a 1M-vertex
+file reads in about 3 s here, most of it parsing the decimal text).
 """
 from __future__ import annotations
 

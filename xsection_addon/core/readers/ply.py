@@ -3,7 +3,8 @@
 Binary vertex data is memory-mapped read-only, so opening an 18M-point file
 costs a header parse and a section reads only the columns it needs.  ASCII
 vertex data (plyfile parses ASCII in a Python loop) is read with NumPy's C
-text parser instead: about 30× faster on a 1M-point file, same values.
+text parser instead: 14× faster on a 300k-point xyz+rgb file (5.4 s against
+0.38 s, measured here), same values.
 
 Faces (``vertex_indices`` or ``vertex_index`` lists) are kept and
 fan-triangulated; they serve the mesh-based evaluation.
