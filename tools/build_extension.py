@@ -93,6 +93,47 @@ WHEEL_SHA256: Dict[str, str] = {
         "ece8c00a69cf01b45d0b1dedabb469c90d8caf996d4fda40f147627a122849a4",
     "typing_extensions-4.16.0-py3-none-any.whl":
         "481caa481374e813c1b176ada14e97f1f67a4539ce9cfeb3f350d78d6370c2e8",
+    # PDF/PNG sheets: matplotlib and its runtime dependencies (numpy is Blender's).
+    "matplotlib-3.10.8-cp311-cp311-manylinux2014_x86_64.manylinux_2_17_x86_64.whl":
+        "efb30e3baaea72ce5928e32bab719ab4770099079d66726a62b11b1ef7273be4",
+    "matplotlib-3.10.8-cp311-cp311-win_amd64.whl":
+        "18821ace09c763ec93aef5eeff087ee493a24051936d7b9ebcad9662f66501f9",
+    "matplotlib-3.10.8-cp311-cp311-macosx_10_12_x86_64.whl":
+        "6be43b667360fef5c754dda5d25a32e6307a03c204f3c0fc5468b78fa87b4160",
+    "matplotlib-3.10.8-cp311-cp311-macosx_11_0_arm64.whl":
+        "a2b336e2d91a3d7006864e0990c83b216fcdca64b5a6484912902cef87313d78",
+    "contourpy-1.3.3-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl":
+        "51e79c1f7470158e838808d4a996fa9bac72c498e93d8ebe5119bc1e6becb0db",
+    "contourpy-1.3.3-cp311-cp311-win_amd64.whl":
+        "3519428f6be58431c56581f1694ba8e50626f2dd550af225f82fb5f5814d2a42",
+    "contourpy-1.3.3-cp311-cp311-macosx_10_9_x86_64.whl":
+        "709a48ef9a690e1343202916450bc48b9e51c049b089c7f79a267b46cffcdaa1",
+    "contourpy-1.3.3-cp311-cp311-macosx_11_0_arm64.whl":
+        "23416f38bfd74d5d28ab8429cc4d63fa67d5068bd711a85edb1c3fb0c3e2f381",
+    "kiwisolver-1.5.1-cp311-cp311-manylinux2014_x86_64.manylinux_2_17_x86_64.whl":
+        "95a02752aa032eef4aed01cda6d9b687c669bd0396bf4519eef8bba22a286720",
+    "kiwisolver-1.5.1-cp311-cp311-win_amd64.whl":
+        "1a7587dc335f2c0f5bd577fd0540bd16c66006bdb60f759a1059f025e6c4f071",
+    "kiwisolver-1.5.1-cp311-cp311-macosx_10_9_x86_64.whl":
+        "5025e36fb4fb275cef0a4e30dbb11cb4ae61d1c83deb90189cb5d7e4cafd6b55",
+    "kiwisolver-1.5.1-cp311-cp311-macosx_11_0_arm64.whl":
+        "dc1a26b8e53395a01c2c611e58602fa47461f136fba7cd5542e6db6d64be1839",
+    "pillow-13.0.0-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl":
+        "a625df9a2a5597fa5e5266e01aefc82604bb85d291e3547981e863560d75da6c",
+    "pillow-13.0.0-cp311-cp311-win_amd64.whl":
+        "d7710eb676e9bb68965cb045be0d333b4c0d7f9dfbaa7fbf121385b1588683d3",
+    "pillow-13.0.0-cp311-cp311-macosx_10_10_x86_64.whl":
+        "6f38f3f885a09cafc93fd667b1173a92f379e43785d635e7983c893f0da319fb",
+    "pillow-13.0.0-cp311-cp311-macosx_11_0_arm64.whl":
+        "37290fbef0c73e2d51d594eb78fded7dc7170d1c3ad0a890269e6fd8c8c4e061",
+    "cycler-0.12.1-py3-none-any.whl":
+        "85cef7cff222d8644161529808465972e51340599459b8ac3ccbac5a854e0d30",
+    "packaging-26.4-py3-none-any.whl":
+        "81383611a09c1bc0b08b76e0fd5829d7c6824c65b27a6aee339da133f4233ea2",
+    "python_dateutil-4.0.0-py3-none-any.whl":
+        "a5e246f79eb80475e691bf93862cead98decd8a498cf53ba0516fcdc0f50dc1c",
+    "tzdata-2026.6-py2.py3-none-any.whl":
+        "0a10eec6e13ef16b627fabed9a5f2ba61a62b1c67f327305f4e7e412a70b4aec",
 }
 
 # Substrings of pip's output that mean "no network", as opposed to "no such wheel".
