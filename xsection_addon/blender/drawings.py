@@ -11,8 +11,9 @@ Everything here reads it back through the core, exactly as the CLI's
   the plane like the textured section;
 * :func:`export_svg`, :func:`export_dxf`, :func:`export_sheet` — the core
   writers (``svg.write_svg``, ``dxf.write_dxf``, ``sheet.render_sheet``);
-  sheets need matplotlib, which the extension does not bundle (a one-line
-  error says how to get them);
+  sheets use the matplotlib the extension bundles, with the Agg backend and
+  its config/cache folder in the extension's user folder (a one-line error
+  says what to do where it cannot be loaded);
 * :func:`ensure_backdrop` / :func:`place_backdrop` — the elevation behind the
   cut (``backdrop.make_backdrop``) on the section's grid: ``backdrop.png`` in
   the section folder and an image quad just behind the cut;
@@ -22,8 +23,12 @@ Everything here reads it back through the core, exactly as the CLI's
 """
 from __future__ import annotations
 
+import atexit
 import json
 import os
+import shutil
+import sys
+import tempfile
 from typing import List, Optional
 
 import bpy
@@ -43,7 +48,7 @@ BACKDROP_PREFIX = "Backdrop "
 SERIES_PREFIX = "Series "
 SHADES = {'DEPTH': "depth", 'RGB': "rgb"}
 DXF_COORDS = {'BOTH': "both", 'WORLD': "world", 'PLANE': "plane"}
-SHEET_HELP = ("PDF/PNG sheets need matplotlib, which the xsection extension does not bundle: "
+SHEET_HELP = ("PDF/PNG sheets need matplotlib, which could not be loaded here ({reason}): "
               "make the sheet with the command line (python -m xsection_addon sheet SECTION_FOLDER "
               "--pdf sheet.pdf), or export SVG / DXF here")
 
@@ -217,12 +222,39 @@ def export_dxf(context, plane_obj, filepath: str, scale: float = 100.0, toleranc
     return out
 
 
+def _matplotlib_config_dir() -> str:
+    """A writable folder for matplotlib's config and font cache: the extension's
+    user folder (kept between sessions, so the font list is built once), else a
+    temp folder; never the home folder, which may not be writable."""
+    path = ""
+    try:  # "bl_ext.<repo>.xsection"; raises when not run as an extension
+        path = bpy.utils.extension_path_user(__package__.rpartition(".")[0], path="matplotlib", create=True)
+    except Exception:
+        path = ""
+    if not path or not os.access(path, os.W_OK):
+        path = tempfile.mkdtemp(prefix="xsection-matplotlib-")
+        atexit.register(shutil.rmtree, path, True)
+    return path
+
+
 def need_matplotlib() -> None:
+    """Import matplotlib (bundled with the extension) for a sheet, or raise one line.
+
+    Only the first import in the session can be set up: then MPLCONFIGDIR (unless
+    set) goes to :func:`_matplotlib_config_dir` and the backend to Agg (unless
+    MPLBACKEND is set); Blender can host no interactive backend.
+    """
+    first = "matplotlib" not in sys.modules
+    if first and not os.environ.get("MPLCONFIGDIR"):
+        os.environ["MPLCONFIGDIR"] = _matplotlib_config_dir()
     try:
-        import matplotlib  # noqa: F401
+        import matplotlib
         from matplotlib.figure import Figure  # noqa: F401
-    except Exception:  # ImportError, or a broken install
-        raise XSectionError(SHEET_HELP)
+    except Exception as exc:  # ImportError (e.g. a wheel that does not load here), or a broken install
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+        raise XSectionError(SHEET_HELP.format(reason=reason))
+    if first and not os.environ.get("MPLBACKEND") and "matplotlib.pyplot" not in sys.modules:
+        matplotlib.use("agg")
 
 
 def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_scale: bool = False,

@@ -450,7 +450,7 @@ class XSECTION_OT_export_dxf(_DrawingOptions, _XSOperator, Operator, ExportHelpe
 
 
 class XSECTION_OT_export_sheet(_DrawingOptions, _XSOperator, Operator, ExportHelper):
-    """Export a PDF and/or PNG drawing sheet of the current section (needs matplotlib)"""
+    """Export a PDF and/or PNG drawing sheet of the current section"""
 
     bl_idname = "xsection.export_sheet"
     bl_label = "Export Sheet"
