@@ -6,7 +6,8 @@ into a throw-away Blender user folder by a subprocess running this venv's
 Python with ``bpy``: ``BLENDER_USER_RESOURCES`` points at a temp folder before
 ``import bpy``, the cwd is a temp folder and the repository is not on
 ``sys.path``, so everything runs from the *installed* extension
-(``bl_ext.user_default.xsection``), with the cv2/plyfile it bundles.
+(``bl_ext.user_default.xsection``), with the cv2/plyfile/matplotlib it bundles,
+and ``HOME`` cannot be written (the extension must not need it).
 
 Skips (with the reason) when bpy is not installed or PyPI cannot be reached
 for a missing wheel.  The enable-and-run part skips while the checkout has no
@@ -118,6 +119,60 @@ def test_manifest_wheels_match_requirements():
     assert any(t.startswith("macosx") and t.endswith("_x86_64") for t in tags)
     assert any(t.startswith("macosx") and t.endswith("_arm64") for t in tags)
     assert f"plyfile-{pins['plyfile']}-py3-none-any.whl" in names
+
+
+# matplotlib (PDF/PNG sheets) and its runtime dependencies: native ones per platform, cp311.
+_MPL_NATIVE = ("matplotlib", "contourpy", "kiwisolver", "pillow")
+_MPL_PURE = ("cycler", "packaging", "python-dateutil", "tzdata", "fonttools", "pyparsing")
+
+
+def _dist(name: str) -> str:
+    return name.lower().replace("_", "-")
+
+
+def test_manifest_bundles_matplotlib_for_every_platform():
+    m, pins = _read_manifest(), _requirement_pins()
+    names = [w.split("/")[-1] for w in m["wheels"]]
+    by_dist = {}
+    for n in names:
+        by_dist.setdefault(_dist(n.split("-")[0]), []).append(n)
+    for dist in _MPL_NATIVE:
+        wheels = by_dist.get(dist, [])
+        assert len(wheels) == 4, (dist, wheels)
+        assert all(n.startswith(f"{dist}-{pins[dist]}-cp311-cp311-") for n in wheels), (dist, pins.get(dist), wheels)
+        tags = [n[:-4].split("-")[-1] for n in wheels]
+        assert any("manylinux" in t and t.endswith("x86_64") for t in tags), tags
+        assert "win_amd64" in tags, tags
+        # Blender 4.2 needs macOS 11 on both architectures: no wheel may ask for more.
+        mac = [t for t in tags if t.startswith("macosx")]
+        assert sorted("arm64" if t.endswith("_arm64") else "x86_64" if t.endswith("_x86_64") else t
+                      for t in mac) == ["arm64", "x86_64"], tags
+        assert all(tuple(int(x) for x in t.split("_")[1:3]) <= (11, 0) for t in mac), tags
+    for dist in _MPL_PURE:
+        wheels = by_dist.get(dist, [])
+        assert len(wheels) == 1 and wheels[0].endswith("-none-any.whl"), (dist, wheels)
+        assert wheels[0].split("-")[1] == pins[dist], (dist, pins.get(dist), wheels)
+    assert "six" not in by_dist and "numpy" not in by_dist
+
+
+def test_bundled_wheels_cover_matplotlib_requirements():
+    """Every runtime requirement of the venv's matplotlib, followed through its
+    dependencies, is bundled, numpy (Blender's) apart."""
+    from importlib import metadata
+    from packaging.requirements import Requirement
+    bundled = {_dist(w.split("/")[-1].split("-")[0]) for w in _read_manifest()["wheels"]}
+    seen, todo = set(), ["matplotlib"]
+    while todo:
+        dist = todo.pop()
+        if dist in seen:
+            continue
+        seen.add(dist)
+        for line in metadata.requires(dist) or []:
+            req = Requirement(line)
+            if req.marker is None or req.marker.evaluate({"extra": ""}):
+                todo.append(_dist(req.name))
+    assert metadata.version("matplotlib") == _requirement_pins()["matplotlib"]
+    assert seen - {"numpy"} <= bundled, f"not bundled: {sorted(seen - {'numpy'} - bundled)}"
 
 
 # -- build, validate, contents -----------------------------------------------------
@@ -323,6 +378,37 @@ _INSTALL_SCRIPT = textwrap.dedent(r'''
             with open(args["render_png"], "rb") as fh:
                 res["render_head"] = fh.read(8).hex()
             res["render_size"] = os.path.getsize(args["render_png"])
+
+        # A PDF + PNG sheet through the installed operator, drawn by the bundled matplotlib.
+        stem = os.path.splitext(args["sheet_pdf"])[0]
+        res["sheet"] = sorted(ops.export_sheet(filepath=args["sheet_pdf"], paper='A4', landscape=True,
+                                               fit_scale=True, dpi=100, backdrop=False, title="test room"))
+        res["steps"].append("export_sheet")
+        for ext in ("pdf", "png"):
+            if os.path.isfile(stem + "." + ext):
+                with open(stem + "." + ext, "rb") as fh:
+                    data = fh.read()
+                res["sheet_" + ext] = {"size": len(data), "head": data[:8].hex(),
+                                       "fonts": data.count(b"/FontFile") if ext == "pdf" else None}
+        png = cv2.imread(stem + ".png", cv2.IMREAD_COLOR)
+        if png is not None:
+            res["sheet_png_shape"] = list(png.shape)
+            res["sheet_png_dark"] = int((png.max(axis=2) < 64).sum())
+        res["pyplot_imported"] = "matplotlib.pyplot" in sys.modules
+        res["gui_modules"] = sorted(m for m in ("tkinter", "_tkinter", "PyQt5", "PyQt6", "PySide2", "PySide6",
+                                                "gi", "wx") if m in sys.modules)
+        import matplotlib
+        res["mpl"] = {"file": matplotlib.__file__, "version": matplotlib.__version__,
+                      "backend": matplotlib.get_backend(), "configdir": matplotlib.get_configdir(),
+                      "cachedir": matplotlib.get_cachedir(), "env": os.environ.get("MPLCONFIGDIR")}
+        res["mpl_font_cache"] = sorted(glob.glob(os.path.join(matplotlib.get_cachedir(), "fontlist-*.json")))
+        res["mpl_dep_files"] = {}
+        for name in ("PIL", "kiwisolver", "contourpy", "cycler", "dateutil", "packaging", "fontTools",
+                     "pyparsing", "tzdata"):
+            try:
+                res["mpl_dep_files"][name] = importlib.import_module(name).__file__
+            except Exception as exc:
+                res["mpl_dep_files"][name] = "ERROR " + repr(exc)
     except SystemExit:
         pass
     except BaseException as exc:
@@ -353,9 +439,15 @@ def _install(built_zip: str, base, enable: bool) -> dict:
     (work / "install_and_run.py").write_text(_INSTALL_SCRIPT)
     args = dict(zip=built_zip, user_resources=str(base / "blender_user"), repo=REPO, module=ADDON_MODULE,
                 ply=str(ply), out_dir=str(out_dir), render_png=str(base / "render.png"), enable=enable,
-                precreate_site_packages=True)
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSTARTUP", "PYTHONHOME")}
+                sheet_pdf=str(base / "sheet" / "room.pdf"), precreate_site_packages=True)
+    env = {k: v for k, v in os.environ.items() if k not in (
+        "PYTHONPATH", "PYTHONSTARTUP", "PYTHONHOME",
+        "MPLCONFIGDIR", "MPLBACKEND", "XDG_CONFIG_HOME", "XDG_CACHE_HOME")}
     env["PYTHONNOUSERSITE"] = "1"
+    # A home folder nothing can be written to, even as root (a file stands in its parent):
+    # matplotlib's config/cache must go to the extension's user folder instead.
+    (base / "home-is-a-file").write_text("")
+    env["HOME"] = str(base / "home-is-a-file" / "home")
     try:
         proc = subprocess.run([sys.executable, "install_and_run.py", json.dumps(args)], cwd=str(work), env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -420,3 +512,32 @@ def test_enable_and_full_flow(installed):
     assert res["render"] == ["FINISHED"], res
     assert res.get("render_head") == "89504e470d0a1a0a" and res["render_size"] > 0, "render did not write a PNG"
     assert res["disabled"] and res["returncode"] == 0, log
+
+
+@needs_bpy
+def test_sheet_through_installed_extension(installed):
+    """export_sheet in the installed extension: the bundled matplotlib (not the
+    venv's), the Agg backend, its config/cache in the extension's user folder."""
+    if not _blender_layer_present():
+        pytest.skip("waits on the Blender layer: xsection_addon/blender/ is not in this checkout yet")
+    res = installed
+    log = res["log"][-8000:]
+    assert "export_sheet" in res["steps"], f"flow failed after steps {res['steps']}:\n{res['error']}\n{log}"
+    assert res["sheet"] == ["FINISHED"], res
+    pdf, png = res.get("sheet_pdf"), res.get("sheet_png")
+    assert pdf and pdf["head"].startswith(b"%PDF-".hex()) and pdf["size"] > 10_000, pdf
+    assert pdf["fonts"] >= 1, "no embedded font in the PDF sheet"
+    assert png and png["head"] == "89504e470d0a1a0a" and png["size"] > 10_000, png
+    h, w = res["sheet_png_shape"][:2]
+    assert abs(w - 297 / 25.4 * 100) <= 2 and abs(h - 210 / 25.4 * 100) <= 2, "not A4 landscape at 100 dpi"
+    assert res["sheet_png_dark"] > 2000, "the PNG sheet has next to no ink (no poché?)"
+    ext_sp = os.path.join(res["base"], "blender_user", "extensions", ".local")
+    mpl = res["mpl"]
+    assert mpl["file"].startswith(ext_sp), f"matplotlib not from the bundled wheel: {mpl['file']}"
+    assert mpl["version"] == _requirement_pins()["matplotlib"]
+    for name, path in res["mpl_dep_files"].items():
+        assert path and path.startswith(ext_sp), f"{name} not from the bundled wheel: {path}"
+    assert mpl["backend"].lower() == "agg" and not res["pyplot_imported"] and res["gui_modules"] == [], res
+    user_dir = os.path.join(res["base"], "blender_user", "extensions", ".user", "user_default", "xsection")
+    assert mpl["configdir"] == mpl["cachedir"] == mpl["env"] == os.path.join(user_dir, "matplotlib"), mpl
+    assert res["mpl_font_cache"], "no matplotlib font cache in the extension's user folder"
