@@ -6,7 +6,7 @@ VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
 .PHONY: setup demo test bench bench-fidelity bench-speed bench-calibration bench-density \
-        bench-evaluation bench-series bench-bigdata bench-import clean
+        bench-evaluation bench-series bench-bigdata bench-import bench-splat clean
 
 setup: $(STAMP)
 
@@ -26,10 +26,13 @@ test: setup
 
 # Benchmarks print their figures and rewrite their block of docs/benchmarks.md.
 # `make bench` runs the ones that fit in minutes; bench-bigdata generates 15 GB and takes hours.
-bench: bench-fidelity bench-speed bench-calibration bench-density bench-evaluation bench-series
+bench: bench-fidelity bench-splat bench-speed bench-calibration bench-density bench-evaluation bench-series
 
 bench-fidelity: setup
 	$(VPY) benchmarks/fidelity.py
+
+bench-splat: setup
+	$(VPY) benchmarks/splat.py
 
 bench-speed: setup
 	$(VPY) benchmarks/speed.py --install-cloudcompare
