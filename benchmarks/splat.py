@@ -72,7 +72,7 @@ def main(argv=None):
             f"section of each variant at K=1, n=3, t=0.5, pixel {a.pixel} m, with the boundary correction "
             "off (`--no-subpixel`) and on; offset = (FP − FN) / boundary pixels of the exact section, "
             "averaged over the sections (+0.5 = half a pixel too far out). Plans cut vertical walls, so "
-            "their offset is the splat's alone; vertical sections add the slab's bias (sloping ground, "
+            "their offset is mostly the splat's (range noise adds to it); vertical sections add the slab's bias (sloping ground, "
             "the curved apse, stepped tops projected from ±t/2), which the same stage removes.", "",
             table]))
         print("wrote docs/benchmarks.md (splat)")
