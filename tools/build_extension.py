@@ -299,6 +299,11 @@ def download_wheel(filename: str, wheels_dir: str) -> None:
         # One of the filename's platform tags is enough (pip matches any of them);
         # the cp37-abi3 cv2 wheels match --python-version 3.11.
         cmd += ["--platform", plat_tag.split(".")[-1], "--python-version", "3.11"]
+    else:
+        # a pure wheel: ask for exactly that, or pip picks a compiled wheel of the same
+        # version for this machine when the project publishes both (ezdxf does)
+        cmd += ["--platform", "any", "--python-version", "3.11", "--implementation", "py",
+                "--abi", "none"]
     os.makedirs(wheels_dir, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=".download-", dir=wheels_dir) as tmp:
         log(f"downloading {filename}")
