@@ -68,7 +68,8 @@ def main(argv=None) -> int:
                 if label == "wm.ply_import":
                     res = bpy.ops.wm.ply_import(filepath=path)
                 else:
-                    res = bpy.ops.xsection.import_cloud(filepath=path)
+                    # every point, as wm.ply_import does (no display proxy)
+                    res = bpy.ops.xsection.import_cloud(filepath=path, max_points=a.points)
                 dt = time.perf_counter() - t
                 obj = bpy.context.active_object or (bpy.context.selected_objects or [None])[0]
                 n = len(obj.data.vertices) if obj is not None else 0
