@@ -215,7 +215,9 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
         clock.lap("ground")
     if params.subpixel and pixel_stats is not None:
         final, cleared = subpixel_trim(img, frame, pixel_stats, thickness, band=closed)
-        stats["subpixel_cleared"] = cleared
+        # the correction moves boundaries; it must not open holes inside the solid
+        final, restored = restore_enclosed(final, img)
+        stats["subpixel_cleared"] = cleared - restored
     else:
         final = img.copy()
     if params.denoise_area > 0:
@@ -228,6 +230,26 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
     stats["section_pixels"] = int(np.count_nonzero(final))
     stats["section_area_m2"] = round(stats["section_pixels"] * p * p, 4)
     return stages, stats
+
+
+def restore_enclosed(final: np.ndarray, before: np.ndarray) -> tuple:
+    """Refill enclosed holes of ``final`` that were solid in ``before`` throughout.
+    Returns ``(image, pixels_restored)``."""
+    bg = cv2.compare(final, 0, cv2.CMP_EQ)
+    n, lab = cv2.connectedComponents(bg, connectivity=4, ltype=cv2.CV_32S)
+    if n <= 2:
+        return final, 0
+    was_bg = np.bincount(lab[before == 0], minlength=n)[:n] > 0
+    edge = np.concatenate([lab[0, :], lab[-1, :], lab[:, 0], lab[:, -1]])
+    touches = np.bincount(edge, minlength=n)[:n] > 0
+    fix = ~was_bg & ~touches
+    fix[0] = False
+    if not fix.any():
+        return final, 0
+    out = final.copy()
+    sel = fix[lab]
+    out[sel] = 255
+    return out, int(np.count_nonzero(sel))
 
 
 def drop_invented_holes(holes: np.ndarray, closed: np.ndarray, extensions: np.ndarray,

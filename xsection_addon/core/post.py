@@ -194,8 +194,8 @@ def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: f
     hold points); when the mean d of the band's pixels with points changes by
     at least a quarter of the slab thickness over three or more pixels and a
     line fits it (R² ≥ 0.8), the line gives k*, the distance at which d = 0
-    (smoothed over 5 × 5 neighbouring boundary pixels), and every pixel
-    closer than k* to that boundary pixel is cleared.
+    (smoothed over 5 × 5 neighbouring boundary pixels), and every pixel of
+    the band closer than k* to that boundary pixel is cleared.
 
     Works from :class:`PixelStats` (per-pixel sums), so it costs O(pixels)
     whatever the number of points.  Returns ``(image, pixels_cleared)``.
@@ -246,6 +246,10 @@ def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: f
                                                     labelType=cv2.DIST_LABEL_PIXEL)
         site_depth = np.concatenate([[0.0], depth[deep]]).astype(np.float32)
         peel = (dist < site_depth[lab]) & (out > 0)
+        if band is not None:
+            # only the band of projected points is peeled: never the filled core behind it
+            # or a ground base below it (a deep site at a wall's foot would bite into both)
+            peel &= band > 0
         cleared += int(np.count_nonzero(peel))
         out[peel] = 0
     return out, cleared
