@@ -179,14 +179,13 @@ def cmd_sample(a) -> int:
     from .core.readers.ply import write_ply
     _, cloud = synthetic.sample_ruin(a.variant, seed=a.seed, size=a.size,
                                      target_points=a.points)
+    from .core.outdir import atomic_path
     out = os.path.abspath(a.out)
-    os.makedirs(os.path.dirname(out), exist_ok=True)
     attrs = cloud.attributes
-    tmp = out + ".partial"
-    write_ply(tmp, cloud.file_xyz, rgb=attrs.get("rgb"), normals=attrs.get("normal"),
-              scalars={"label": attrs["label"]} if "label" in attrs else None,
-              comments=[f"xsection synthetic ruin variant={a.variant} seed={a.seed} size={a.size}"])
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        write_ply(tmp, cloud.file_xyz, rgb=attrs.get("rgb"), normals=attrs.get("normal"),
+                  scalars={"label": attrs["label"]} if "label" in attrs else None,
+                  comments=[f"xsection synthetic ruin variant={a.variant} seed={a.seed} size={a.size}"])
     print(f"wrote {len(cloud)} points ({a.variant}) to {out}")
     return 0
 

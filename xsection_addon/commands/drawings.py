@@ -162,16 +162,8 @@ def outline_geojson(outline) -> dict:
 
 
 def _write_json(path, obj):
-    path = os.path.abspath(path)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".partial"
-    try:
-        with open(tmp, "w") as fh:
-            json.dump(obj, fh)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise XSectionError(f"cannot write {path}: {exc.strerror or exc}")
-    return path
+    from ..core.outdir import write_file
+    return write_file(path, obj)
 
 
 def cmd_vector(a) -> int:

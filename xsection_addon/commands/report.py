@@ -22,6 +22,7 @@ def cmd_report(a) -> int:
     from ..cli import Progress, params_from_args
     from ..core.errors import XSectionError
     from ..core import report as rp
+    from ..core.outdir import write_file
     from ..core.plane import parse_plane
     t0 = time.perf_counter()
     if not a.cloud and (a.plane or a.origin or a.normal or a.density or a.save):
@@ -51,16 +52,7 @@ def cmd_report(a) -> int:
     title = a.title or (os.path.basename(a.cloud) if a.cloud else "Sections")
     page = rp.build_html(items, title=title, note=a.note or "",
                          command="python -m xsection_addon " + " ".join(sys.argv[1:]) if a.show_command else "")
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    tmp = out + ".partial"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(page)
-        os.replace(tmp, out)
-    except OSError as exc:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise XSectionError(f"cannot write {out}: {exc.strerror or exc}")
+    write_file(out, page)
     if not a.quiet:
         kinds = {}
         for it in items:

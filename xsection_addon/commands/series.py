@@ -8,7 +8,6 @@ Each section is written like ``section`` (``DIR/<nnn>_<axis><value>/``), plus
 """
 from __future__ import annotations
 
-import os
 import sys
 import time
 

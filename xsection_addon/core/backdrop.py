@@ -33,6 +33,7 @@ import numpy as np
 
 from . import georef
 from .errors import XSectionError
+from .outdir import write_file
 from .plane import Plane, select_points
 from .raster import Frame
 
@@ -215,18 +216,8 @@ def backdrop_files(bd: Backdrop) -> dict:
 def write_backdrop(bd: Backdrop, section_dir: str) -> dict:
     """Write the backdrop files into ``section_dir`` (each atomically); name → path."""
     section_dir = os.path.abspath(section_dir)
-    out = {}
-    try:
-        for name, data in backdrop_files(bd).items():
-            path = os.path.join(section_dir, name)
-            tmp = path + ".partial"
-            with open(tmp, "wb") as fh:
-                fh.write(data)
-            os.replace(tmp, path)
-            out[name] = path
-    except OSError as exc:
-        raise XSectionError(f"cannot write the backdrop into {section_dir}: {exc.strerror or exc}")
-    return out
+    return {name: write_file(os.path.join(section_dir, name), data)
+            for name, data in backdrop_files(bd).items()}
 
 
 def read_backdrop(section_dir: str) -> Optional[np.ndarray]:

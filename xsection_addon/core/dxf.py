@@ -38,6 +38,7 @@ import numpy as np
 
 from . import drawing as dw
 from .errors import XSectionError
+from .outdir import atomic_path
 from .vector import Outline, ring_world
 
 LAYERS = {
@@ -117,7 +118,6 @@ class _Mapper:
 
 def _draw(space, outline: Outline, m: _Mapper, scale: float, fill_rgb, backdrop_def,
           caption: Sequence[str]):
-    import ezdxf
     from ezdxf import const
     for reg in outline.regions:
         att = m.attribs("SECTION_POCHE", flat=False)
@@ -241,15 +241,8 @@ def write_dxf(outline: Outline, path: str, scale: float = 100.0, coords: str = "
     if ref is not None:
         for idef in doc.objects.query("IMAGEDEF"):
             idef.dxf.filename = ref
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".partial"
-    try:
+    with atomic_path(path) as tmp:
         doc.saveas(tmp)
-        os.replace(tmp, path)
-    except OSError as exc:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise XSectionError(f"cannot write {path}: {exc.strerror or exc}")
     return path
 
 

@@ -13,7 +13,8 @@ import json
 import os
 import shutil
 import tempfile
-from typing import Dict, Iterable, Union
+from contextlib import contextmanager
+from typing import Dict, Iterable, Iterator, Union
 
 from .errors import XSectionError
 
@@ -81,6 +82,33 @@ def write_files(out_dir: str, files: Dict[str, Blob], owned: Iterable[str] = ())
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return {n: os.path.join(out_dir, n) for n in files}
+
+
+@contextmanager
+def atomic_path(path: str) -> Iterator[str]:
+    """A temporary name beside ``path`` to write to; renamed to ``path`` when the
+    block succeeds, removed when it fails (an OSError becomes a one-line
+    :class:`XSectionError`).  Creates the parent folder."""
+    path = os.path.abspath(os.fspath(path))
+    tmp = path + ".partial"
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException as exc:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        if isinstance(exc, OSError):
+            raise XSectionError(f"cannot write {path}: {exc.strerror or exc}")
+        raise
+
+
+def write_file(path: str, data: Blob) -> str:
+    """Write one file (bytes / text / JSON dict) atomically; returns its absolute path."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(_bytes(os.path.basename(path), data))
+    return os.path.abspath(os.fspath(path))
 
 
 def ply_bytes(xyz, scalars=None, faces=None, comments=()) -> bytes:

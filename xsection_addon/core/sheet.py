@@ -26,15 +26,15 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
 from . import drawing as dw
 from . import georef
 from .errors import XSectionError
+from .outdir import atomic_path, write_file
 from .plane import Plane
-from .raster import Frame
 from .svg import snap_extent
 from .vector import Outline
 
@@ -203,7 +203,7 @@ def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: O
             wf = _sheet_world_file(fig, ax, plane, dpi)
             if wf is not None:
                 res.world_file = georef.world_file_path(png)
-                _write_text(res.world_file, georef.world_file_text(wf))
+                write_file(res.world_file, georef.world_file_text(wf))
                 res.files.append(res.world_file)
     return res
 
@@ -218,9 +218,7 @@ def _paper_that_fits(need, landscape) -> Optional[str]:
 
 
 def _save(fig, path, fmt, dpi):
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".partial"
-    try:
+    with atomic_path(path) as tmp:
         if fmt == "pdf":
             from matplotlib.backends.backend_pdf import FigureCanvasPdf
             FigureCanvasPdf(fig)
@@ -229,18 +227,6 @@ def _save(fig, path, fmt, dpi):
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             FigureCanvasAgg(fig)
             fig.savefig(tmp, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except OSError as exc:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise XSectionError(f"cannot write {path}: {exc.strerror or exc}")
-
-
-def _write_text(path, text):
-    tmp = path + ".partial"
-    with open(tmp, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
 
 
 def _sheet_world_file(fig, ax, plane: Plane, dpi: int):

@@ -22,7 +22,6 @@ from __future__ import annotations
 import base64
 import json
 import math
-import os
 from typing import Optional, Sequence
 
 import cv2
@@ -30,6 +29,7 @@ import numpy as np
 
 from . import drawing as dw
 from .errors import XSectionError
+from .outdir import write_file
 from .raster import Frame
 from .vector import Outline
 
@@ -163,19 +163,7 @@ def _esc(s: str) -> str:
 
 def write_svg(outline: Outline, path: str, **kw) -> str:
     """Write :func:`svg_document` to ``path`` (atomically); returns the path."""
-    text = svg_document(outline, **kw)
-    path = os.path.abspath(os.fspath(path))
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".partial"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise XSectionError(f"cannot write {path}: {exc.strerror or exc}")
-    return path
+    return write_file(path, svg_document(outline, **kw))
 
 
 def read_svg_rings(path: str):
