@@ -31,6 +31,7 @@ from common import ROOT, git_rev, machine, md_table, replace_block
 from xsection_addon.core import synthetic
 from xsection_addon.core.evaluate import compare_masks, overlay
 from xsection_addon.core.pipeline import SectionParams, run_section
+from xsection_addon.demo import contact_sheet
 
 CONFIGS = {
     "thesis": dict(k=1, depth=3, thickness=0.5, fill_rule="area", leak_gap=0.0, bridge_gap=0.0,
@@ -79,7 +80,7 @@ def run(variants, size, seed, pixel, out_dir, write_doc):
     print_summary(rows)
     if write_doc:
         sheet_path = os.path.join(ROOT, "docs", "img", "fidelity_overlays.png")
-        write_sheet(sheet, sheet_path)
+        contact_sheet(sheet, sheet_path, cell=360, cols=7)
         replace_block("fidelity", doc_block(rows, variants, size, seed, pixel, elapsed))
         print(f"\nwrote docs/benchmarks.md (fidelity) and {os.path.relpath(sheet_path, ROOT)}")
     return rows
@@ -99,24 +100,6 @@ def print_summary(rows):
         cells = [f"{v}: {summary(rows, cfg, v)[0]:.4f}/{summary(rows, cfg, v)[1]:.4f}" for v in variants]
         mean, lo = summary(rows, cfg)
         print(f"  {cfg:7s} target: {mean:.4f}/{lo:.4f}   " + "  ".join(cells))
-
-
-def write_sheet(sheet, path, cell=360):
-    tiles = []
-    for label, img in sheet:
-        h, w = img.shape[:2]
-        s = cell / max(h, w)
-        small = cv2.resize(img, (max(1, int(w * s)), max(1, int(h * s))), interpolation=cv2.INTER_AREA)
-        tile = np.full((cell + 24, cell, 3), 255, np.uint8)
-        tile[24:24 + small.shape[0], :small.shape[1]] = small
-        cv2.putText(tile, label, (4, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-        tiles.append(tile)
-    cols = 7
-    while len(tiles) % cols:
-        tiles.append(np.full_like(tiles[0], 255))
-    grid = np.vstack([np.hstack(tiles[i:i + cols]) for i in range(0, len(tiles), cols)])
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    cv2.imwrite(path, grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def doc_block(rows, variants, size, seed, pixel, elapsed):

@@ -29,8 +29,8 @@ def _say(quiet, *msg):
         print(*msg, flush=True)
 
 
-def contact_sheet(items, path, cell=420):
-    """items: (label, RGB image); a grid of thumbnails with labels."""
+def contact_sheet(items, path, cell=420, cols=4):
+    """items: (label, RGB image); a grid of thumbnails with labels, ``cols`` wide."""
     tiles = []
     for label, img in items:
         h, w = img.shape[:2]
@@ -40,11 +40,12 @@ def contact_sheet(items, path, cell=420):
         tile[28:28 + small.shape[0], :small.shape[1]] = small
         cv2.putText(tile, label, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
         tiles.append(tile)
-    cols = min(4, len(tiles))
+    cols = min(cols, len(tiles))
     while len(tiles) % cols:
         tiles.append(np.full_like(tiles[0], 255))
     grid = np.vstack([np.hstack(tiles[i:i + cols]) for i in range(0, len(tiles), cols)])
-    cv2.imwrite(path, grid[..., ::-1])
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    cv2.imwrite(path, grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def run_demo(out_dir: str = "out", render: bool = True, quiet: bool = False,
