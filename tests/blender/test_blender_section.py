@@ -10,7 +10,6 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 
 from xsection_addon.blender import camera as cam_mod  # noqa: E402
 from xsection_addon.blender import coords  # noqa: E402
-from xsection_addon.blender import section as section_mod  # noqa: E402
 from xsection_addon.core.export import read_section  # noqa: E402
 from xsection_addon.core.pipeline import run_section  # noqa: E402
 from xsection_addon.core.plane import select_slab  # noqa: E402
@@ -27,32 +26,6 @@ def _cloud_and_plane(path, spec):
 def _section(plane, out, **kw):
     assert bpy.ops.xsection.section(plane=plane.name, directory=str(out), **kw) == {'FINISHED'}
     return read_section(str(out))
-
-
-def _texture_lookup(section_obj, world):
-    """Alpha (0..1) of the section texture at world points, through the Blender mesh and its UVs."""
-    bpy.context.view_layer.update()
-    mw = coords.matrix_np(section_obj.matrix_world)
-    v = np.array([list(p.co) for p in section_obj.data.vertices], np.float64) @ mw[:3, :3].T + mw[:3, 3]
-    uv = np.empty(8, np.float32)
-    section_obj.data.uv_layers["UVMap"].data.foreach_get("uv", uv)
-    uv = uv.reshape(4, 2)
-    assert np.allclose(uv, [[0, 0], [1, 0], [1, 1], [0, 1]])
-    o, eu, ev = v[0], v[1] - v[0], v[3] - v[0]
-    p = np.asarray(world, np.float64) - o
-    s = p @ eu / (eu @ eu)
-    t = p @ ev / (ev @ ev)
-    n = np.cross(eu, ev)
-    assert np.abs(p @ (n / np.linalg.norm(n))).max() < 1e-4          # the points lie on the quad
-    mat = section_obj.data.materials[0]
-    img = next(nd.image for nd in mat.node_tree.nodes if nd.type == 'TEX_IMAGE')
-    w, h = img.size
-    px = np.empty(w * h * 4, np.float32)
-    img.pixels.foreach_get(px)
-    px = px.reshape(h, w, 4)                                          # rows bottom-up
-    col = np.clip(np.floor(s * w).astype(int), 0, w - 1)
-    row = np.clip(np.floor(t * h).astype(int), 0, h - 1)
-    return px[row, col, 3]
 
 
 def test_section_writes_the_cli_files_and_places_the_textured_cut(room, tmp_path):
@@ -97,7 +70,7 @@ def _pixel_centres_world(plane, cloud, meta, rows, cols):
     return coords.file_to_world(cloud, p.world(u, v))
 
 
-def test_registration_world_points_hit_their_texels(ruin, tmp_path):
+def test_registration_world_points_hit_their_texels(ruin, tmp_path, helpers):
     """A world point inside a wall maps to a filled texel, one outside to a transparent one."""
     path, r = ruin
     cloud, plane = _cloud_and_plane(path, "z=1.0")
@@ -111,7 +84,7 @@ def test_registration_world_points_hit_their_texels(ruin, tmp_path):
         rows, cols = np.nonzero(sel)
         pick = rng.choice(len(rows), size=min(400, len(rows)), replace=False)
         world = _pixel_centres_world(plane, cloud, meta, rows[pick], cols[pick])
-        alpha = _texture_lookup(sec, world)
+        alpha = helpers.texture_lookup(sec, world)[:, 3]
         assert np.all(alpha == want), (want, np.unique(alpha, return_counts=True))
     if r is not None:                                 # exact ground truth: deep inside the walls
         from xsection_addon.core.plane import Plane
@@ -121,7 +94,7 @@ def test_registration_world_points_hit_their_texels(ruin, tmp_path):
         deep = cv2.erode(truth, np.ones((7, 7), np.uint8)) > 0
         rows, cols = np.nonzero(deep)
         pick = rng.choice(len(rows), size=min(400, len(rows)), replace=False)
-        alpha = _texture_lookup(sec, _pixel_centres_world(plane, cloud, meta, rows[pick], cols[pick]))
+        alpha = helpers.texture_lookup(sec, _pixel_centres_world(plane, cloud, meta, rows[pick], cols[pick]))[:, 3]
         assert np.mean(alpha == 1.0) > 0.99
 
 
@@ -140,7 +113,7 @@ def test_registration_of_an_oriented_cloud_and_a_rotated_plane(room, tmp_path, h
     inner = cv2.erode(mask, np.ones((5, 5), np.uint8)) > 0
     rows, cols = np.nonzero(inner)
     world = _pixel_centres_world(plane, cloud, meta, rows[::50], cols[::50])
-    assert np.all(_texture_lookup(sec, world) == 1.0)
+    assert np.all(helpers.texture_lookup(sec, world)[:, 3] == 1.0)
     # and those points are inside the room's walls in file coordinates
     f = coords.world_to_file(cloud, world)
     assert np.mean(helpers.in_walls(walls, f[:, 0], f[:, 1])) > 0.97
