@@ -55,20 +55,20 @@ def log(msg):
 
 
 def ruin_cloud():
-    from xsection_addon.core.readers import open_cloud
+    from xsection_addon.core.io.readers import open_cloud
     if not os.path.exists(RUIN):
         log("writing bench_data/ruin_18m.ply (synthetic ruin, dense, 18M points)")
-        from xsection_addon.core import synthetic
-        _, cloud = synthetic.sample_ruin("dense", seed=0, size=1.0, target_points=18_000_000)
+        from xsection_synth import ruins
+        _, cloud = ruins.sample_ruin("dense", seed=0, size=1.0, target_points=18_000_000)
         os.makedirs(BENCH_DATA, exist_ok=True)
-        synthetic.write_cloud(RUIN + ".partial", cloud)
+        ruins.write_cloud(RUIN + ".partial", cloud)
         os.replace(RUIN + ".partial", RUIN)
     return open_cloud(RUIN).load()
 
 
 # -- preparation -----------------------------------------------------------------
 def prepare_18m():
-    from xsection_addon.core.readers.las import write_las
+    from xsection_addon.core.io.readers.las import write_las
     if os.path.exists(RUIN_LAZ):
         log(f"have {RUIN_LAZ}")
         return
@@ -101,7 +101,7 @@ def _tiles(cloud, nx, ny, per_tile, seed):
 
 
 def prepare_100m(total=100_000_000):
-    from xsection_addon.core.readers.las import write_las
+    from xsection_addon.core.io.readers.las import write_las
     if os.path.exists(LAS_100M):
         log(f"have {LAS_100M}")
         return
@@ -126,7 +126,7 @@ def prepare_100m(total=100_000_000):
 
 
 def prepare_1b(total=1_000_000_000):
-    from xsection_addon.core import index as ix
+    from xsection_addon.core.io import index as ix
     if os.path.exists(IDX_1B):
         log(f"have {IDX_1B}")
         return
@@ -170,10 +170,10 @@ def _io():
 
 def measure(a) -> dict:
     """One section in this process; prints a JSON line."""
-    from xsection_addon.core.export import write_section
-    from xsection_addon.core.pipeline import SectionParams, run_section
-    from xsection_addon.core.plane import parse_plane
-    from xsection_addon.core.readers import open_cloud
+    from xsection_addon.core.io.export import write_section
+    from xsection_addon.core.io.readers import open_cloud
+    from xsection_addon.core.section.pipeline import SectionParams, run_section
+    from xsection_addon.core.section.plane import parse_plane
     io0 = _io()
     t0 = time.perf_counter()
     src = open_cloud(a.cloud)
@@ -201,10 +201,10 @@ def measure(a) -> dict:
 
 
 def measure_batch(a) -> dict:
-    """The same plane through core.batch (one process): memory O(pixels)."""
-    from xsection_addon.core import batch
-    from xsection_addon.core.export import write_section
-    from xsection_addon.core.pipeline import SectionParams
+    """The same plane through core.runs.batch (one process): memory O(pixels)."""
+    from xsection_addon.core.io.export import write_section
+    from xsection_addon.core.runs import batch
+    from xsection_addon.core.section.pipeline import SectionParams
     io0 = _io()
     t0 = time.perf_counter()
     jobs = batch.load_planes([{"name": "p", "plane": a.plane, "thickness": a.thickness}])
@@ -360,7 +360,7 @@ def main(argv=None):
                 md_table(("section", "wall s", "slab s", "peak RSS MB", "index bytes read MB", "disk read MB",
                           "slab points", "raster"),
                          [(n, r["wall_s"], r["slab_s"], r["rss_mb"], r["index_read_mb"], r["disk_read_mb"],
-                           r["slab_points"], "x".join(map(str, r["size"]))) for n, r in rows]) + "\n\n`batch` (core/batch.py, one process, two threads) keeps per-pixel sums, not points: "
+                           r["slab_points"], "x".join(map(str, r["size"]))) for n, r in rows]) + "\n\n`batch` (core/runs/batch.py, one process, two threads) keeps per-pixel sums, not points: "
                 "memory O(pixels). `section` (run_section through the index's slab hook) holds the "
                 "slab's points (plane coordinates, ~20 bytes each) until it has reduced them to per-pixel "
                 "sums, then runs the image stages on those. Frames differ by the extent rule (pixel "

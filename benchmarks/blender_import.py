@@ -27,7 +27,7 @@ sys.path.insert(0, ROOT)
 
 def write_cloud(path: str, n: int, seed: int = 0) -> None:
     import numpy as np
-    from xsection_addon.core.readers.ply import write_ply
+    from xsection_addon.core.io.readers.ply import write_ply
     rng = np.random.default_rng(seed)
     xy = rng.uniform(0.0, 40.0, (n, 2))
     z = 0.6 * np.sin(xy[:, 0] / 3.0) * np.cos(xy[:, 1] / 5.0) + rng.normal(0, 0.003, n)

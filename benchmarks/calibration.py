@@ -31,9 +31,10 @@ import numpy as np
 
 from common import ROOT, git_rev, machine, md_table, replace_block
 
-from xsection_addon.core import plot, synthetic
-from xsection_addon.core.evaluate import compare_masks
-from xsection_addon.core.pipeline import SectionParams, run_section
+from xsection_addon.core.analysis import charts
+from xsection_addon.core.analysis.evaluate import compare_masks
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_synth import ruins
 
 VARIANTS = ("dense", "medium", "sparse", "patchy")
 CONFIGS = {
@@ -63,7 +64,7 @@ def run(variants, size, seed, pixel):
     rows = []
     for variant in variants:
         t0 = time.perf_counter()
-        ruin, cloud = synthetic.sample_ruin(variant, seed=seed, size=size)
+        ruin, cloud = ruins.sample_ruin(variant, seed=seed, size=size)
         print(f"\n== {variant}: {len(cloud):,} points ({time.perf_counter() - t0:.1f} s)")
         for name, plane in ruin.suggested_sections():
             cache = {}
@@ -153,7 +154,7 @@ def reach_plot(rows, variants, path):
     panels = []
     for sweep, auto_cfg, title, ylim in (("sweep", "auto@0.5", "this pipeline", (0.90, 1.0)),
                                           ("thesis_sweep", "thesis+auto", "the published method", (0.0, 1.0))):
-        ax = plot.Axes(size=(620, 400), xlim=(0.5, 6.5), ylim=ylim,
+        ax = charts.Axes(size=(620, 400), xlim=(0.5, 6.5), ylim=ylim,
                        title=f"{title}: mean IoU against reach (t = 0.5 m)",
                        xlabel="closing reach r = n*K (pixels); ring = the automatic reach", ylabel="mean IoU",
                        legend="bottom")
@@ -162,7 +163,7 @@ def reach_plot(rows, variants, path):
             if not rs:
                 continue
             ys = [mean(rs, lambda x, r=r: x[sweep][r]) for r in REACHES]
-            col = plot.PALETTE[i % len(plot.PALETTE)]
+            col = charts.PALETTE[i % len(charts.PALETTE)]
             ax.line(REACHES, np.clip(ys, *ylim), col, v, row=i)
             for r in sorted({x[auto_cfg]["r"] for x in rs}):
                 if r in REACHES:

@@ -26,11 +26,11 @@ import numpy as np
 
 from common import ROOT, git_rev, machine, md_table, replace_block
 
-from xsection_addon.core import density as dn
-from xsection_addon.core import report as rp
-from xsection_addon.core.nn import nn_distance
-from xsection_addon.core.pipeline import SectionParams, as_source, run_section
-from xsection_addon.core.plane import parse_plane
+from xsection_addon.core.analysis import density as dn
+from xsection_addon.core.analysis import report as rp
+from xsection_addon.core.analysis.neighbours import nn_distance
+from xsection_addon.core.section.pipeline import SectionParams, as_source, run_section
+from xsection_addon.core.section.plane import parse_plane
 
 DATA = os.path.normpath(os.path.join(ROOT, "..", "shared", "data"))
 SCANS = {
@@ -113,7 +113,7 @@ def main(argv=None):
                 if cfg == "auto":
                     save_small(rp.mask_image(res.mask), os.path.join(img_dir, f"real_{tag}_section.png"))
                     save_small(sl.image(), os.path.join(img_dir, f"real_{tag}_spacing.png"))
-                from xsection_addon.core.export import section_metadata
+                from xsection_addon.core.io.export import section_metadata
                 items.append(rp.Item("section", f"{fname} {spec} ({cfg})", section_metadata(res, {}),
                                      {"section": rp.mask_image(res.mask)}, "run"))
                 items.append(rp.Item("density", f"{fname} {spec} ({cfg})", {"slice": si, "name": fname},

@@ -3,7 +3,7 @@
 
 1. **Reference check.**  The synthetic ruin's box primitives and columns
    (walls, partitions, buttresses, piers minus doors and windows;
-   :func:`xsection_addon.core.meshgen.ruin_mesh`) are meshed watertight; the
+   :func:`xsection_synth.meshes.ruin_mesh`) are meshed watertight; the
    exact mesh section of every suggested plane is compared with the analytic
    membership of the same primitives at the pixel centres.  Any pixel that
    differs is a bug of the mesh cut or its fill.
@@ -31,12 +31,13 @@ import numpy as np
 from common import ROOT, git_rev, machine, md_table, replace_block
 from fidelity import write_sheet
 
-from xsection_addon.core import meshgen as mg
-from xsection_addon.core import meshsection as ms
-from xsection_addon.core import plot, synthetic
-from xsection_addon.core.densify import densify_experiment, refine
-from xsection_addon.core.pipeline import SectionParams
-from xsection_addon.core.plane import Plane
+from xsection_addon.core.analysis import meshsection as ms
+from xsection_addon.core.analysis import charts
+from xsection_addon.core.analysis.subdivision import densify_experiment, refine
+from xsection_addon.core.section.pipeline import SectionParams
+from xsection_addon.core.section.plane import Plane
+from xsection_synth import meshes as mg
+from xsection_synth import ruins
 
 FIXED = dict(k=1, depth=3, thickness=0.5, ground=False)
 AUTO = dict(auto=True, ground=False)
@@ -99,15 +100,15 @@ def densify_plot(cases, path):
     for title, results in cases:
         x_all = [r["peak_per_m3"] for res in results.values() for r in res.rows]
         lo, hi = min(x_all), max(x_all)
-        ax = plot.Axes(size=(620, 400), xlim=(10 ** np.floor(np.log10(lo)), 10 ** np.ceil(np.log10(hi))),
+        ax = charts.Axes(size=(620, 400), xlim=(10 ** np.floor(np.log10(lo)), 10 ** np.ceil(np.log10(hi))),
                        ylim=(0, 1.0), title=f"Densification: {title}",
                        xlabel="peak density (points / m^3), log scale", ylabel="IoU", logx=True, legend="bottom")
         for i, (cfg, res) in enumerate(results.items()):
             xs = [r["peak_per_m3"] for r in res.rows]
             ys = [r["iou"] for r in res.rows]
-            ax.line(xs, ys, plot.PALETTE[i], "K=1 n=3 t=0.5" if cfg == "fixed" else "--auto", row=i)
+            ax.line(xs, ys, charts.PALETTE[i], "K=1 n=3 t=0.5" if cfg == "fixed" else "--auto", row=i)
             for r in res.rows:
-                ax.annotate(r["peak_per_m3"], r["iou"], f"L{r['level']}", plot.PALETTE[i], dy=-8 if i else 14)
+                ax.annotate(r["peak_per_m3"], r["iou"], f"L{r['level']}", charts.PALETTE[i], dy=-8 if i else 14)
         panels.append(ax.img)
     cv2.imwrite(path, np.hstack(panels)[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
@@ -129,7 +130,7 @@ def main(argv=None):
     img_dir = os.path.join(ROOT, "docs", "img")
     os.makedirs(img_dir, exist_ok=True)
     if not a.only_densify:
-        ruin = synthetic.build_ruin(seed=a.seed, size=a.size)
+        ruin = ruins.build_ruin(seed=a.seed, size=a.size)
         coarse = mg.ruin_mesh(ruin)
         print(f"ruin mesh (size {a.size}): {len(coarse[0]):,} vertices, {len(coarse[1]):,} faces")
         ref_rows = reference_check(ruin, coarse, a.pixel)
@@ -138,7 +139,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     room = mg.room_mesh()
     room_plane = Plane.axis("z", 0.8)
-    small = synthetic.build_ruin(seed=a.seed, size=a.densify_size)
+    small = ruins.build_ruin(seed=a.seed, size=a.densify_size)
     dname, dplane = small.suggested_sections()[0]
     cases = [("room", room, room_plane, a.room_levels), (f"ruin {dname}", mg.ruin_mesh(small), dplane, a.levels)]
     dres = [(name, mesh, densify_rows(name, mesh, plane, lv, a.pixel)) for name, mesh, plane, lv in cases]

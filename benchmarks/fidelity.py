@@ -28,10 +28,10 @@ import numpy as np
 
 from common import ROOT, git_rev, machine, md_table, replace_block
 
-from xsection_addon.core import synthetic
-from xsection_addon.core.evaluate import compare_masks, overlay
-from xsection_addon.core.pipeline import SectionParams, run_section
-from xsection_addon.demo import contact_sheet
+from xsection_addon.core.analysis.evaluate import compare_masks, overlay
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_synth import ruins
+from xsection_synth.demo import contact_sheet
 
 CONFIGS = {
     "thesis": dict(k=1, depth=3, thickness=0.5, fill_rule="area", leak_gap=0.0, bridge_gap=0.0,
@@ -52,7 +52,7 @@ def run(variants, size, seed, pixel, out_dir, write_doc):
     t_all = time.perf_counter()
     for variant in variants:
         t0 = time.perf_counter()
-        ruin, cloud = synthetic.sample_ruin(variant, seed=seed, size=size)
+        ruin, cloud = ruins.sample_ruin(variant, seed=seed, size=size)
         print(f"\n== {variant}: {len(cloud):,} points ({time.perf_counter() - t0:.1f} s to generate)")
         for name, plane in ruin.suggested_sections():
             truth = None
@@ -94,7 +94,7 @@ def summary(rows, cfg, variant=None):
 
 
 def print_summary(rows):
-    variants = sorted({r["variant"] for r in next(iter(rows.values()))}, key=list(synthetic.VARIANTS).index)
+    variants = sorted({r["variant"] for r in next(iter(rows.values()))}, key=list(ruins.VARIANTS).index)
     print("\nmean / min IoU")
     for cfg in CONFIGS:
         cells = [f"{v}: {summary(rows, cfg, v)[0]:.4f}/{summary(rows, cfg, v)[1]:.4f}" for v in variants]
@@ -121,7 +121,7 @@ def doc_block(rows, variants, size, seed, pixel, elapsed):
                "correction; `fixed` = this pipeline at the thesis's K=1, n=3, t=0.5; `auto` = `--auto`. "
                f"The target (mean ≥ 0.97, every case ≥ 0.93) applies to {', '.join(TARGET)}; "
                + ", ".join(v for v in variants if v not in TARGET) + " is a stress test beside it "
-               "(see docs/synthetic.md).")
+               "(see docs/ruins.md).")
     out.append("")
     for v in variants:
         out.append(f"#### {v} — `--auto` (thesis Tables 3–6 layout)")
@@ -146,7 +146,7 @@ def doc_block(rows, variants, size, seed, pixel, elapsed):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--variants", default=",".join(synthetic.VARIANTS))
+    ap.add_argument("--variants", default=",".join(ruins.VARIANTS))
     ap.add_argument("--size", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pixel", type=float, default=0.02)

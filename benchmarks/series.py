@@ -42,11 +42,11 @@ PY = sys.executable
 def ensure_cloud():
     if os.path.exists(RUIN):
         return RUIN
-    from xsection_addon.core import synthetic
+    from xsection_synth import ruins
     print("writing bench_data/ruin_18m.ply (synthetic ruin, dense, 18M points) ...", flush=True)
-    _, cloud = synthetic.sample_ruin("dense", seed=0, size=1.0, target_points=18_000_000)
+    _, cloud = ruins.sample_ruin("dense", seed=0, size=1.0, target_points=18_000_000)
     os.makedirs(BENCH_DATA, exist_ok=True)
-    synthetic.write_cloud(RUIN + ".partial", cloud)
+    ruins.write_cloud(RUIN + ".partial", cloud)
     os.replace(RUIN + ".partial", RUIN)
     return RUIN
 

@@ -34,8 +34,8 @@ import numpy as np
 
 from common import BENCH_DATA, ROOT, git_rev, machine, md_table, replace_block
 
-from xsection_addon.core import synthetic
-from xsection_addon.core.readers import open_cloud
+from xsection_addon.core.io.readers import open_cloud
+from xsection_synth import ruins
 
 PLANE_Z, THICKNESS, PIXEL = 1.0, 0.5, 0.02
 
@@ -45,8 +45,8 @@ def cloud_file(millions: int) -> str:
     if not os.path.exists(path):
         os.makedirs(BENCH_DATA, exist_ok=True)
         t0 = time.perf_counter()
-        _, cloud = synthetic.sample_ruin("dense", seed=0, size=1.0, target_points=millions * 1_000_000)
-        synthetic.write_cloud(path + ".partial", cloud)
+        _, cloud = ruins.sample_ruin("dense", seed=0, size=1.0, target_points=millions * 1_000_000)
+        ruins.write_cloud(path + ".partial", cloud)
         os.replace(path + ".partial", path)
         print(f"generated {path}: {len(cloud):,} points in {time.perf_counter() - t0:.0f} s", flush=True)
     return path

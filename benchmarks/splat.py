@@ -22,9 +22,9 @@ import numpy as np
 
 from common import git_rev, machine, md_table, replace_block
 
-from xsection_addon.core import synthetic
-from xsection_addon.core.evaluate import compare_masks
-from xsection_addon.core.pipeline import SectionParams, run_section
+from xsection_addon.core.analysis.evaluate import compare_masks
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_synth import ruins
 
 TARGET = ("dense", "medium", "sparse", "patchy")
 
@@ -43,7 +43,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     rows = []
     for variant in a.variants.split(","):
-        ruin, cloud = synthetic.sample_ruin(variant, seed=0, size=1.0)
+        ruin, cloud = ruins.sample_ruin(variant, seed=0, size=1.0)
         for kind in ("plan", "vertical"):
             off = {False: [], True: []}
             iou = {False: [], True: []}

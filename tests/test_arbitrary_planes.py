@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 
 from xs_testutil import ROOT
-from xsection_addon.core import synthetic
+from xsection_addon.core.analysis.evaluate import compare_masks
 from xsection_addon.core.cloud import PointCloud
-from xsection_addon.core.evaluate import compare_masks
-from xsection_addon.core.pipeline import SectionParams, run_section
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.plane import Plane
+from xsection_synth import ruins
 
 ANGLE = np.radians(30.0)
 R = np.array([[np.cos(ANGLE), -np.sin(ANGLE), 0.0], [np.sin(ANGLE), np.cos(ANGLE), 0.0], [0.0, 0.0, 1.0]])
@@ -31,7 +31,7 @@ R = np.array([[np.cos(ANGLE), -np.sin(ANGLE), 0.0], [np.sin(ANGLE), np.cos(ANGLE
 
 @pytest.fixture(scope="module")
 def rotated():
-    ruin, cloud = synthetic.sample_ruin("medium", size=0.5)
+    ruin, cloud = ruins.sample_ruin("medium", size=0.5)
     x0, y0, x1, y1 = ruin.site
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
     rot = PointCloud.from_file_coordinates((cloud.file_xyz - centre) @ R.T + centre)
@@ -106,7 +106,7 @@ def test_cli_oblique_section_to_world_dxf(rotated, tmp_path):
     assert np.allclose(meta["plane"]["u"], plane.u, atol=1e-9)
     r = run("vector", sec, "--dxf", tmp_path / "rot.dxf", "--dxf-coords", "world")
     assert r.returncode == 0, r.stderr
-    from xsection_addon.core.dxf import read_dxf_regions
+    from xsection_addon.core.drawings.dxf import read_dxf_regions
     _, hatches = read_dxf_regions(str(tmp_path / "rot.dxf"))
     assert hatches
     pts = np.concatenate([w for rings in hatches for w, _, _ in rings])

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from xs_testutil import ROOT, room_cloud
-from xsection_addon.core import georef
-from xsection_addon.core.backdrop import make_backdrop, render_backdrop
 from xsection_addon.core.cloud import PointCloud
+from xsection_addon.core.drawings.backdrop import make_backdrop, render_backdrop
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.raster import Frame
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.io import georef
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.section.plane import Plane
+from xsection_addon.core.section.raster import Frame
 
 
 def _wall(y, x0, x1, z0, z1, step, rgb):

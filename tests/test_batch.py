@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from xs_testutil import ROOT, room_cloud
-from xsection_addon.core import batch
-from xsection_addon.core import index as ix
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.pipeline import SectionParams, run_section
-from xsection_addon.core.readers.las import write_las
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.io import index as ix
+from xsection_addon.core.io.readers.las import write_las
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.runs import batch
+from xsection_addon.core.section.pipeline import SectionParams, run_section
 
 PLANES = [{"name": "plan", "plane": "z=1.0"},
           {"name": "side", "plane": "x=2.0"},

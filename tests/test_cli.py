@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from xs_testutil import ROOT, SHARED_DATA, room_cloud
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.io.readers.ply import write_ply
 
 # Blocks bpy: any import of it inside the CLI fails loudly.
 NO_BPY = "import sys; sys.modules['bpy'] = None; from xsection_addon.cli import main; sys.exit(main(sys.argv[1:]))"

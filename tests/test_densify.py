@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from xs_cliutil import cli, one_line_error
-from xsection_addon.core import meshgen as mg
-from xsection_addon.core import meshsection as ms
-from xsection_addon.core.densify import densify_experiment, subdivide, unique_edges
-from xsection_addon.core.pipeline import SectionParams
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.analysis import meshsection as ms
+from xsection_addon.core.analysis.subdivision import densify_experiment, subdivide, unique_edges
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.section.pipeline import SectionParams
+from xsection_addon.core.section.plane import Plane
+from xsection_synth import meshes as mg
 
 def area(v, f):
     return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
@@ -87,7 +87,7 @@ def test_densify_cli(tmp_path):
     meta = json.load(open(out / "densify.json"))
     assert len(meta["rows"]) == 3 and all((out / n).exists() for n in meta["files"])
     assert {"iou_vs_density.png", "level_2.ply", "level_0_overlay.png", "densify.md"} <= set(meta["files"])
-    from xsection_addon.core.readers import open_cloud
+    from xsection_addon.core.io.readers import open_cloud
     assert open_cloud(str(out / "level_2.ply")).count == meta["rows"][2]["vertices"]
     r = cli("densify", mesh, "--plane", "z=0.8", "--levels", "-1", "--out", tmp_path / "bad")
     assert one_line_error(r, "--levels") and not (tmp_path / "bad").exists()

@@ -7,11 +7,11 @@ import pytest
 
 from xs_cliutil import cli, one_line_error
 from xs_testutil import room_cloud
-from xsection_addon.core import density as dn
-from xsection_addon.core.nn import nn_distance
-from xsection_addon.core.pipeline import SectionParams
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.analysis import density as dn
+from xsection_addon.core.analysis.neighbours import nn_distance
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.section.pipeline import SectionParams
+from xsection_addon.core.section.plane import Plane
 
 def brute(p, q=None):
     q = np.arange(len(p)) if q is None else q
@@ -152,7 +152,7 @@ def test_density_cli_writes_everything(room_ply, tmp_path):
     import cv2
     tif = cv2.imread(str(out / "spacing_map.tif"), cv2.IMREAD_UNCHANGED)
     assert tif.dtype == np.float32 and tif.shape == (meta["slice"]["height"], meta["slice"]["width"])
-    from xsection_addon.core.readers import open_cloud
+    from xsection_addon.core.io.readers import open_cloud
     sp = open_cloud(str(out / "spacing.ply"))
     assert sp.count == meta["source"]["points"] and "spacing" in sp.attribute_names()
 
@@ -170,7 +170,7 @@ def test_density_cli_bad_input(room_ply, tmp_path, args, fragment):
 
 
 def test_real_floor_scan_spacing_is_exact_and_outliers_are_found(shared_data):
-    from xsection_addon.core.readers import open_cloud
+    from xsection_addon.core.io.readers import open_cloud
     src = open_cloud(os.path.join(shared_data, "scan2bim_floor_sample3.ply"))
     xyz = src.local_xyz()
     ps = dn.point_spacing(xyz)

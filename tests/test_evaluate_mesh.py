@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from xs_cliutil import cli, one_line_error
-from xsection_addon.core import meshgen as mg
-from xsection_addon.core import meshsection as ms
-from xsection_addon.core.densify import subdivide
+from xsection_addon.core.analysis import meshsection as ms
+from xsection_addon.core.analysis.subdivision import subdivide
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.pipeline import SectionParams
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.raster import Frame
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.section.pipeline import SectionParams
+from xsection_addon.core.section.plane import Plane
+from xsection_addon.core.section.raster import Frame
+from xsection_synth import meshes as mg
 
 def centres_xyz(frame, plane):
     U, V = frame.centres()
@@ -185,7 +185,7 @@ def test_evaluate_mesh_needs_faces():
 
 
 def test_ruin_mesh_section_equals_the_synthetic_truth_of_its_parts():
-    from xsection_addon.core import synthetic as sy
+    from xsection_synth import ruins as sy
     ruin = sy.build_ruin(seed=0, size=0.5)
     solids, openings, columns = mg.ruin_boxes(ruin)
     v, f = mg.ruin_mesh(ruin, column_segments=48)

@@ -212,6 +212,30 @@ def test_zip_contents(built_zip):
 
 
 @needs_bpy
+def test_zip_holds_no_synthetic_or_test_code(built_zip):
+    """The generated ruins, meshes and the demo (xsection_synth/) serve the tests and the
+    benchmarks only: the zip holds none of their modules, nor any test code."""
+    import ast
+    synth = os.path.join(REPO, "xsection_synth")
+    assert os.path.isfile(os.path.join(synth, "ruins.py")), "xsection_synth/ is the generators' home"
+    entry_points = {"sample_ruin", "build_ruin", "box_union_mesh", "ruin_mesh", "run_demo"}
+    with zipfile.ZipFile(built_zip) as zf:
+        sources = {n: zf.read(n).decode("utf-8") for n in zf.namelist() if n.endswith(".py")}
+    for name in os.listdir(synth):
+        if name.endswith(".py") and name != "__init__.py":
+            assert not any(os.path.basename(n) == name for n in sources), name
+    for name, text in sources.items():
+        base = os.path.basename(name)
+        assert not base.startswith("test_") and base != "conftest.py", name
+        assert not name.startswith(("xsection_synth/", "benchmarks/", "tests/")), name
+        tree = ast.parse(text)
+        defined = {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+        assert not defined & entry_points, (name, defined & entry_points)
+        imports = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        assert "pytest" not in imports, name
+
+
+@needs_bpy
 def test_build_is_reproducible(built_zip, tmp_path):
     """Two builds give the same bytes (built back to back, so edits elsewhere in
     the tree between the fixture's build and this one cannot interfere; with one

@@ -10,11 +10,11 @@ import pytest
 
 from xs_testutil import ROOT, room_cloud
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.plane import Plane, select_points
-from xsection_addon.core.readers import open_cloud, read_cloud
-from xsection_addon.core.readers import las as las_mod
-from xsection_addon.core.readers import stream as stream_mod
-from xsection_addon.core.readers.las import write_copc
+from xsection_addon.core.io.readers import open_cloud, read_cloud
+from xsection_addon.core.io.readers import las as las_mod
+from xsection_addon.core.io.readers import stream as stream_mod
+from xsection_addon.core.io.readers.las import write_copc
+from xsection_addon.core.section.plane import Plane, select_points
 
 UTM = np.array([512345.0, 5401234.0, 212.0])
 
@@ -91,8 +91,8 @@ def test_las_8bit_colours_kept(tmp_path, room_utm):
 
 
 def test_las_and_laz_and_ply_same_section(tmp_path):
-    from xsection_addon.core.pipeline import SectionParams, run_section
-    from xsection_addon.core.readers.ply import write_ply
+    from xsection_addon.core.io.readers.ply import write_ply
+    from xsection_addon.core.section.pipeline import SectionParams, run_section
     xyz, _ = room_cloud(spacing=0.03)
     q = np.round(xyz / 2.0 ** -20) * 2.0 ** -20          # exactly representable in all three
     write_ply(str(tmp_path / "r.ply"), q)
@@ -252,7 +252,7 @@ def test_text_columns_detected(tmp_path, case):
 
 
 def test_pts_several_scans_and_streaming(tmp_path, monkeypatch):
-    from xsection_addon.core.readers import text as text_mod
+    from xsection_addon.core.io.readers import text as text_mod
     monkeypatch.setattr(text_mod, "SLICE_BYTES", 4096)    # many slices, counts inside them
     monkeypatch.setattr(text_mod, "KEEP_BYTES", 0)        # stream: nothing kept in memory
     rng = np.random.default_rng(2)

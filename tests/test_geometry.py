@@ -4,8 +4,8 @@ import pytest
 
 from xsection_addon.core.cloud import PointCloud
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.plane import Plane, parse_plane, select_points, select_slab
-from xsection_addon.core.raster import Frame, make_frame, rasterize, robust_bounds
+from xsection_addon.core.section.plane import Plane, parse_plane, select_points, select_slab
+from xsection_addon.core.section.raster import Frame, make_frame, rasterize, robust_bounds
 
 
 def _orthonormal(p):
@@ -67,7 +67,7 @@ def test_slab_matches_brute_force(plane):
 
 
 def test_slab_chunks_and_threads_give_same_result(monkeypatch):
-    import xsection_addon.core.plane as pl
+    import xsection_addon.core.section.plane as pl
     xyz = np.random.default_rng(4).random((10000, 3))
     xyz[::97, 1] = np.nan
     for plane in (Plane.axis("x", 0.5), Plane.from_normal([0.5, 0.5, 0.5], [1, 2, 3])):

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from xs_testutil import ROOT, room_cloud
-from xsection_addon.core import index as ix
 from xsection_addon.core.cloud import MemorySource, PointCloud
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.pipeline import SectionParams, run_section
-from xsection_addon.core.plane import Plane, select_points
-from xsection_addon.core.readers import open_cloud
-from xsection_addon.core.readers.las import LasSource, write_las
+from xsection_addon.core.io import index as ix
+from xsection_addon.core.io.readers import open_cloud
+from xsection_addon.core.io.readers.las import LasSource, write_las
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.plane import Plane, select_points
 
 UTM = np.array([512345.0, 5401234.0, 212.0])
 

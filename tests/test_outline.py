@@ -1,8 +1,8 @@
 """Outline completion: broken faces are extended, openings with reveals are not."""
 import numpy as np
 
-from xsection_addon.core.fill import find_holes
-from xsection_addon.core.outline import bridges, draw, free_ends, supported
+from xsection_addon.core.section.bridges import bridges, draw, free_ends, supported
+from xsection_addon.core.section.fill import find_holes
 
 
 def wall(gap=None, corner_gap=False, door=False):

@@ -9,10 +9,10 @@ import pytest
 from xs_testutil import room_cloud
 from xsection_addon.core.cloud import PointCloud
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.export import read_section, write_section
-from xsection_addon.core.pipeline import STAGES, SectionParams, process_raster, run_section
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.io.export import read_section, write_section
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.section.pipeline import STAGES, SectionParams, process_raster, run_section
+from xsection_addon.core.section.plane import Plane
 
 
 def iou(a, b):
@@ -94,7 +94,7 @@ def test_process_raster_is_pure():
     raw[10, 10:50] = raw[50, 10:50] = raw[10:51, 10] = raw[10:51, 50] = 255
     raw[10, 20:22] = 0
     keep = raw.copy()
-    from xsection_addon.core.raster import Frame
+    from xsection_addon.core.section.raster import Frame
     stages, stats = process_raster(raw, Frame(0, 1.2, 0.02, 60, 60), 1, 3, SectionParams(), False)
     assert np.array_equal(raw, keep)
     assert stages["final"][30, 30] == 255     # 0.78 m cavity: filled
@@ -134,7 +134,7 @@ def test_write_contract_and_georeference(tmp_path):
 def test_write_is_atomic_on_failure(tmp_path, monkeypatch, room):
     xyz, _ = room
     res = run_section(PointCloud(xyz=xyz), Plane.axis("z", 1.0), SectionParams(pixel=0.05))
-    import xsection_addon.core.outdir as od
+    import xsection_addon.core.io.outdir as od
     real = od._bytes
 
     def boom(name, data):          # the disk fills up at the last file

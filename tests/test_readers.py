@@ -4,8 +4,8 @@ import pytest
 
 from xsection_addon.core.cloud import PointCloud, choose_shift
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.readers import open_cloud, read_cloud
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.io.readers import open_cloud, read_cloud
+from xsection_addon.core.io.readers.ply import write_ply
 
 
 @pytest.fixture

@@ -7,9 +7,9 @@ import pytest
 
 from xs_cliutil import cli, one_line_error
 from xs_testutil import room_cloud
-from xsection_addon.core import meshgen as mg
-from xsection_addon.core.densify import subdivide
-from xsection_addon.core.readers.ply import write_ply
+from xsection_addon.core.analysis.subdivision import subdivide
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_synth import meshes as mg
 
 
 @pytest.fixture(scope="module")

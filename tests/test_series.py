@@ -8,20 +8,20 @@ import numpy as np
 import pytest
 
 from xs_testutil import ROOT
-from xsection_addon.core import synthetic
-from xsection_addon.core.backdrop import make_backdrop
 from xsection_addon.core.cloud import MemorySource, PointCloud
+from xsection_addon.core.drawings.backdrop import make_backdrop
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.pipeline import SectionParams, run_section
-from xsection_addon.core.plane import Plane, select_points
-from xsection_addon.core.readers.ply import write_ply
-from xsection_addon.core.series import (BackdropSpec, _scan, _SeriesSource, axis_series, iter_series,
-                                        offset_series, run_series, series_values)
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.runs.series import (BackdropSpec, _scan, _SeriesSource, axis_series,
+                                             iter_series, offset_series, run_series, series_values)
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.plane import Plane, select_points
+from xsection_synth import ruins
 
 
 @pytest.fixture(scope="module")
 def ruin():
-    return synthetic.sample_ruin("medium", size=0.5)
+    return ruins.sample_ruin("medium", size=0.5)
 
 
 class CountingSource(MemorySource):
@@ -124,7 +124,7 @@ def test_run_series_files_index_and_empty_slabs(ruin, tmp_path):
     # the sweep backdrop equals the single-section backdrop
     e = full[1]
     plane = Plane.from_dict(e["plane"])
-    from xsection_addon.core.raster import Frame
+    from xsection_addon.core.section.raster import Frame
     import cv2
     fr = Frame.from_geotransform(g, idx["common_frame"]["width"], idx["common_frame"]["height"])
     one = make_backdrop(cloud, plane, fr, depth_limit=5.0)

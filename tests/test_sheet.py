@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from xs_testutil import ROOT, room_cloud
-from xsection_addon.core import drawing as dw
-from xsection_addon.core import georef
-from xsection_addon.core.pipeline import SectionParams, run_section
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.sheet import render_sheet
-from xsection_addon.core.readers.ply import write_ply
-from xsection_addon.core.vector import vectorize
+from xsection_addon.core.drawings import conventions as dw
+from xsection_addon.core.drawings.sheet import render_sheet
+from xsection_addon.core.drawings.vector import vectorize
+from xsection_addon.core.io import georef
+from xsection_addon.core.io.readers.ply import write_ply
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.plane import Plane
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def test_pdf_page_size_png_world_file_and_true_scale(plan, tmp_path):
     assert wf[0] == pytest.approx(25.4 / 100 * 50 / 1000, rel=1e-6)     # one sheet pixel in metres at 1:50
     assert wf[3] == pytest.approx(-wf[0]) and wf[1] == 0 and wf[2] == 0
     # the world file puts the sheet's poché pixels (inside the drawing area) on the section's poché
-    from xsection_addon.core.sheet import sheet_layout
+    from xsection_addon.core.drawings.sheet import sheet_layout
     (W, H), draw, _, _ = sheet_layout("A3", True)
     px = 100 / 25.4
     c0, c1 = int((draw[0] + 2) * px), int((draw[0] + draw[2] - 2) * px)

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.fill import find_holes, fill_holes, leaky_cavities
-from xsection_addon.core.morphology import close, dilate, erode, extra_closing
-from xsection_addon.core.post import PixelStats, denoise, ground_base, ground_profile, subpixel_trim
-from xsection_addon.core.raster import Frame
+from xsection_addon.core.section.fill import find_holes, fill_holes, leaky_cavities
+from xsection_addon.core.section.morphology import close, dilate, erode, extra_closing
+from xsection_addon.core.section.post import PixelStats, denoise, ground_base, ground_profile, subpixel_trim
+from xsection_addon.core.section.raster import Frame
 
 
 def dashed_line(gap, length=200, h=60):

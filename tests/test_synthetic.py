@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from xsection_addon.core import synthetic as sy
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.raster import Frame
+from xsection_addon.core.section.plane import Plane
+from xsection_addon.core.section.raster import Frame
+from xsection_synth import ruins as sy
 
 
 @pytest.fixture(scope="module")
@@ -433,7 +433,7 @@ def test_target_points_sets_the_spacing(ruin):
 
 
 def test_sample_ruin_and_ply_round_trip(tmp_path):
-    from xsection_addon.core.readers.ply import PlySource
+    from xsection_addon.core.io.readers.ply import PlySource
     ruin, cloud = sy.sample_ruin("sparse", seed=1, size=0.5)
     assert isinstance(ruin, sy.Ruin) and len(cloud) > 50_000
     path = str(tmp_path / "ruin.ply")

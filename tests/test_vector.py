@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 import xs_testutil  # noqa: F401  (puts the repository on sys.path)
-from xsection_addon.core import synthetic
-from xsection_addon.core.dxf import LAYERS, read_dxf_regions, write_dxf
-from xsection_addon.core.evaluate import compare_masks
-from xsection_addon.core.pipeline import SectionParams, run_section
-from xsection_addon.core.plane import Plane
-from xsection_addon.core.raster import Frame
-from xsection_addon.core.svg import read_svg_rings, svg_document, write_svg
-from xsection_addon.core.vector import ring_area, trace_mask, vectorize
+from xsection_addon.core.analysis.evaluate import compare_masks
+from xsection_addon.core.drawings.dxf import LAYERS, read_dxf_regions, write_dxf
+from xsection_addon.core.drawings.svg import read_svg_rings, svg_document, write_svg
+from xsection_addon.core.drawings.vector import ring_area, trace_mask, vectorize
+from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.plane import Plane
+from xsection_addon.core.section.raster import Frame
+from xsection_synth import ruins
 
 
 def raster_rings(rings, frame):
@@ -105,7 +105,7 @@ def test_exact_round_trip_and_orientation():
 
 @pytest.fixture(scope="module")
 def ruin_sections():
-    ruin, cloud = synthetic.sample_ruin("medium", size=0.5)
+    ruin, cloud = ruins.sample_ruin("medium", size=0.5)
     out = {}
     for name, plane in ruin.suggested_sections():
         if name in ("plan_z1.0", "front_rooms_apse", "side_courtyard_nave"):

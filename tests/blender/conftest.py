@@ -10,7 +10,7 @@
 * Test modules start with ``pytest.importorskip("bpy")``, so the whole
   directory is skipped, with the reason, where bpy is not importable.
 
-Clouds are generated here: the synthetic ruin of ``core.synthetic`` when it
+Clouds are generated here: the synthetic ruin of ``xsection_synth.ruins`` when it
 is there, and a small box room of our own (walls scanned on both faces, a
 door with its reveals, floor and outside ground).
 """
@@ -130,7 +130,7 @@ def in_walls(walls, x, y, door=(1.5, 2.5), z=1.0, door_head=2.1, t=0.3):
 
 
 def write(path, xyz, rgb=None, **kw):
-    from xsection_addon.core.readers.ply import write_ply
+    from xsection_addon.core.io.readers.ply import write_ply
     write_ply(str(path), xyz, rgb=rgb, **kw)
     return str(path)
 
@@ -163,15 +163,15 @@ def geo_room(data_dir):
 
 @pytest.fixture(scope="session")
 def ruin(data_dir):
-    """(path, ruin or None): the synthetic ruin (sparse, size 0.5) when core.synthetic exists."""
+    """(path, ruin or None): the synthetic ruin (sparse, size 0.5) when xsection_synth.ruins exists."""
     try:
-        from xsection_addon.core import synthetic
+        from xsection_synth import ruins
     except ImportError:
         xyz, rgb, _ = box_room(seed=2)
         return write(data_dir / "ruin_fallback.ply", xyz, rgb), None
-    r, cloud = synthetic.sample_ruin("sparse", seed=0, size=0.5)
+    r, cloud = ruins.sample_ruin("sparse", seed=0, size=0.5)
     path = str(data_dir / "ruin.ply")
-    synthetic.write_cloud(path, cloud)
+    ruins.write_cloud(path, cloud)
     return path, r
 
 
@@ -213,7 +213,7 @@ def texture_lookup(obj, world):
 def pixel_centres_world(cloud, meta, rows, cols, offset=0.0):
     """World points of pixel centres of a section (section.json ``meta``), ``offset`` along the normal."""
     from xsection_addon.blender import coords
-    from xsection_addon.core.plane import Plane
+    from xsection_addon.core.section.plane import Plane
     g = meta["geotransform"]
     u = g[0] + (np.asarray(cols) + 0.5) * g[1]
     v = g[3] + (np.asarray(rows) + 0.5) * g[5]

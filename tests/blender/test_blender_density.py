@@ -8,8 +8,8 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 
 from xsection_addon.blender import cloud as cloud_mod  # noqa: E402
 from xsection_addon.blender import nodes  # noqa: E402
-from xsection_addon.core import density as dn  # noqa: E402
-from xsection_addon.core.nn import nn_distance  # noqa: E402
+from xsection_addon.core.analysis import density as dn  # noqa: E402
+from xsection_addon.core.analysis.neighbours import nn_distance  # noqa: E402
 
 
 def _import(path, **kw):
@@ -99,7 +99,7 @@ def test_density_of_a_proxy_is_measured_against_its_file(room, tmp_path):
     assert info["used"] == "source" and info["points"] == len(xyz)
     idx = cloud_mod.get_point_attribute(cloud.data, cloud_mod.SOURCE_INDEX_ATTR, np.int64)
     got = cloud_mod.get_point_attribute(cloud.data, nodes.SPACING_ATTR)
-    from xsection_addon.core.readers import open_cloud
+    from xsection_addon.core.io.readers import open_cloud
     full = open_cloud(path).local_xyz()
     assert np.allclose(got, nn_distance(full, idx), atol=1e-7)   # the file's spacing, not the proxy's
     # the proxy's own spacing is much larger
@@ -139,7 +139,7 @@ def test_failed_density_is_reported_and_changes_nothing(room, tmp_path, helpers,
         (tmp_path / "file").write_text("not a folder")
         kw = {"directory": str(tmp_path / "file" / "sub")}
     elif case == "tiny":
-        from xsection_addon.core.readers.ply import write_ply
+        from xsection_addon.core.io.readers.ply import write_ply
         write_ply(str(tmp_path / "one.ply"), np.zeros((1, 3)))
         _import(str(tmp_path / "one.ply"))
     before = helpers.snapshot()

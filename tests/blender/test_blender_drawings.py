@@ -11,8 +11,8 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 
 from xsection_addon.blender import coords  # noqa: E402
 from xsection_addon.blender import drawings as draw_mod  # noqa: E402
-from xsection_addon.core.export import read_section  # noqa: E402
-from xsection_addon.core.vector import outline_from_section  # noqa: E402
+from xsection_addon.core.io.export import read_section  # noqa: E402
+from xsection_addon.core.drawings.vector import outline_from_section  # noqa: E402
 
 
 def _sectioned(path, spec, out, **kw):
@@ -81,11 +81,11 @@ def test_svg_and_dxf_exports_of_the_current_section(room, tmp_path):
     text = svg.read_text()
     assert 'id="SECTION_POCHE"' in text or "SECTION_POCHE" in text
     assert "BACKDROP" in text and "data:image/png;base64" in text          # the backdrop, made on the way
-    from xsection_addon.core.svg import read_svg_rings
+    from xsection_addon.core.drawings.svg import read_svg_rings
     md, rings = read_svg_rings(str(svg))
     assert md["mm_per_m"] == pytest.approx(20.0)                            # 1:50
     assert len(rings) == len(outline.regions) and sum(map(len, rings)) == len(outline.rings())
-    from xsection_addon.core.dxf import read_dxf_regions
+    from xsection_addon.core.drawings.dxf import read_dxf_regions
     doc, regions = read_dxf_regions(str(dxf))
     assert len(regions) == len(outline.regions)
     for rings in regions:                                   # world coordinates: in the plane y = 1.5

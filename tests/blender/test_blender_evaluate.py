@@ -7,16 +7,16 @@ import pytest
 
 bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not installed")
 
-from xsection_addon.core.meshsection import evaluate_mesh  # noqa: E402
+from xsection_addon.core.analysis.meshsection import evaluate_mesh  # noqa: E402
 from xsection_addon.core.cloud import PointCloud  # noqa: E402
-from xsection_addon.core.plane import Plane  # noqa: E402
+from xsection_addon.core.section.plane import Plane  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def room_mesh(data_dir, helpers):
     """(vertices, quads, walls) of the hollow room and its vertices as a PLY cloud."""
     v, q, walls = helpers.hollow_room()
-    from xsection_addon.core.readers.ply import write_ply
+    from xsection_addon.core.io.readers.ply import write_ply
     path = str(data_dir / "mesh_room_vertices.ply")
     write_ply(path, v)
     return v, q, walls, path

@@ -8,9 +8,9 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 
 from xsection_addon.blender import cloud as cloud_mod  # noqa: E402
 from xsection_addon.blender import coords, ui  # noqa: E402
-from xsection_addon.core.pipeline import run_section  # noqa: E402
-from xsection_addon.core.plane import Plane  # noqa: E402
-from xsection_addon.core.readers import open_cloud, supported_extensions  # noqa: E402
+from xsection_addon.core.section.pipeline import run_section  # noqa: E402
+from xsection_addon.core.section.plane import Plane  # noqa: E402
+from xsection_addon.core.io.readers import open_cloud, supported_extensions  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def test_import_filter_lists_every_reader_format():
 
 @pytest.mark.parametrize("ext", ["las", "laz"])
 def test_las_and_laz_import_in_one_pass(las_files, room, monkeypatch, ext):
-    from xsection_addon.core.readers import las as las_mod
+    from xsection_addon.core.io.readers import las as las_mod
     passes = []
     orig = las_mod.LasSource._blocks
 
@@ -71,7 +71,7 @@ def test_e57_import_merges_scans_in_one_pass(tmp_path, monkeypatch):
         e.write_scan_raw(d, rotation=np.array([1.0, 0, 0, 0]), translation=np.array([tx, 0.0, 0.0]))
         scans.append(np.c_[d["cartesianX"] + tx, d["cartesianY"], d["cartesianZ"]])
     e.close()
-    from xsection_addon.core.readers import e57 as e57_mod
+    from xsection_addon.core.io.readers import e57 as e57_mod
     passes = []
     orig = e57_mod.E57Source._blocks
 
@@ -80,7 +80,7 @@ def test_e57_import_merges_scans_in_one_pass(tmp_path, monkeypatch):
         return orig(self, start, stop, attrs)
     monkeypatch.setattr(e57_mod.E57Source, "_blocks", counting)
     obj = _import(path)
-    from xsection_addon.core.readers.stream import BLOCK
+    from xsection_addon.core.io.readers.stream import BLOCK
     # one full pass (load); the core's shift looks at the first block only (E57 has no header bounds)
     assert passes.count((0, None)) == 1
     assert all(p == (0, None) or (p[0] == 0 and p[1] <= BLOCK) for p in passes), passes
@@ -122,7 +122,7 @@ def test_big_las_comes_in_as_a_display_proxy_and_sections_use_the_file(las_files
     assert meta["source"]["source_points"] == len(xyz) and meta["source"]["display_points"] == n
     assert meta["source"]["format"] == "las"
     assert plane.xsection.section.last_source == f"full source: {len(xyz):,} points"
-    from xsection_addon.core.export import read_section
+    from xsection_addon.core.io.export import read_section
     mask, _ = read_section(str(tmp_path / "s"))
     ref = run_section(path, Plane.axis("z", 1.0), plane.xsection.section.to_params())
     assert np.array_equal(mask, ref.mask)

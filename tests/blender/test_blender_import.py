@@ -9,7 +9,7 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 
 from xsection_addon.blender import cloud as cloud_mod  # noqa: E402
 from xsection_addon.blender import coords, nodes  # noqa: E402
-from xsection_addon.core.readers import open_cloud  # noqa: E402
+from xsection_addon.core.io.readers import open_cloud  # noqa: E402
 
 
 def _import(path, **kw):
@@ -158,7 +158,7 @@ def test_section_json_keeps_millimetres_of_a_georeferenced_file(geo_room, tmp_pa
     g = meta["geotransform"]
     # a plan's geotransform is GIS-like: u = x, v = y in file coordinates, snapped to the pixel
     assert abs(g[0] / g[1] - round(g[0] / g[1])) < 1e-6 and abs(g[3] / g[1] - round(g[3] / g[1])) < 1e-6
-    from xsection_addon.core.export import read_section
+    from xsection_addon.core.io.export import read_section
     # the left wall (x in [-0.3, 0] + offset) sits where the geotransform says, in file metres
     GEO = (512345.678, 5401234.567, 250.0)         # conftest.GEO_OFFSET
     mask, _ = read_section(str(out))
@@ -167,8 +167,8 @@ def test_section_json_keeps_millimetres_of_a_georeferenced_file(geo_room, tmp_pa
     assert mask[row, col(-0.15)] == 255 and mask[row, col(-0.04)] == 255
     assert mask[row, col(-0.36)] == 0 and mask[row, col(0.06)] == 0
     # the same section straight from the core (float64 all the way) is identical
-    from xsection_addon.core.pipeline import run_section
-    from xsection_addon.core.plane import Plane
+    from xsection_addon.core.section.pipeline import run_section
+    from xsection_addon.core.section.plane import Plane
     res = run_section(path, Plane.axis("z", 251.234), plane.xsection.section.to_params())
     assert res.frame.geotransform == g
     assert np.array_equal(mask, res.mask)
@@ -195,7 +195,7 @@ def test_nan_points_are_dropped_with_a_warning(tmp_path, room):
     from xsection_addon.blender.util import Log
     xyz = room[1][:2000].copy()
     xyz[[3, 50, 700]] = np.nan
-    from xsection_addon.core.readers.ply import write_ply
+    from xsection_addon.core.io.readers.ply import write_ply
     path = tmp_path / "nan.ply"
     write_ply(str(path), xyz, rgb=room[2][:2000])
     log = Log()

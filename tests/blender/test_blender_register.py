@@ -8,7 +8,7 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 import xsection_addon  # noqa: E402
 from xsection_addon.blender import gizmos, keymaps, operators, props, ui  # noqa: E402
 from xsection_addon.blender import scene as xscene  # noqa: E402
-from xsection_addon.core.readers import supported_extensions  # noqa: E402
+from xsection_addon.core.io.readers import supported_extensions  # noqa: E402
 
 
 def _import_menu_funcs():

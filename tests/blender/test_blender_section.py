@@ -10,10 +10,10 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 
 from xsection_addon.blender import camera as cam_mod  # noqa: E402
 from xsection_addon.blender import coords  # noqa: E402
-from xsection_addon.core.export import read_section  # noqa: E402
-from xsection_addon.core.pipeline import run_section  # noqa: E402
-from xsection_addon.core.plane import select_slab  # noqa: E402
-from xsection_addon.core.raster import rasterize  # noqa: E402
+from xsection_addon.core.io.export import read_section  # noqa: E402
+from xsection_addon.core.section.pipeline import run_section  # noqa: E402
+from xsection_addon.core.section.plane import select_slab  # noqa: E402
+from xsection_addon.core.section.raster import rasterize  # noqa: E402
 
 
 def _cloud_and_plane(path, spec):
@@ -52,7 +52,7 @@ def test_section_writes_the_cli_files_and_places_the_textured_cut(room, tmp_path
     bpy.context.view_layer.update()
     mw = coords.matrix_np(sec.matrix_world)
     got = np.array([list(p.co) for p in sec.data.vertices]) @ mw[:3, :3].T + mw[:3, 3]
-    from xsection_addon.core.raster import Frame
+    from xsection_addon.core.section.raster import Frame
     frame = Frame.from_geotransform(meta["geotransform"], meta["width"], meta["height"])
     want = coords.frame_corners_world(coords.plane_from_object(plane, cloud), frame, cloud)
     assert np.abs(got - want[[3, 2, 1, 0]]).max() < 1e-4
@@ -65,7 +65,7 @@ def _pixel_centres_world(plane, cloud, meta, rows, cols):
     g = meta["geotransform"]
     u = g[0] + (cols + 0.5) * g[1]
     v = g[3] + (rows + 0.5) * g[5]
-    from xsection_addon.core.plane import Plane
+    from xsection_addon.core.section.plane import Plane
     p = Plane.from_dict(meta["plane"])
     return coords.file_to_world(cloud, p.world(u, v))
 
@@ -87,8 +87,8 @@ def test_registration_world_points_hit_their_texels(ruin, tmp_path, helpers):
         alpha = helpers.texture_lookup(sec, world)[:, 3]
         assert np.all(alpha == want), (want, np.unique(alpha, return_counts=True))
     if r is not None:                                 # exact ground truth: deep inside the walls
-        from xsection_addon.core.plane import Plane
-        from xsection_addon.core.raster import Frame
+        from xsection_addon.core.section.plane import Plane
+        from xsection_addon.core.section.raster import Frame
         frame = Frame.from_geotransform(meta["geotransform"], meta["width"], meta["height"])
         truth = r.section_truth(Plane.from_dict(meta["plane"]), frame)
         deep = cv2.erode(truth, np.ones((7, 7), np.uint8)) > 0
@@ -135,8 +135,8 @@ def test_camera_is_fitted_to_the_frame_and_projection_equals_the_core_raster(rui
     # the raw raster through the camera's own matrices vs the core's rasterize on the same frame
     raw_cam = cv2.imread(str(tmp_path / "cam" / "stage_1_raw.png"), cv2.IMREAD_UNCHANGED)
     src_plane = coords.plane_from_object(plane, cloud)
-    from xsection_addon.core.raster import Frame
-    from xsection_addon.core.readers import open_cloud
+    from xsection_addon.core.io.readers import open_cloud
+    from xsection_addon.core.section.raster import Frame
     frame = Frame.from_geotransform(meta["geotransform"], w, h)
     slab = select_slab(open_cloud(path), src_plane, t)
     raw_core = rasterize(frame, slab.u, slab.v)[0]

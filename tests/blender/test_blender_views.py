@@ -32,7 +32,7 @@ def _evaluated_counts(obj):
 def test_auto_orient_levels_and_squares_a_tilted_room(tmp_path, room):
     path, xyz, rgb, _ = room
     tilt = _rot(2, 27.0) @ _rot(0, 4.0) @ _rot(1, -3.0)        # turn the walls, tip the ground
-    from xsection_addon.core.readers.ply import write_ply
+    from xsection_addon.core.io.readers.ply import write_ply
     p = str(tmp_path / "tilted.ply")
     write_ply(p, xyz @ tilt.T + [10.0, 20.0, 5.0], rgb=rgb)
     assert bpy.ops.xsection.import_cloud(filepath=p) == {'FINISHED'}

@@ -1,7 +1,7 @@
 """Density and evaluation in the scene: the analysis half of the core, wired to objects.
 
 * :func:`density` — the thesis's density analysis of a cloud object
-  (``core.density.analyse``): spacing statistics and peak density on the
+  (``core.analysis.density.analyse``): spacing statistics and peak density on the
   object as ``obj["xsection_density"]`` (shown in the panel), and two POINT
   attributes on its mesh: ``xs_spacing`` (FLOAT, each vertex's
   nearest-neighbour distance in metres, NaN where not measured) and
@@ -9,11 +9,11 @@
   thesis's key 4), which the *Sparse* display mode colours.  A display proxy
   is measured against its full-resolution source file: the statistics are
   the file's, and each shown point's spacing is its distance to the nearest
-  point of the file.  Optionally the density files (``core.density.write_density``)
+  point of the file.  Optionally the density files (``core.analysis.density.write_density``)
   and, with a section plane, the per-pixel spacing map of the slice as an
   image at the cut.
 * :func:`evaluate` — a mesh object (with faces) against a section plane
-  (``core.meshsection.evaluate_mesh``: the point section of its vertices
+  (``core.analysis.meshsection.evaluate_mesh``: the point section of its vertices
   against the exact section of its faces, on the same grid), the evaluation
   files (``write_evaluation``) next to the plane's section files, IoU/FP/FN
   on the plane (``plane["xsection_evaluation"]``) and the Figure 7 overlay as
@@ -27,10 +27,10 @@ from typing import Optional
 import bpy
 import numpy as np
 
-from ..core import density as dn
+from ..core.analysis import density as dn
 from ..core.cloud import MemorySource, PointCloud
 from ..core.errors import XSectionError
-from ..core.readers import open_cloud
+from ..core.io.readers import open_cloud
 from . import cloud as cloud_mod
 from . import coords, nodes
 from . import section as section_mod
@@ -101,7 +101,7 @@ def density(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str 
         spacing = ps.spacing[index].astype(np.float32)
         todo = ~np.isfinite(spacing)
         if todo.any():       # sampled out of the statistics: measure those against the whole file
-            from ..core.nn import nn_distance
+            from ..core.analysis.neighbours import nn_distance
             spacing[todo] = nn_distance(rep.xyz, index[todo])
     with np.errstate(invalid="ignore"):
         sparse = spacing > thr
@@ -152,14 +152,14 @@ def spacing_rgba(sl) -> np.ndarray:
     """(H, W, 4) sRGB image of a slice's spacing map on its frame: pixels with points
     coloured by spacing / the closing's bridge (green ... red), the final section
     light grey, the rest transparent."""
-    from ..core import plot
+    from ..core.analysis import charts
     h, w = sl.frame.shape
     out = np.zeros((h, w, 4), np.uint8)
     out[sl.final > 0] = (226, 226, 226, 200)
     has = np.isfinite(sl.spacing_map)
     if has.any():
         t = (sl.spacing_map[has] / sl.bridge_m).astype(np.float32)
-        out[has, :3] = plot.colour_ramp(t)
+        out[has, :3] = charts.colour_ramp(t)
         out[has, 3] = 255
     return out
 
@@ -219,7 +219,7 @@ def evaluate(context, plane_obj, mesh_obj, open_mode: str = 'CLOSED', rule: str 
              directory: str = "", show_overlay: bool = True, log: Optional[Log] = None, progress=None):
     """Evaluate ``mesh_obj`` on ``plane_obj``'s section (see the module docstring);
     returns the core ``MeshEvaluation``."""
-    from ..core.meshsection import evaluate_mesh, write_evaluation
+    from ..core.analysis.meshsection import evaluate_mesh, write_evaluation
     log = log or Log()
     say = progress or (lambda f, m="": None)
     cloud_obj = section_mod.plane_cloud(plane_obj)

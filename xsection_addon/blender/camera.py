@@ -2,7 +2,7 @@
 
 :func:`fit_section_camera` makes an orthographic camera look along the
 plane's -n from the +n side, centred on a core
-:class:`~xsection_addon.core.raster.Frame`: ``ortho_scale`` = frame width in
+:class:`~xsection_addon.core.section.raster.Frame`: ``ortho_scale`` = frame width in
 metres (sensor fit horizontal), resolution = raster width x height, no
 shift, and the clip range = the slab (``clip_start`` = standoff - t/2 ...
 ``clip_end`` = standoff + t/2 from a camera ``standoff`` metres in front of
@@ -26,8 +26,8 @@ import bpy
 import numpy as np
 
 from ..core.errors import XSectionError
-from ..core.plane import Plane
-from ..core.raster import Frame
+from ..core.section.plane import Plane
+from ..core.section.raster import Frame
 from . import coords, nodes
 
 #: the camera sits this far in front of the slab's near face (metres)

@@ -12,7 +12,7 @@ Three systems meet here:
 
 A section plane object's local +Z is the plane normal n, its local X the
 image right u and its local Y the image up v (``u × v = n``), exactly the
-core :class:`~xsection_addon.core.plane.Plane` convention, so the section
+core :class:`~xsection_addon.core.section.plane.Plane` convention, so the section
 camera can look along the object's -Z.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Optional
 import numpy as np
 from mathutils import Matrix
 
-from ..core.plane import Plane
+from ..core.section.plane import Plane
 from .util import clean_float
 
 SHIFT_KEY = "xsection_shift"

@@ -5,7 +5,7 @@ The *current section* of a plane is the one ``xsection.section`` wrote last
 Everything here reads it back through the core, exactly as the CLI's
 ``vector``, ``sheet`` and ``backdrop`` commands do on a section folder:
 
-* :func:`section_curve` — the outline (``core.vector.vectorize``) as a 2-D
+* :func:`section_curve` — the outline (``core.drawings.vector.vectorize``) as a 2-D
   curve object with fill (holes as holes), at the cut: its local X/Y are the
   plane's U/V, placed in the cloud's local frame (file − shift), parented to
   the plane like the textured section;
@@ -34,11 +34,11 @@ from typing import List, Optional
 import bpy
 import numpy as np
 
-from ..core import drawing as dw
+from ..core.drawings import conventions as dw
 from ..core.errors import XSectionError
-from ..core.export import read_section
-from ..core.plane import AXIS_NAMES, Plane
-from ..core.raster import Frame
+from ..core.io.export import read_section
+from ..core.section.plane import AXIS_NAMES, Plane
+from ..core.section.raster import Frame
 from . import coords
 from . import section as section_mod
 from .util import Log, collection_of
@@ -70,13 +70,13 @@ class Current:
         self.fill = self.meta.get("parameters", {}).get("color", "#1e1e1e")
 
     def outline(self, tolerance_px: float = 0.5, min_area: float = 0.0):
-        from ..core.vector import vectorize
+        from ..core.drawings.vector import vectorize
         if not np.isfinite(tolerance_px) or tolerance_px < 0:
             raise XSectionError(f"the outline tolerance must be >= 0 pixels, got {tolerance_px}")
         return vectorize(self.mask, self.frame, self.plane, tolerance_px * self.frame.pixel, min_area)
 
     def backdrop_image(self):
-        from ..core.backdrop import read_backdrop
+        from ..core.drawings.backdrop import read_backdrop
         return read_backdrop(self.dir) if self._backdrop_current() else None
 
     def backdrop_info(self) -> Optional[dict]:
@@ -108,7 +108,7 @@ def backdrop_spec(plane_obj, depth_limit=None, shade=None, fade=None, gap_fill=N
             "shade": SHADES.get(shade or d.backdrop_shade, str(shade or "").lower()),
             "fade": float(d.backdrop_fade if fade is None else fade),
             "gap_fill": int(d.backdrop_gap_fill if gap_fill is None else gap_fill)}
-    from ..core.backdrop import check_backdrop_args
+    from ..core.drawings.backdrop import check_backdrop_args
     check_backdrop_args(spec["depth_limit"], spec["shade"], spec["fade"], spec["gap_fill"])
     return spec
 
@@ -186,7 +186,7 @@ def _backdrop_for_drawing(cur: Current, use: bool, spec: Optional[dict], log: Lo
 
 def export_svg(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
                backdrop: bool = True, spec: Optional[dict] = None, log: Optional[Log] = None) -> str:
-    from ..core.svg import write_svg
+    from ..core.drawings.svg import write_svg
     log = log or Log()
     path = _out_path(filepath, ".svg")
     scale = _check_scale(scale)
@@ -202,7 +202,7 @@ def export_svg(context, plane_obj, filepath: str, scale: float = 100.0, toleranc
 def export_dxf(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
                dxf_coords: str = 'BOTH', backdrop: bool = True, spec: Optional[dict] = None,
                log: Optional[Log] = None) -> str:
-    from ..core.dxf import write_dxf
+    from ..core.drawings.dxf import write_dxf
     log = log or Log()
     path = _out_path(filepath, ".dxf")
     scale = _check_scale(scale)
@@ -263,7 +263,7 @@ def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_sc
                  tolerance_px: float = 0.5, spec: Optional[dict] = None,
                  log: Optional[Log] = None) -> List[str]:
     """A PDF and/or PNG sheet of the current section (``filepath``'s stem for both)."""
-    from ..core import sheet as sh
+    from ..core.drawings import sheet as sh
     log = log or Log()
     if not (write_pdf or write_png):
         raise XSectionError("choose PDF and/or PNG for the sheet")
@@ -305,7 +305,7 @@ def _check_scale(scale) -> float:
 def ensure_backdrop(cur: Current, spec: Optional[dict] = None, log: Optional[Log] = None, progress=None):
     """``backdrop.png`` of the current section with ``spec`` (made from the cloud's
     source when missing, stale or made with other settings); returns its path."""
-    from ..core.backdrop import make_backdrop, write_backdrop
+    from ..core.drawings.backdrop import make_backdrop, write_backdrop
     spec = spec or backdrop_spec(cur.plane_obj)
     path = os.path.join(cur.dir, "backdrop.png")
     if cur._backdrop_current(spec):
@@ -354,7 +354,7 @@ def place_backdrop(context, plane_obj, spec: Optional[dict] = None, log: Optiona
 # -- series ----------------------------------------------------------------------------------------
 def series_planes(base: Plane, start: float, stop: float, step: float):
     """``[(name, Plane)]``: axis planes named by their coordinate, others by their offset."""
-    from ..core.series import axis_series, offset_series
+    from ..core.runs.series import axis_series, offset_series
     k = base.axis_index
     if k is not None and base.name in AXIS_NAMES.values() and base.normal[k] > 0:
         c = float(base.origin[k])
@@ -373,10 +373,10 @@ def series(context, plane_obj, start: float, stop: float, step: float, frame_mod
            place: str = 'SCENE', backdrop: bool = False, directory: str = "", stages: bool = True,
            spec: Optional[dict] = None, log: Optional[Log] = None, progress=None):
     """Parallel sections along the plane's normal from ``start`` to ``stop`` (offsets
-    in metres) every ``step``, from one pass over the cloud (``core.series.run_series``);
+    in metres) every ``step``, from one pass over the cloud (``core.runs.series.run_series``);
     with ``place='SCENE'`` each section is placed at its cut (a collection
     ``Series <plane>``).  Returns the core ``SeriesResult``."""
-    from ..core.series import BackdropSpec, run_series
+    from ..core.runs.series import BackdropSpec, run_series
     log = log or Log()
     say = progress or (lambda f, m="": None)
     cloud_obj = section_mod.plane_cloud(plane_obj)

@@ -17,8 +17,8 @@ from bpy.types import Operator, OperatorFileListElement
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.errors import XSectionError
-from ..core.plane import parse_vector
-from ..core.readers import supported_extensions
+from ..core.io.readers import supported_extensions
+from ..core.section.plane import parse_vector
 from . import analysis
 from . import drawings as draw_mod
 from . import render as render_mod

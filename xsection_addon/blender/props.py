@@ -4,7 +4,7 @@
 object (cloud, section plane, section) and, by role, the cloud's display
 settings (:class:`XSECTION_PG_cloud`) or the section plane's section
 settings (:class:`XSECTION_PG_section`, one field per
-:class:`~xsection_addon.core.pipeline.SectionParams` parameter).
+:class:`~xsection_addon.core.section.pipeline.SectionParams` parameter).
 ``Scene.xsection`` (:class:`XSECTION_PG_scene`) holds the render settings.
 """
 
@@ -15,7 +15,7 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorPro
                        IntProperty, PointerProperty, StringProperty)
 from bpy.types import PropertyGroup
 
-from ..core.pipeline import SectionParams
+from ..core.section.pipeline import SectionParams
 from . import nodes
 from .util import clean_float, hex_color
 

@@ -27,10 +27,10 @@ import numpy as np
 
 from ..core.cloud import PointCloud
 from ..core.errors import XSectionError
-from ..core.pipeline import SectionParams
-from ..core.plane import AXIS_NAMES, Plane, parse_plane
-from ..core.raster import make_frame
-from ..core.readers import open_cloud
+from ..core.io.readers import open_cloud
+from ..core.section.pipeline import SectionParams
+from ..core.section.plane import AXIS_NAMES, Plane, parse_plane
+from ..core.section.raster import make_frame
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords, nodes, orient
@@ -114,8 +114,8 @@ MAX_DISPLAY_POINTS = 3_000_000
 
 def _memory_mapped(src) -> bool:
     """Sources whose coordinates are memory-mapped columns (PLY): the fast import path."""
-    from ..core.index import IndexedSource
-    from ..core.readers.stream import StreamSource
+    from ..core.io.index import IndexedSource
+    from ..core.io.readers.stream import StreamSource
     return not isinstance(src, (StreamSource, IndexedSource))
 
 
@@ -149,7 +149,7 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
 
     A file with more than ``max_points`` points (0: no limit) comes in as a
     *display proxy*: a uniform random subsample of ``max_points`` points
-    (``core.index.proxy_points``), with each vertex's position in the file in
+    (``core.io.index.proxy_points``), with each vertex's position in the file in
     the INT attribute ``xs_source_index`` and the file's point count in
     ``obj["xsection_proxy_of"]``.  Sections are computed from the file at
     full resolution (*Use Source File*).
@@ -166,7 +166,7 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
     index = None
     say(0.1, "reading")
     if max_points and total > max_points:
-        from ..core.index import proxy_points
+        from ..core.io.index import proxy_points
         cloud, index = proxy_points(src, int(max_points), seed=int(seed))
     else:
         cloud = read_points(src)

@@ -4,12 +4,12 @@
 
 1. the core plane of the section plane object (file coordinates, see
    :mod:`.coords`) and the core parameters from its settings;
-2. the raster: ``CORE`` runs :func:`core.pipeline.run_section` on the source
+2. the raster: ``CORE`` runs :func:`core.section.pipeline.run_section` on the source
    file at full resolution (or the mesh's vertices when there is no file);
    ``CAMERA`` projects every point with the fitted section camera's matrices
    and ``RENDER`` renders the slab through it with Workbench, both then
-   going through :func:`core.pipeline.process_raster`;
-3. :func:`core.export.write_section` writes the CLI's files;
+   going through :func:`core.section.pipeline.process_raster`;
+3. :func:`core.io.export.write_section` writes the CLI's files;
 4. the filled section comes back as a plane mesh textured with
    ``section.png`` (alpha), exactly at the cut, parented to the plane object.
 """
@@ -24,14 +24,14 @@ from typing import Dict, Optional
 import bpy
 import numpy as np
 
-from ..core import auto as auto_mod
 from ..core.cloud import CloudSource, MemorySource
 from ..core.errors import XSectionError
-from ..core.export import write_section
-from ..core.pipeline import (DEFAULT_THICKNESS, SectionParams, SectionResult, check_slab,
-                             frame_for_slab, run_section, section_from_raster)
-from ..core.plane import Plane, select_points, select_slab
-from ..core.readers import open_cloud
+from ..core.io.export import write_section
+from ..core.io.readers import open_cloud
+from ..core.section import auto as auto_mod
+from ..core.section.pipeline import (DEFAULT_THICKNESS, SectionParams, SectionResult, check_slab,
+                                     frame_for_slab, run_section, section_from_raster)
+from ..core.section.plane import Plane, select_points, select_slab
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords

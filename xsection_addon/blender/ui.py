@@ -4,7 +4,7 @@ import bpy
 from bpy.types import FileHandler, Panel
 from bpy_extras.io_utils import poll_file_object_drop
 
-from ..core.readers import supported_extensions
+from ..core.io.readers import supported_extensions
 from . import coords, props
 
 

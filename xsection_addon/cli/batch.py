@@ -1,0 +1,63 @@
+"""``batch``: many planes through a site (one or many files), optionally on Dask."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+
+def register(sub) -> None:
+    from .options import add_section_args
+    p = sub.add_parser("batch", help="many section planes through a site (files = tiles), optionally on a Dask cluster")
+    p.add_argument("clouds", nargs="+", metavar="CLOUD", help="point file(s); several files are the tiles of one site")
+    p.add_argument("--planes", required=True, metavar="JSON",
+                   help='planes file: [{"name": "plan", "plane": "z=1.0"}, {"origin": [..], "normal": [..]}, ...]')
+    p.add_argument("--out", "-o", required=True, help="output directory (one sub-folder per plane)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    g.add_argument("--workers", type=int, default=0, help="start a local Dask cluster of N worker processes (0: no Dask)")
+    p.add_argument("--tile-points", type=int, default=None, help="points per tile task (default 8M)")
+    add_section_args(p)
+    p.add_argument("--no-stages", action="store_true", help="do not write the stage_*.png images")
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=cmd_batch)
+
+
+def cmd_batch(a) -> int:
+    from ..core.errors import XSectionError
+    from ..core.runs import batch
+    from .options import Progress, params_from_args
+    t0 = time.perf_counter()
+    params = params_from_args(a)
+    jobs = batch.load_planes(a.planes, params.thickness if params.thickness is not None else 0.5)
+    if a.workers < 0:
+        raise XSectionError("--workers must be >= 0")
+    bar = Progress(False if a.quiet else None)
+    try:
+        res = batch.run_batch(a.clouds, jobs, params, out_dir=None, scheduler=a.scheduler, workers=a.workers,
+                              tile_points=a.tile_points or batch.TILE_POINTS, progress=bar)
+    finally:
+        bar.done()
+    from ..core.io.export import write_section
+    out = os.path.abspath(a.out)
+    summary = {"format": "xsection-batch", "clouds": [os.path.abspath(c) for c in a.clouds],
+               "workers": res.workers, "tiles": res.tiles, "planes": []}
+    for name, r in res.results.items():
+        files = write_section(r, os.path.join(out, name), stages=not a.no_stages)
+        summary["planes"].append({"name": name, "plane": r.plane.to_dict(), "folder": name,
+                                  "points_in_slab": int(r.slab_points),
+                                  "section_area_m2": r.stats["section_area_m2"], "warnings": r.warnings})
+        if not a.quiet:
+            for w in r.warnings:
+                print(f"warning: {name}: {w}", file=sys.stderr)
+            print(f"{name}: {r.frame.width}x{r.frame.height} px, {r.slab_points} slab points, "
+                  f"{r.stats['section_area_m2']:.2f} m² -> {os.path.dirname(files['mask.png'])}")
+    summary["seconds"] = round(time.perf_counter() - t0, 3)
+    tmp = os.path.join(out, ".batch.json.partial")
+    with open(tmp, "w") as f:
+        json.dump(summary, f, indent=1)
+    os.replace(tmp, os.path.join(out, "batch.json"))
+    if not a.quiet:
+        print(f"{len(jobs)} planes, {res.tiles} tiles, {res.workers} ({summary['seconds']:.2f} s)")
+    return 0

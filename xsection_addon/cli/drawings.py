@@ -1,0 +1,368 @@
+"""Drawing commands: ``vector``, ``backdrop``, ``sheet`` and ``drawing``.
+
+* ``vector SECTION_DIR --svg out.svg --dxf out.dxf --scale 50`` — outlines of a
+  section as true-scale SVG, DXF (metres, world coordinates), GeoJSON (plans)
+  or JSON;
+* ``backdrop CLOUD SECTION_DIR --depth-limit 10`` — the elevation behind the
+  cut on the section's grid (``backdrop.png``);
+* ``sheet SECTION_DIR --pdf sheet.pdf --png sheet.png --paper A3 --scale 50`` —
+  a drawing sheet with scale bar, north arrow / view key, grid, title block;
+* ``drawing CLOUD --plane ... --out DIR`` — all of it in one go: the section
+  files, the backdrop, drawing.svg, drawing.dxf, sheet.pdf and sheet.png.
+
+Heavy libraries (ezdxf, matplotlib) are imported inside the functions.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from ..core.errors import XSectionError
+
+FORMATS = ("svg", "dxf", "pdf", "png")
+
+
+def _scale_arg(p, default="100"):
+    p.add_argument("--scale", default=default,
+                   help=f"drawing scale 1:N, e.g. 50 or 1:50 (default {default})")
+
+
+def _vector_args(p):
+    g = p.add_argument_group("vector outline")
+    g.add_argument("--tolerance", type=float, default=None,
+                   help="outline simplification in metres (default half a pixel; 0 = exact pixel staircase)")
+    g.add_argument("--min-area", type=float, default=0.0, help="leave out pieces smaller than this, m² (default 0)")
+    g.add_argument("--dxf-coords", choices=("both", "world", "plane"), default="both",
+                   help="DXF coordinates: world (in the plane at its true 3-D place), plane (2-D u, v), "
+                        "both (world in model space + a 2-D block SECTION_2D; default)")
+
+
+def _sheet_args(p):
+    g = p.add_argument_group("sheet")
+    g.add_argument("--paper", default="A3", help="A4, A3, A2, A1 or A0 (default A3)")
+    o = g.add_mutually_exclusive_group()
+    o.add_argument("--landscape", dest="landscape", action="store_true", default=True,
+                   help="landscape sheet (default)")
+    o.add_argument("--portrait", dest="landscape", action="store_false")
+    g.add_argument("--dpi", type=int, default=200, help="PNG sheet resolution (default 200)")
+    g.add_argument("--title", default=None, help="site name for the title block (default: the file name)")
+    g.add_argument("--no-grid", action="store_true", help="no metre grid")
+
+
+def _backdrop_args(g, with_switch=False):
+    if with_switch:
+        g.add_argument("--backdrop", action="store_true",
+                       help="also render the elevation behind the cut (backdrop.png) and draw it under the poché")
+    g.add_argument("--depth-limit", type=float, default=10.0,
+                   help="backdrop: points up to this far behind the plane, metres (default 10)")
+    g.add_argument("--shade", choices=("depth", "rgb"), default="depth",
+                   help="backdrop: grey by depth (near dark, far light; default) or the scan's colours")
+    g.add_argument("--fade", type=float, default=0.4,
+                   help="backdrop, rgb shading: fade towards white at the depth limit, 0..1 (default 0.4)")
+    g.add_argument("--gap-fill", type=int, default=1,
+                   help="backdrop: fill empty pixels from neighbours within this many pixels (default 1)")
+
+
+def _resolve_scale(text, allow_fit=False):
+    from ..core.drawings import conventions as dw
+    if allow_fit and str(text).strip().lower() == "fit":
+        return "fit"
+    return dw.parse_scale(text)
+
+
+def _check_sheet_args(a):
+    from ..core.drawings import conventions as dw
+    dw.paper_size(a.paper)
+    if a.dpi < 50 or a.dpi > 1200:
+        raise XSectionError(f"--dpi must be between 50 and 1200, got {a.dpi}")
+
+
+def _pick_scale(scale, outline, meta, paper, landscape, backdrop=None):
+    """'fit' → the largest standard scale at which the drawing fits the paper."""
+    from ..core.drawings import conventions as dw
+    from ..core.drawings import sheet as sh
+    if scale != "fit":
+        return scale
+    ext = dw.content_extent(outline.bounds(), outline.frame)
+    _, draw, _, _ = sh.sheet_layout(paper, landscape)
+    s = dw.fitting_scale((ext[2] - ext[0], ext[3] - ext[1]), (draw[2] - 2 * sh.PAD, draw[3] - 2 * sh.PAD))
+    if s is None:
+        raise XSectionError(f"no standard scale up to 1:10000 fits the section on {paper}")
+    return float(s)
+
+
+def _say(a, msg):
+    if not getattr(a, "quiet", False):
+        print(msg)
+
+
+def _warn(a, msg):
+    if not getattr(a, "quiet", False):
+        print(f"warning: {msg}", file=sys.stderr)
+
+
+# -- vector --------------------------------------------------------------------------
+def write_vectors(outline, meta, section_dir, svg=None, dxf=None, geojson=None, json_path=None,
+                  scale=100.0, dxf_coords="both", use_backdrop=True):
+    """Write the requested vector files of an outline; returns the paths."""
+    from ..core.drawings import conventions as dw
+    from ..core.drawings.backdrop import read_backdrop
+    out = []
+    bd_path = os.path.join(section_dir, "backdrop.png") if section_dir else None
+    has_bd = use_backdrop and bd_path is not None and os.path.exists(bd_path)
+    fill = meta.get("parameters", {}).get("color", "#1e1e1e")
+    if svg:
+        from ..core.drawings.svg import write_svg
+        bd = read_backdrop(section_dir) if has_bd else None
+        out.append(write_svg(outline, svg, scale=scale, backdrop=bd, fill=fill))
+    if dxf:
+        from ..core.drawings.dxf import write_dxf
+        fields = dict(dw.title_fields(meta, scale))
+        caption = [f"{fields['site / file']}  -  SECTION {fields['plane']}  {dw.scale_label(scale)}",
+                   f"{fields['view']}  -  t {fields['slab t']}  {fields['closing']}  pixel {fields['pixel']}  "
+                   f"-  {fields['date']}"]
+        out.append(write_dxf(outline, dxf, scale=scale, coords=dxf_coords,
+                             backdrop_path=bd_path if has_bd else None, fill=fill, caption=caption))
+    if geojson:
+        out.append(_write_json(geojson, outline_geojson(outline)))
+    if json_path:
+        out.append(_write_json(json_path, outline.to_dict()))
+    return out
+
+
+def outline_geojson(outline) -> dict:
+    """GeoJSON FeatureCollection of a plan's regions in world x, y (file coordinates)."""
+    from ..core.io import georef
+    plane = outline.plane
+    if abs(float(plane.normal[2])) < georef.HORIZONTAL:
+        raise XSectionError("GeoJSON is for plans (horizontal planes); use --dxf or --json for this section")
+    feats = []
+    for i, (outer, holes) in enumerate(outline.world()):
+        rings = [outer] + holes
+        coords = []
+        for r in rings:
+            xy = r[:, :2]
+            # GeoJSON (RFC 7946): exterior counter-clockwise, holes clockwise, closed
+            x, y = xy[:, 0], xy[:, 1]
+            ccw = (np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) > 0
+            want = r is outer
+            if ccw != want:
+                xy = xy[::-1]
+            coords.append(np.vstack([xy, xy[:1]]).tolist())
+        feats.append({"type": "Feature", "properties": {"region": i, "z": float(outer[0, 2]),
+                                                       "area_m2": round(outline.regions[i].area, 6)},
+                      "geometry": {"type": "Polygon", "coordinates": coords}})
+    return {"type": "FeatureCollection", "features": feats,
+            "xsection": {"plane": plane.to_dict(), "crs": "the point file's own (file coordinates)"}}
+
+
+
+def _write_json(path, obj):
+    from ..core.io.outdir import write_file
+    return write_file(path, obj)
+
+
+def cmd_vector(a) -> int:
+    from ..core.drawings.vector import outline_from_section
+    scale = _resolve_scale(a.scale)
+    t0 = time.perf_counter()
+    outline, meta = outline_from_section(a.section, a.tolerance, a.min_area)
+    if a.geojson:
+        outline_geojson(outline)           # refuse before anything is written
+    svg, dxf = a.svg, a.dxf
+    if not (a.svg or a.dxf or a.geojson or a.json):
+        svg, dxf = os.path.join(a.section, "outline.svg"), os.path.join(a.section, "outline.dxf")
+    files = write_vectors(outline, meta, a.section, svg, dxf, a.geojson, a.json, scale, a.dxf_coords,
+                          use_backdrop=not a.no_backdrop)
+    _say(a, f"outline: {len(outline)} regions, {outline.hole_count} holes, {outline.vertex_count} vertices, "
+            f"{outline.area:.2f} m² (pixels {outline.pixel_area:.2f} m², tolerance {outline.tolerance * 1000:g} mm) "
+            f"-> {', '.join(files)} ({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+# -- backdrop ------------------------------------------------------------------------
+def cmd_backdrop(a) -> int:
+    from ..core.drawings.backdrop import check_backdrop_args, make_backdrop, write_backdrop
+    from ..core.io.export import read_section
+    from ..core.section.plane import Plane
+    from ..core.section.raster import Frame
+    check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
+    t0 = time.perf_counter()
+    _, meta = read_section(a.section)
+    frame = Frame.from_geotransform(meta["geotransform"], meta["width"], meta["height"])
+    plane = Plane.from_dict(meta["plane"])
+    bd = make_backdrop(a.cloud, plane, frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
+    files = write_backdrop(bd, a.section)
+    _say(a, f"backdrop: {bd.info['points']} points up to {a.depth_limit:g} m behind the cut, "
+            f"{bd.info['pixels_covered']} pixels ({a.shade}) -> {files['backdrop.png']} "
+            f"({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+# -- sheet ---------------------------------------------------------------------------
+def cmd_sheet(a) -> int:
+    from ..core.drawings.sheet import render_sheet
+    from ..core.drawings.vector import outline_from_section
+    _check_sheet_args(a)
+    scale = _resolve_scale(a.scale, allow_fit=True)
+    t0 = time.perf_counter()
+    outline, meta = outline_from_section(a.section, a.tolerance)
+    pdf, png = a.pdf, a.png
+    if not (pdf or png):
+        pdf, png = os.path.join(a.section, "sheet.pdf"), os.path.join(a.section, "sheet.png")
+    scale = _pick_scale(scale, outline, meta, a.paper, a.landscape)
+    bd, info = _section_backdrop(a.section, not a.no_backdrop)
+    res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=a.landscape, scale=scale,
+                       backdrop=bd, backdrop_info=info, grid=not a.no_grid, title=a.title, dpi=a.dpi,
+                       fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
+    for w in res.warnings:
+        _warn(a, w)
+    _say(a, f"sheet {res.paper} at 1:{res.scale:g} -> {', '.join(res.files)} ({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def _section_backdrop(section_dir, use):
+    from ..core.drawings.backdrop import read_backdrop
+    if not use:
+        return None, None
+    bd = read_backdrop(section_dir)
+    info = None
+    p = os.path.join(section_dir, "backdrop.json")
+    if bd is not None and os.path.exists(p):
+        with open(p) as fh:
+            info = json.load(fh)
+    return bd, info
+
+
+# -- drawing -------------------------------------------------------------------------
+def cmd_drawing(a) -> int:
+    from ..core.drawings.backdrop import backdrop_files, check_backdrop_args, make_backdrop
+    from ..core.drawings.sheet import render_sheet
+    from ..core.drawings.vector import vectorize
+    from ..core.io.export import write_section
+    from ..core.section.pipeline import run_section
+    from .options import Progress, params_from_args, plane_from_args
+    t0 = time.perf_counter()
+    plane = plane_from_args(a)
+    params = params_from_args(a)
+    formats = [f.strip().lower() for f in a.formats.split(",") if f.strip()]
+    bad = [f for f in formats if f not in FORMATS]
+    if bad:
+        raise XSectionError(f"unknown drawing format(s) {', '.join(bad)} (use {', '.join(FORMATS)})")
+    scale = _resolve_scale(a.scale, allow_fit=True)
+    _check_sheet_args(a)
+    use_bd = not a.no_backdrop
+    if use_bd:
+        check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
+    if a.tolerance is not None and a.tolerance < 0:
+        raise XSectionError(f"the simplification tolerance must be >= 0 metres, got {a.tolerance}")
+    from ..core.section.pipeline import as_source
+    src = as_source(a.cloud)
+    if use_bd and params.frame is None:
+        params = _frame_with_backdrop(src, plane, params, a.depth_limit)
+    bar = Progress(False if a.quiet else None)
+    try:
+        result = run_section(src, plane, params, progress=bar)
+    finally:
+        bar.done()
+    extra = {}
+    bd = None
+    if use_bd:
+        bd = make_backdrop(src, plane, result.frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
+        extra.update(backdrop_files(bd))
+    files = write_section(result, a.out, stages=not a.no_stages, extra_files=extra)
+    out_dir = os.path.dirname(files["mask.png"])
+    with open(files["section.json"]) as fh:
+        meta = json.load(fh)
+    outline = vectorize(result.mask, result.frame, plane, a.tolerance, a.min_area)
+    scale = _pick_scale(scale, outline, meta, a.paper, a.landscape)
+    written = []
+    written += write_vectors(outline, meta, out_dir,
+                             svg=os.path.join(out_dir, "drawing.svg") if "svg" in formats else None,
+                             dxf=os.path.join(out_dir, "drawing.dxf") if "dxf" in formats else None,
+                             scale=scale, dxf_coords=a.dxf_coords, use_backdrop=use_bd)
+    if "pdf" in formats or "png" in formats:
+        res = render_sheet(outline, meta,
+                           pdf=os.path.join(out_dir, "sheet.pdf") if "pdf" in formats else None,
+                           png=os.path.join(out_dir, "sheet.png") if "png" in formats else None,
+                           paper=a.paper, landscape=a.landscape, scale=scale,
+                           backdrop=bd.image if bd is not None else None,
+                           backdrop_info=bd.to_dict() if bd is not None else None, grid=not a.no_grid,
+                           title=a.title, dpi=a.dpi, fill=params.color)
+        written += res.files
+        for w in res.warnings:
+            _warn(a, w)
+    for w in result.warnings:
+        _warn(a, w)
+    _say(a, f"drawing {plane.name} at 1:{scale:g}: {len(outline)} regions, {outline.area:.2f} m² cut"
+            f"{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
+            f"[{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def _frame_with_backdrop(src, plane, params, depth_limit):
+    """Params whose explicit frame covers the slab AND what is seen behind it (the
+    section's own margin rule and robust extent), so the elevation is not cut off at
+    the edge of the slab's extent."""
+    from ..core.section.pipeline import DEFAULT_THICKNESS, SectionParams, frame_for_slab
+    from ..core.section.plane import select_points
+    t = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
+    sl = select_points(src, plane, -float(depth_limit), t / 2.0)
+    if len(sl) == 0 or not np.any(np.abs(sl.d) <= t / 2.0):
+        return params                      # let run_section report the empty slab
+    f = frame_for_slab(sl, params)
+    return SectionParams(**{**params.as_dict(), "frame": [f.u0, f.v1, f.u1, f.v0]})
+
+
+def register(sub) -> None:
+    from .options import add_plane_args, add_section_args
+
+    p = sub.add_parser("vector", help="section outlines as true-scale SVG / DXF / GeoJSON / JSON")
+    p.add_argument("section", help="section directory (mask.png + section.json)")
+    p.add_argument("--svg", metavar="PATH", help="SVG at true scale (1 unit = 1 mm on paper)")
+    p.add_argument("--dxf", metavar="PATH", help="DXF in metres, layers SECTION_POCHE/SECTION_OUTLINE/BACKDROP/ANNOTATION")
+    p.add_argument("--geojson", metavar="PATH", help="GeoJSON polygons in world x, y (plans only)")
+    p.add_argument("--json", metavar="PATH", help="rings in plane metres and world coordinates")
+    _scale_arg(p)
+    _vector_args(p)
+    p.add_argument("--no-backdrop", action="store_true", help="do not include the section's backdrop.png")
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=cmd_vector)
+
+    p = sub.add_parser("backdrop", help="render the cloud behind a section's cut on its grid (backdrop.png)")
+    p.add_argument("cloud", help="the point file the section was cut from")
+    p.add_argument("section", help="section directory (mask.png + section.json)")
+    _backdrop_args(p)
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=cmd_backdrop)
+
+    p = sub.add_parser("sheet", help="a drawing sheet (PDF/PNG) of a section at true scale")
+    p.add_argument("section", help="section directory (mask.png + section.json)")
+    p.add_argument("--pdf", metavar="PATH", help="PDF sheet (default SECTION/sheet.pdf when no output is named)")
+    p.add_argument("--png", metavar="PATH", help="PNG sheet (plans also get a .pgw world file)")
+    _scale_arg(p)
+    p.add_argument("--tolerance", type=float, default=None, help="outline simplification, metres")
+    _sheet_args(p)
+    p.add_argument("--no-backdrop", action="store_true", help="leave out the section's backdrop.png")
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=cmd_sheet)
+
+    p = sub.add_parser("drawing", help="section + backdrop + SVG + DXF + PDF/PNG sheet, in one go")
+    p.add_argument("cloud", help="point file (.ply, .obj)")
+    add_plane_args(p)
+    add_section_args(p)
+    p.add_argument("--out", "-o", required=True, help="output directory (the section files and the drawings)")
+    p.add_argument("--no-stages", action="store_true", help="do not write the stage_*.png images")
+    p.add_argument("--formats", default="svg,dxf,pdf,png", help="drawings to write (default svg,dxf,pdf,png)")
+    _scale_arg(p)
+    _vector_args(p)
+    _sheet_args(p)
+    g = p.add_argument_group("backdrop")
+    g.add_argument("--no-backdrop", action="store_true", help="no elevation behind the cut")
+    _backdrop_args(g)
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=cmd_drawing)

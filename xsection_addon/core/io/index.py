@@ -1,0 +1,676 @@
+"""Spatial index for clouds bigger than memory: a ``.xsidx`` file, built once, read per slab.
+
+Layout (little endian; see ``docs/bigdata.md``)::
+
+    header   64 bytes: b"XSIDX001", table offset/count, page-table offset/count,
+             metadata offset/length (uint64 each)
+    pages    per page (a run of consecutive cells): float32 local x y z of its
+             points (n × 12 bytes), then each stored attribute (rgb n × 3 uint8,
+             intensity n × float32), then, for an index of another file, each
+             point's position in that file (n × int64)
+    tables   cells: key, first point, point count, page, and the cell's exact
+             float32 bounds (min, max) of its points; pages: first point, count,
+             byte offset of every block
+    metadata JSON: shift (float64), cell size, grid origin, attributes, the
+             source file's path/size/mtime, counts
+
+Points are grouped into the cells of a regular 3-D grid (edges proportional to
+the cloud's extent, so a flat site gets flat cells) and stored cell after cell
+in Morton (Z-order) order; coordinates are float32 *local* coordinates with the
+float64 ``shift`` kept in the metadata, as everywhere in xsection.
+
+A slab query (:meth:`IndexedSource.select_points`, the hook that
+:func:`core.section.plane.select_points` delegates to) computes, for every cell, the
+signed-distance interval of its bounding box — exact for any plane, axis or
+oblique — and reads only the cells that intersect the slab, with two threads.
+Bytes read are counted in :attr:`IndexedSource.bytes_read`.
+
+Building is out of core with bounded memory: a sample fixes the cell size and
+splits the Morton key range into partitions of about :data:`PARTITION_BYTES`;
+one pass over the source spills every point to its partition's temporary file;
+each partition is then sorted by key in memory and written as one page.  The
+source is read twice (sample + spill; formats with random access sample
+without a full pass) and the temporary files take about the size of the index.
+
+The cache (:func:`cached_index`): the index of ``site.laz`` lives in the cache
+directory (``--cache DIR``, else ``$XSECTION_CACHE``, else
+``$XDG_CACHE_HOME/xsection`` or ``~/.cache/xsection``) under a name made of the
+file's name and a hash of its absolute path; it records the source's size and
+mtime and is rebuilt when either changes.  :func:`auto_index` is the policy
+streamed sources use: ``$XSECTION_INDEX`` = ``auto`` (default: index files of
+at least ``$XSECTION_INDEX_MIN_POINTS`` = 50 M points), ``always`` or ``never``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import struct
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, List, Optional, Sequence
+
+import numpy as np
+
+from ..cloud import CHUNK, CloudSource, PointCloud
+from ..errors import XSectionError
+from .readers.stream import SlabScanner, file_signature
+
+log = logging.getLogger("xsection")
+
+EXT = "xsidx"
+MAGIC = b"XSIDX001"
+VERSION = 1
+HEADER = struct.Struct("<8s6Q")
+HEADER_SIZE = 64
+#: target points per (non-empty) cell
+TARGET_CELL_POINTS = 1 << 18
+#: bytes of spilled records per partition (one partition is sorted in memory)
+PARTITION_BYTES = 384 << 20
+#: points sampled to choose the cell size and the partitions
+SAMPLE_POINTS = 1 << 20
+#: cells read together in one request (points)
+READ_RUN_POINTS = 1 << 21
+#: files with at least this many points are indexed automatically (policy "auto")
+AUTO_MIN_POINTS = 50_000_000
+#: attributes an index keeps when the source has them: name -> (dtype, width)
+ATTRIBUTES = {"rgb": ("u1", 3), "intensity": ("<f4", 1)}
+_BITS = 21
+_OFF = 1 << 20
+
+CELL_DTYPE = np.dtype([("key", "<i8"), ("start", "<i8"), ("count", "<i8"), ("page", "<i8"),
+                       ("lo", "<f4", (3,)), ("hi", "<f4", (3,))])
+
+ProgressFn = Optional[Callable[[float, str], None]]
+
+
+# -- Morton keys ---------------------------------------------------------------------
+def _part1by2(a: np.ndarray) -> np.ndarray:
+    x = a.astype(np.uint64) & np.uint64(0x1FFFFF)
+    x = (x | (x << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+    x = (x | (x << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+    x = (x | (x << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+    x = (x | (x << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+    x = (x | (x << np.uint64(2))) & np.uint64(0x1249249249249249)
+    return x
+
+
+def morton(ijk: np.ndarray) -> np.ndarray:
+    """63-bit Morton keys of (n, 3) non-negative cell coordinates (< 2**21)."""
+    k = _part1by2(ijk[:, 0]) | (_part1by2(ijk[:, 1]) << np.uint64(1)) | (_part1by2(ijk[:, 2]) << np.uint64(2))
+    return k.astype(np.int64)
+
+
+class Grid:
+    """Cell coordinates of local points: ``floor((p - origin) / cell)``, clamped."""
+
+    def __init__(self, origin, cell):
+        self.origin = np.asarray(origin, dtype=np.float64).reshape(3)
+        self.cell = np.asarray(cell, dtype=np.float64).reshape(3)
+
+    def keys(self, local: np.ndarray) -> np.ndarray:
+        ijk = np.floor((np.asarray(local, dtype=np.float64) - self.origin) / self.cell)
+        ijk = np.nan_to_num(ijk, nan=0.0, posinf=0.0, neginf=0.0)
+        ijk = np.clip(ijk + _OFF, 0, (1 << _BITS) - 1).astype(np.int64)
+        return morton(ijk)
+
+    def to_dict(self):
+        return {"origin": self.origin.tolist(), "cell": self.cell.tolist()}
+
+
+def choose_grid(sample_local: np.ndarray, total: int, target: int = TARGET_CELL_POINTS) -> Grid:
+    """Cells with edges proportional to the sample's extent, as fine as possible
+    while a non-empty cell holds about ``target`` points on average."""
+    s = np.asarray(sample_local, dtype=np.float64)
+    s = s[np.isfinite(s).all(axis=1)]
+    if len(s) == 0:
+        return Grid(np.zeros(3), np.ones(3))
+    lo, hi = s.min(axis=0), s.max(axis=0)
+    ext = np.maximum(hi - lo, 1e-3)
+    # keep cells from getting more than 64:1 elongated on very flat or thin clouds
+    ext = np.maximum(ext, ext.max() / 64.0)
+    best = Grid(lo, ext * 1.000001)
+    g = 1
+    while g <= (1 << 16):
+        grid = Grid(lo, ext / g)
+        cells = len(np.unique(grid.keys(s)))
+        if total / cells < target or len(s) / cells < 8:
+            break
+        best = grid
+        g *= 2
+    return best
+
+
+# -- building ----------------------------------------------------------------------
+def _source_blocks(src: CloudSource, attrs: Sequence[str]):
+    """``(start, local float64 (n,3), {attr: array})`` blocks of any source."""
+    from .readers.stream import StreamSource
+    if isinstance(src, StreamSource):
+        for st, xyz, a in src._blocks(0, None, attrs):
+            yield st, src._local(xyz), a
+        return
+    s = src.shift
+    for st, x, y, z in src.chunks():
+        loc = np.empty((len(x), 3), dtype=np.float64)
+        loc[:, 0], loc[:, 1], loc[:, 2] = x, y, z
+        if np.any(s != 0):
+            loc -= s
+        idx = np.arange(st, st + len(x))
+        yield st, loc, {a: src.attribute(a, idx) for a in attrs}
+
+
+def sample_local(src: CloudSource, n: int = SAMPLE_POINTS) -> np.ndarray:
+    """About ``n`` local points spread over the whole source."""
+    fn = getattr(src, "sample_local", None)
+    if fn is not None:
+        return fn(n)
+    total = src.count
+    step = max(1, total // n)
+    parts = []
+    for _, loc, _ in _source_blocks(src, ()):
+        parts.append(loc[::step].copy())
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+
+def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Optional[Sequence[str]] = None,
+                keep_order: bool = False, progress: ProgressFn = None, source_info: Optional[dict] = None,
+                blocks=None, count: Optional[int] = None, shift=None, sample=None) -> str:
+    """Write the ``.xsidx`` index of ``src`` (a :class:`CloudSource`) to ``out_path``.
+
+    ``attributes``: which of :data:`ATTRIBUTES` to keep (default: those the
+    source has).  ``keep_order``: also store every point's position in the
+    source, so slab queries can answer with the source's own indices (the
+    cache does this).  Instead of a source, a generator can be given as
+    ``blocks`` (``(start, local float64 (n,3), attrs)``, in order) with
+    ``count``, ``shift`` and ``sample`` (local points) — how the benchmarks
+    write a billion synthetic points without ever holding them.
+    """
+    say = progress or (lambda f, m: None)
+    t0 = time.perf_counter()
+    if blocks is None:
+        count = src.count
+        shift = src.shift
+        have = set(src.attribute_names())
+        attributes = [a for a in (ATTRIBUTES if attributes is None else attributes) if a in have]
+        say(0.0, "sampling")
+        sample = sample_local(src)
+        blocks = _source_blocks(src, attributes)
+    else:
+        attributes = list(attributes or ())
+    shift = np.asarray(shift, dtype=np.float64).reshape(3)
+    if grid is None:
+        grid = choose_grid(sample, count)
+    # record layout of the spill files
+    fields = [("key", "<i8"), ("xyz", "<f4", (3,))]
+    for a in attributes:
+        dt, w = ATTRIBUTES[a]
+        fields.append((a, dt, (w,)) if w > 1 else (a, dt))
+    if keep_order:
+        fields.append(("orig", "<i8"))
+    rec = np.dtype(fields)
+    nparts = max(1, int(np.ceil(count * rec.itemsize / PARTITION_BYTES)))
+    skeys = np.sort(grid.keys(sample)) if len(sample) else np.zeros(1, np.int64)
+    bounds = np.unique(skeys[(np.arange(1, nparts) * len(skeys)) // nparts]) if nparts > 1 else np.zeros(0, np.int64)
+    nparts = len(bounds) + 1
+    out_path = os.path.abspath(out_path)
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    tmp_dir = tempfile.mkdtemp(prefix=".xsidx-", dir=os.path.dirname(out_path))
+    partial = out_path + ".partial"
+    try:
+        files = [open(os.path.join(tmp_dir, f"p{i:05d}.bin"), "wb", buffering=1 << 20) for i in range(nparts)]
+        seen = 0
+        nonfinite = 0
+        try:
+            for st, loc, attrs in blocks:
+                fin = np.isfinite(loc).all(axis=1)
+                if not fin.all():
+                    nonfinite += int(len(fin) - fin.sum())
+                r = np.empty(int(fin.sum()), dtype=rec)
+                locf = loc[fin]
+                r["key"] = grid.keys(locf)
+                r["xyz"] = locf
+                for a in attributes:
+                    r[a] = np.asarray(attrs[a])[fin]
+                if keep_order:
+                    r["orig"] = np.arange(st, st + len(loc), dtype=np.int64)[fin]
+                pid = np.searchsorted(bounds, r["key"], side="right")
+                order = np.argsort(pid, kind="stable")
+                r = r[order]
+                cuts = np.searchsorted(pid[order], np.arange(nparts + 1))
+                for p in range(nparts):
+                    if cuts[p + 1] > cuts[p]:
+                        r[cuts[p]:cuts[p + 1]].tofile(files[p])
+                seen += len(loc)
+                say(0.05 + 0.55 * min(1.0, seen / max(count, 1)), "indexing: spilling")
+        finally:
+            for f in files:
+                f.close()
+        cells: List[np.ndarray] = []
+        pages = []
+        start = 0
+        with open(partial, "wb") as out:
+            out.write(b"\0" * HEADER_SIZE)
+            for p in range(nparts):
+                path = os.path.join(tmp_dir, f"p{p:05d}.bin")
+                r = np.fromfile(path, dtype=rec)
+                os.remove(path)
+                if len(r) == 0:
+                    continue
+                r = r[np.argsort(r["key"], kind="stable")]
+                keys = r["key"]
+                cut = np.flatnonzero(np.diff(keys)) + 1
+                first = np.concatenate([[0], cut])
+                xyz = np.ascontiguousarray(r["xyz"])
+                c = np.empty(len(first), dtype=CELL_DTYPE)
+                c["key"] = keys[first]
+                c["start"] = start + first
+                c["count"] = np.diff(np.concatenate([first, [len(r)]]))
+                c["page"] = len(pages)
+                c["lo"] = np.minimum.reduceat(xyz, first, axis=0)
+                c["hi"] = np.maximum.reduceat(xyz, first, axis=0)
+                cells.append(c)
+                page = {"start": int(start), "count": int(len(r)), "blocks": {}}
+                page["blocks"]["xyz"] = out.tell()
+                out.write(xyz.tobytes())
+                for a in attributes:
+                    page["blocks"][a] = out.tell()
+                    out.write(np.ascontiguousarray(r[a]).tobytes())
+                if keep_order:
+                    page["blocks"]["orig"] = out.tell()
+                    out.write(np.ascontiguousarray(r["orig"]).tobytes())
+                pages.append(page)
+                start += len(r)
+                del r, xyz
+                say(0.6 + 0.4 * (p + 1) / nparts, "indexing: sorting")
+            table = np.concatenate(cells) if cells else np.zeros(0, CELL_DTYPE)
+            table_off = out.tell()
+            out.write(table.tobytes())
+            blocks_names = ["xyz"] + list(attributes) + (["orig"] if keep_order else [])
+            ptab = np.array([[pg["start"], pg["count"]] + [pg["blocks"][b] for b in blocks_names]
+                             for pg in pages], dtype="<i8").reshape(len(pages), 2 + len(blocks_names))
+            ptab_off = out.tell()
+            out.write(ptab.tobytes())
+            meta = {
+                "format": "xsection-index", "version": VERSION, "count": int(start),
+                "nonfinite_dropped": int(nonfinite), "shift": shift.tolist(), "grid": grid.to_dict(),
+                "attributes": [{"name": a, "dtype": ATTRIBUTES[a][0], "width": ATTRIBUTES[a][1]}
+                               for a in attributes],
+                "blocks": blocks_names, "source_order": bool(keep_order),
+                "cells": int(len(table)), "pages": int(len(pages)),
+                "source": source_info or {}, "build_seconds": round(time.perf_counter() - t0, 3),
+                "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            }
+            mbytes = json.dumps(meta, indent=1).encode("utf-8")
+            meta_off = out.tell()
+            out.write(mbytes)
+            out.seek(0)
+            out.write(HEADER.pack(MAGIC, table_off, len(table), ptab_off, len(pages), meta_off, len(mbytes)))
+        os.replace(partial, out_path)
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+        if os.path.exists(partial):
+            os.remove(partial)
+    say(1.0, "indexed")
+    return out_path
+
+
+# -- reading -----------------------------------------------------------------------
+class IndexedSource(CloudSource):
+    """A ``.xsidx`` file as a :class:`CloudSource` that answers slab queries itself."""
+
+    format = "xsidx"
+
+    def __init__(self, path: str):
+        super().__init__()
+        self.path = path
+        self.bytes_read = 0
+        self._lock = threading.Lock()
+        try:
+            self._fd = os.open(path, os.O_RDONLY)
+        except OSError as exc:
+            raise XSectionError(f"cannot read {os.path.basename(path)}: {exc.strerror}")
+        try:
+            head = os.pread(self._fd, HEADER_SIZE, 0)
+            if len(head) < HEADER.size or head[:8] != MAGIC:
+                raise XSectionError(f"{os.path.basename(path)} is not an xsection index (bad magic)")
+            _, toff, tcount, poff, pcount, moff, mlen = HEADER.unpack(head[:HEADER.size])
+            size = os.fstat(self._fd).st_size
+            if toff == 0 or moff + mlen > size or toff + tcount * CELL_DTYPE.itemsize > size:
+                raise XSectionError(f"truncated xsection index {os.path.basename(path)} "
+                                    f"(an interrupted build?): delete it and index again")
+            try:
+                self.meta = json.loads(os.pread(self._fd, mlen, moff).decode("utf-8"))
+            except (UnicodeDecodeError, ValueError) as exc:
+                raise XSectionError(f"corrupt metadata in {os.path.basename(path)}: {exc}")
+            self.cells = np.frombuffer(os.pread(self._fd, tcount * CELL_DTYPE.itemsize, toff),
+                                       dtype=CELL_DTYPE)
+            nb = len(self.meta["blocks"])
+            self.pages = np.frombuffer(os.pread(self._fd, pcount * (2 + nb) * 8, poff),
+                                       dtype="<i8").reshape(pcount, 2 + nb)
+        except Exception:
+            os.close(self._fd)
+            raise
+        self._shift = np.asarray(self.meta["shift"], dtype=np.float64)
+        self._attrs = {a["name"]: (np.dtype(a["dtype"]), int(a["width"])) for a in self.meta["attributes"]}
+        self._block_col = {b: 2 + i for i, b in enumerate(self.meta["blocks"])}
+        self._cols = None
+        self._nonfinite = int(self.meta.get("nonfinite_dropped", 0))
+
+    def __del__(self):
+        try:
+            os.close(self._fd)
+        except Exception:
+            pass
+
+    def __getstate__(self):  # picklable (Dask workers reopen the file)
+        return {"path": self.path}
+
+    def __setstate__(self, state):
+        self.__init__(state["path"])
+
+    # -- raw reads --------------------------------------------------------------------
+    def _pread(self, nbytes: int, offset: int) -> bytes:
+        buf = bytearray(nbytes)
+        view = memoryview(buf)
+        got = 0
+        while got < nbytes:
+            n = os.preadv(self._fd, [view[got:]], offset + got)
+            if n <= 0:
+                raise XSectionError(f"truncated xsection index {os.path.basename(self.path)}")
+            got += n
+        with self._lock:
+            self.bytes_read += nbytes
+        return buf
+
+    def _read_block(self, name: str, start: int, count: int) -> np.ndarray:
+        """Points ``start .. start+count`` (global order, within one page) of block ``name``."""
+        pg = int(np.searchsorted(self.pages[:, 0], start, side="right") - 1)
+        pstart = int(self.pages[pg, 0])
+        if name == "xyz":
+            dt, w = np.dtype("<f4"), 3
+        elif name == "orig":
+            dt, w = np.dtype("<i8"), 1
+        else:
+            dt, w = self._attrs[name]
+        item = dt.itemsize * w
+        off = int(self.pages[pg, self._block_col[name]]) + (start - pstart) * item
+        arr = np.frombuffer(self._pread(count * item, off), dtype=dt)
+        return arr.reshape(count, w) if w > 1 else arr
+
+    def _runs(self, cell_ids: np.ndarray, max_points: int = READ_RUN_POINTS):
+        """Group cells (sorted) into runs contiguous in the file, within one page."""
+        runs = []
+        c = self.cells
+        for i in cell_ids.tolist():
+            st, n, pg = int(c["start"][i]), int(c["count"][i]), int(c["page"][i])
+            if runs and runs[-1][2] == pg and runs[-1][0] + runs[-1][1] == st and runs[-1][1] + n <= max_points:
+                runs[-1][1] += n
+                runs[-1][3].append(i)
+            else:
+                runs.append([st, n, pg, [i]])
+        return runs
+
+    # -- CloudSource -----------------------------------------------------------------
+    @property
+    def count(self) -> int:
+        return int(self.meta["count"])
+
+    @property
+    def shift(self) -> np.ndarray:
+        return self._shift
+
+    def attribute_names(self):
+        return tuple(self._attrs)
+
+    def _page_ranges(self, size: int = CHUNK):
+        for pg in range(len(self.pages)):
+            st, n = int(self.pages[pg, 0]), int(self.pages[pg, 1])
+            for a in range(0, n, size):
+                yield st + a, min(size, n - a)
+
+    def local_blocks(self, start: int = 0, stop: Optional[int] = None):
+        for st, n in self._page_ranges():
+            yield st, self._read_block("xyz", st, n)
+
+    def chunks(self, size: int = CHUNK):
+        for st, n in self._page_ranges(size):
+            loc = self._read_block("xyz", st, n).astype(np.float64)
+            loc += self._shift
+            yield st, loc[:, 0], loc[:, 1], loc[:, 2]
+
+    def _columns(self):
+        if self._cols is None:
+            xyz = self.local_xyz().astype(np.float64) + self._shift
+            self._cols = (xyz[:, 0], xyz[:, 1], xyz[:, 2])
+        return self._cols
+
+    def _gather(self, name: str, index) -> np.ndarray:
+        index = np.asarray(index, dtype=np.int64).reshape(-1)
+        if len(index) and (index.min() < 0 or index.max() >= self.count):
+            raise IndexError("point index out of range")
+        order = np.argsort(index, kind="stable")
+        srt = index[order]
+        cell_of = np.searchsorted(self.cells["start"], srt, side="right") - 1
+        out = None
+        for run in self._runs(np.unique(cell_of)):
+            st, n = run[0], run[1]
+            i0, i1 = np.searchsorted(srt, [st, st + n])
+            block = self._read_block(name, st, n)
+            if out is None:
+                out = np.empty((len(index),) + block.shape[1:], dtype=block.dtype)
+            out[order[i0:i1]] = block[srt[i0:i1] - st]
+        if out is None:
+            dt, w = (np.dtype("<f4"), 3) if name == "xyz" else self._attrs[name]
+            out = np.zeros((0, w) if w > 1 else 0, dtype=dt)
+        return out
+
+    def local_xyz(self, index=None) -> np.ndarray:
+        if index is None:
+            out = np.empty((self.count, 3), dtype=np.float32)
+            for st, loc in self.local_blocks():
+                out[st:st + len(loc)] = loc
+            return out
+        return np.asarray(self._gather("xyz", index), dtype=np.float32)
+
+    def _gather_columns(self, index):
+        loc = self.local_xyz(index).astype(np.float64) + self._shift
+        return loc[:, 0], loc[:, 1], loc[:, 2]
+
+    def attribute(self, name: str, index=None) -> np.ndarray:
+        if name not in self._attrs:
+            raise KeyError(name)
+        if index is None:
+            parts = [self._read_block(name, st, n) for st, n in self._page_ranges()]
+            arr = np.concatenate(parts) if parts else self._gather(name, [])
+        else:
+            arr = self._gather(name, index)
+        return arr if name == "rgb" else arr.astype(np.float32)
+
+    def load(self) -> PointCloud:
+        xyz = self.local_xyz()
+        attrs = {a: self.attribute(a) for a in self._attrs}
+        return PointCloud(xyz=xyz, shift=self._shift, attributes=attrs, source=self.path,
+                          dropped_nonfinite=self._nonfinite)
+
+    @property
+    def bounds_local(self):
+        c = self.cells
+        if len(c) == 0:
+            return np.zeros(3), np.zeros(3)
+        return c["lo"].min(axis=0).astype(np.float64), c["hi"].max(axis=0).astype(np.float64)
+
+    # -- slab queries ---------------------------------------------------------------
+    def cells_for(self, plane, dmin: float, dmax: float) -> np.ndarray:
+        """Ids of the cells whose bounds intersect the slab."""
+        sc = SlabScanner(plane, dmin, dmax, self._shift)
+        return np.flatnonzero(sc.touches(self.cells["lo"], self.cells["hi"]))
+
+    def select_points(self, plane, dmin, dmax, progress=None, source_order: bool = False,
+                      cells: Optional[np.ndarray] = None):
+        """The slab, reading only the cells it touches.  ``source_order``: answer
+        with positions in the indexed file (an index built with ``keep_order``)."""
+        sc = SlabScanner(plane, dmin, dmax, self._shift)
+        ids = self.cells_for(plane, dmin, dmax) if cells is None else np.asarray(cells)
+        a, b = sc.interval(self.cells["lo"][ids], self.cells["hi"][ids])
+        inside = (a >= dmin) & (b <= dmax)
+        runs = self._runs(ids)
+        inside_of = dict(zip(ids.tolist(), inside.tolist()))
+        want_orig = source_order and "orig" in self._block_col
+        total_pts = sum(r[1] for r in runs)
+
+        def job(run):
+            st, n = run[0], run[1]
+            loc = self._read_block("xyz", st, n)
+            part = sc.part(st, loc, inside=all(inside_of[i] for i in run[3]))
+            if want_orig and len(part[0]):
+                orig = self._read_block("orig", st, n)
+                part = (orig[part[0] - st],) + part[1:]
+            return part, n
+
+        parts = []
+        done = 0
+        with ThreadPoolExecutor(2) as pool:
+            for part, n in pool.map(job, runs):
+                parts.append(part)
+                done += n
+                if progress is not None and total_pts:
+                    progress(done / total_pts, "selecting slab")
+        return sc.slab(parts, self.count + self._nonfinite, self._nonfinite)
+
+
+# -- the cache ----------------------------------------------------------------------
+def cache_dir(explicit: Optional[str] = None) -> str:
+    if explicit:
+        return os.path.abspath(os.path.expanduser(explicit))
+    env = os.environ.get("XSECTION_CACHE")
+    if env:
+        return os.path.abspath(os.path.expanduser(env))
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "xsection")
+
+
+def index_path_for(path: str, cache: Optional[str] = None) -> str:
+    ap = os.path.abspath(path)
+    h = hashlib.sha1(ap.encode("utf-8")).hexdigest()[:12]
+    return os.path.join(cache_dir(cache), f"{os.path.basename(ap)}-{h}.{EXT}")
+
+
+def _valid_for(idx_path: str, sig: dict) -> Optional[IndexedSource]:
+    if not os.path.isfile(idx_path):
+        return None
+    try:
+        idx = IndexedSource(idx_path)
+    except XSectionError:
+        return None
+    src = idx.meta.get("source", {})
+    if src.get("size") == sig["size"] and src.get("mtime_ns") == sig["mtime_ns"] and idx.meta.get("source_order"):
+        return idx
+    return None
+
+
+def cached_index(src: CloudSource, cache: Optional[str] = None, build: bool = True,
+                 progress: ProgressFn = None) -> Optional[IndexedSource]:
+    """The cached index of ``src``'s file: reused while the file's size and mtime
+    are unchanged, else (re)built when ``build``."""
+    sig = file_signature(src.path)
+    sig["format"] = src.format
+    sig["count"] = int(src.count)
+    target = index_path_for(src.path, cache)
+    idx = _valid_for(target, sig)
+    if idx is not None or not build:
+        return idx
+    log.info("indexing %s (%d points) into %s", src.path, sig["count"], target)
+    if os.environ.get("XSECTION_QUIET") != "1":
+        print(f"xsection: indexing {os.path.basename(src.path)} ({sig['count']:,} points) once into "
+              f"{target}; later sections read only the cells they need", file=sys.stderr)
+    build_index(src, target, keep_order=True, progress=progress, source_info=sig)
+    return IndexedSource(target)
+
+
+def auto_index(src: CloudSource) -> Optional[IndexedSource]:
+    """Policy for streamed sources: the index to use for slab queries, or None."""
+    mode = os.environ.get("XSECTION_INDEX", "auto").strip().lower()
+    if mode in ("never", "off", "0", "no"):
+        return None
+    try:
+        min_pts = int(float(os.environ.get("XSECTION_INDEX_MIN_POINTS", AUTO_MIN_POINTS)))
+    except ValueError:
+        min_pts = AUTO_MIN_POINTS
+    if mode != "always" and src.count < min_pts:
+        # still use an index someone built already
+        try:
+            return cached_index(src, build=False)
+        except OSError:
+            return None
+    try:
+        return cached_index(src, build=True)
+    except OSError as exc:
+        print(f"xsection: cannot write the index cache ({exc}); streaming the file instead",
+              file=sys.stderr)
+        return None
+
+
+# -- display proxies ------------------------------------------------------------
+def proxy_points(src: CloudSource, max_points: int = 2_000_000, seed: int = 0):
+    """A uniform random subsample of at most ``max_points`` points, for display.
+
+    Streams the source once with bounded memory.  Returns ``(cloud, index)``:
+    a :class:`PointCloud` (float32 local coordinates, the source's shift, its
+    rgb/intensity when present) and the int64 positions of those points in
+    the source, so a display proxy stays linked to the full-resolution source
+    (sections are computed from the source, never from the proxy).
+    """
+    mapped = None
+    if not isinstance(src, IndexedSource) and getattr(src, "indexable", False):
+        try:  # an index built already is faster to sample than the file (LAZ, text)
+            mapped = cached_index(src, build=False)
+        except OSError:
+            mapped = None
+    if mapped is not None:
+        shift = src.shift
+        src = mapped
+    n = src.count
+    rng = np.random.default_rng(seed)
+    p = min(1.0, max_points / max(n, 1))
+    keep_attrs = [a for a in src.attribute_names() if a in ("rgb", "intensity")]
+    xs, ids, at = [], [], {a: [] for a in keep_attrs}
+    for st, loc, attrs in _proxy_blocks(src, keep_attrs):
+        m = rng.random(len(loc)) < p if p < 1.0 else np.ones(len(loc), bool)
+        sel = np.flatnonzero(m)
+        xs.append(np.asarray(loc[sel], dtype=np.float32))
+        ids.append(sel + st)
+        for a in keep_attrs:
+            at[a].append(np.asarray(attrs[a])[sel])
+    xyz = np.concatenate(xs) if xs else np.zeros((0, 3), np.float32)
+    index = np.concatenate(ids).astype(np.int64) if ids else np.zeros(0, np.int64)
+    attrs = {a: np.concatenate(v) for a, v in at.items() if v}
+    if len(index) > max_points:
+        pick = np.sort(rng.choice(len(index), max_points, replace=False))
+        xyz, index = xyz[pick], index[pick]
+        attrs = {a: v[pick] for a, v in attrs.items()}
+    if mapped is not None and len(index):
+        index = mapped._gather("orig", index)  # positions in the indexed file
+    fin = np.isfinite(xyz).all(axis=1)
+    if not fin.all():
+        xyz, index = xyz[fin], index[fin]
+        attrs = {a: v[fin] for a, v in attrs.items()}
+    if mapped is not None and np.any(src.shift != shift):
+        xyz = (xyz.astype(np.float64) + (src.shift - shift)).astype(np.float32)
+    else:
+        shift = src.shift
+    cloud = PointCloud(xyz=xyz, shift=shift, attributes=attrs,
+                       source=mapped.meta["source"].get("path", "") if mapped is not None else getattr(src, "path", ""))
+    return cloud, index
+
+
+def _proxy_blocks(src, attrs):
+    if isinstance(src, IndexedSource):
+        for st, n in src._page_ranges():
+            yield st, src._read_block("xyz", st, n), {a: src._read_block(a, st, n) for a in attrs}
+        return
+    yield from _source_blocks(src, attrs)

@@ -1,0 +1,358 @@
+"""Sources that are read in blocks: compressed or parsed formats, and files bigger than memory.
+
+LAS/LAZ, E57 and text clouds cannot be memory-mapped as float columns (LAS
+stores scaled integers, LAZ is compressed, E57 is a compressed binary XML
+container, text must be parsed), so they derive from :class:`StreamSource`:
+a subclass yields *blocks* of points in file order (float64 file coordinates
+plus the attributes asked for) and everything else is generic:
+
+* ``count``, ``shift`` (from the header bounds where the format has them),
+  ``chunks()`` and ``local_xyz()`` stream the blocks, with bounded memory;
+* :meth:`StreamSource.select_points` is the slab hook of
+  :func:`xsection_addon.core.section.plane.select_points`: a streaming scan that keeps
+  only the slab's points (or, for big files, a query of the spatial index of
+  :mod:`xsection_addon.core.io.index`, built once and cached);
+* ``load()`` reads coordinates and attributes in one pass.
+
+The slab returned is the one the generic scan would return: the window test in
+float64 local coordinates, then (u, v, d) from the float32 local coordinates.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ...cloud import CHUNK, CloudSource, PointCloud, choose_shift
+from ...errors import XSectionError
+
+#: points per block read from a streamed file
+BLOCK = 2_000_000
+
+
+class SlabScanner:
+    """Per-block slab selection with the semantics of :func:`plane.select_points`.
+
+    ``part(start, local)`` takes an (n, 3) float64 array of *local*
+    coordinates (file coordinates minus the shift) of points ``start ..
+    start + n`` and returns ``(index, u, v, d, nonfinite)`` for the points in
+    the slab; :meth:`slab` concatenates parts into a :class:`Slab`.
+    """
+
+    def __init__(self, plane, dmin: float, dmax: float, shift: np.ndarray):
+        self.plane, self.dmin, self.dmax = plane, float(dmin), float(dmax)
+        self.shift = np.asarray(shift, dtype=np.float64)
+        n = plane.normal
+        self.o_loc = plane.origin - self.shift
+        self.axis = plane.axis_index
+        if self.axis is not None:
+            k = self.axis
+            self.lo_c = self.o_loc[k] + (dmin if n[k] > 0 else -dmax)
+            self.hi_c = self.o_loc[k] + (dmax if n[k] > 0 else -dmin)
+        self.used = [k for k in range(3) if n[k] != 0.0]
+        self.off = float(np.dot(self.o_loc, n))
+
+    def interval(self, lo: np.ndarray, hi: np.ndarray):
+        """Signed-distance range [a, b] of axis boxes (…, 3) given in local coordinates."""
+        n = self.plane.normal
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        a = np.minimum(lo * n, hi * n).sum(axis=-1) - self.off
+        b = np.maximum(lo * n, hi * n).sum(axis=-1) - self.off
+        return a, b
+
+    def touches(self, lo, hi, eps: float = 1e-6):
+        a, b = self.interval(lo, hi)
+        return (b >= self.dmin - eps) & (a <= self.dmax + eps)
+
+    def _dtype(self, local):
+        return np.float32 if (local.dtype == np.float32 and not np.any(self.shift)) else np.float64
+
+    def part(self, start: int, local, inside: bool = False):
+        """Slab points of one block.  ``local`` is (n, 3), float64 or float32.
+        ``inside``: the whole block is known to lie in the slab (skip the test)."""
+        n = self.plane.normal
+        m = len(local)
+        bad = 0
+        if inside:
+            idx = np.arange(m, dtype=np.int64)
+            fin = np.isfinite(local).all(axis=1)
+            if not fin.all():
+                bad += int(m - fin.sum())
+                idx = idx[fin]
+        elif self.axis is not None:
+            # float32 arithmetic for float32 data without a shift, as the generic scan does
+            dt = self._dtype(local)
+            c = np.asarray(local[:, self.axis], dtype=dt)
+            mask = c >= dt(self.lo_c)
+            mask &= c <= dt(self.hi_c)
+            bad += m - int(np.count_nonzero(np.isfinite(c)))
+            idx = np.flatnonzero(mask)
+            if len(idx):
+                fin = np.isfinite(local[idx]).all(axis=1)
+                if not fin.all():
+                    bad += int(len(fin) - fin.sum())
+                    idx = idx[fin]
+        else:
+            dt = self._dtype(local)
+            dist = None
+            for k in self.used:
+                term = np.asarray(local[:, k], dtype=dt) * dt(n[k])
+                dist = term if dist is None else dist + term
+            dist -= dt(self.off)
+            mask = dist >= dt(self.dmin)
+            mask &= dist <= dt(self.dmax)
+            bad += m - int(np.count_nonzero(np.isfinite(dist)))
+            idx = np.flatnonzero(mask)
+        loc = np.asarray(local[idx], dtype=np.float32).astype(np.float64)
+        loc -= self.o_loc
+        u = loc @ self.plane.u
+        v = loc @ self.plane.v
+        d = (loc @ n).astype(np.float32)
+        return idx + int(start), u, v, d, bad
+
+    def slab(self, parts, total: int, extra_nonfinite: int = 0):
+        from ...section.plane import Slab
+        parts[:] = [p for p in parts if p is not None]  # in place: the caller keeps no references
+        # filled part by part, each part released once copied: peak memory is the slab
+        # plus one part, not twice the slab (a billion-point site has ~50 M slab points)
+        n = sum(len(p[0]) for p in parts)
+        index = np.empty(n, np.int64)
+        u = np.empty(n)
+        v = np.empty(n)
+        d = np.empty(n, np.float32)
+        bad = 0
+        pos = 0
+        parts.reverse()
+        while parts:
+            p = parts.pop()
+            m = len(p[0])
+            index[pos:pos + m], u[pos:pos + m], v[pos:pos + m], d[pos:pos + m] = p[0], p[1], p[2], p[3]
+            bad += p[4]
+            pos += m
+            del p
+        return Slab(self.plane, self.dmin, self.dmax, u, v, d, index, int(total),
+                    int(bad + extra_nonfinite))
+
+
+def scan_blocks(blocks, scanner: SlabScanner, total: int, progress=None):
+    """Run ``scanner`` over ``(start, local_xyz)`` blocks, computing one block while the
+    next is read (reading and decompressing release the GIL in laspy/lazrs/NumPy)."""
+    parts = []
+    with ThreadPoolExecutor(1) as pool:
+        pending = None
+        done = 0
+        for start, local in blocks:
+            fut = pool.submit(scanner.part, start, local)
+            if pending is not None:
+                parts.append(pending.result())
+            pending = fut
+            done += len(local)
+            if progress is not None and total:
+                progress(min(1.0, done / total), "selecting slab")
+        if pending is not None:
+            parts.append(pending.result())
+    return parts
+
+
+class StreamSource(CloudSource):
+    """A :class:`CloudSource` read block by block (see the module docstring).
+
+    Subclasses implement :meth:`_count`, :meth:`_blocks` and optionally
+    :meth:`_bounds` (file-coordinate bounding box from a header) and
+    :meth:`attribute_names`.
+    """
+
+    #: the spatial index may be used for this source (see core.io.index.auto_index)
+    indexable = True
+
+    def __init__(self):
+        super().__init__()
+        self._cols = None
+        self._index_source = None
+        self._index_checked = False
+
+    # -- to implement ----------------------------------------------------------
+    def _count(self) -> int:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def _bounds(self) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+        return None
+
+    def _blocks(self, start: int = 0, stop: Optional[int] = None,
+                attrs: Sequence[str] = ()) -> Iterator[Tuple[int, np.ndarray, Dict[str, np.ndarray]]]:
+        """Yield ``(start, xyz, attributes)``: (n, 3) float64 file coordinates of
+        points ``start .. start + n`` (in file order) and the named attributes."""
+        raise NotImplementedError  # pragma: no cover
+
+    # -- CloudSource ----------------------------------------------------------------
+    @property
+    def count(self) -> int:
+        return int(self._count())
+
+    @property
+    def shift(self) -> np.ndarray:
+        if self._shift is None:
+            b = self._bounds()
+            if b is not None and np.all(np.isfinite(b[0])) and np.all(np.isfinite(b[1])) \
+                    and np.all(np.asarray(b[1]) >= np.asarray(b[0])):
+                self._shift = choose_shift(np.array([b[0], b[1]], dtype=np.float64))
+            else:
+                self._shift = self._sample_shift()
+        return self._shift
+
+    def _sample_shift(self) -> np.ndarray:
+        """Shift from an evenly spaced sample of the first block(s)."""
+        for _, xyz, _ in self._blocks(0, min(self.count, BLOCK)):
+            step = max(1, len(xyz) // 65536)
+            return choose_shift(xyz[::step])
+        return np.zeros(3)
+
+    def _columns(self):
+        """All coordinates as float64 file-coordinate columns (read once, kept).
+        Only for code that insists on whole columns: everything in xsection streams."""
+        if self._cols is None:
+            n = self.count
+            cols = tuple(np.empty(n, dtype=np.float64) for _ in range(3))
+            for start, xyz, _ in self._blocks():
+                for k in range(3):
+                    cols[k][start:start + len(xyz)] = xyz[:, k]
+            self._cols = cols
+        return self._cols
+
+    def chunks(self, size: int = CHUNK):
+        for start, xyz, _ in self._blocks():
+            for a in range(0, len(xyz), size):
+                b = min(len(xyz), a + size)
+                yield start + a, xyz[a:b, 0], xyz[a:b, 1], xyz[a:b, 2]
+
+    def _local(self, xyz) -> np.ndarray:
+        s = self.shift
+        if np.any(s != 0):
+            xyz = xyz - s
+        return xyz
+
+    def local_blocks(self, start: int = 0, stop: Optional[int] = None):
+        """``(start, local float64 xyz)`` blocks, for scans and the index builder."""
+        for st, xyz, _ in self._blocks(start, stop):
+            yield st, self._local(xyz)
+
+    def _gather(self, index: np.ndarray, attrs: Sequence[str] = ()):
+        """xyz (float64 file coordinates) and attributes of the points ``index``
+        (any order), reading only the blocks that hold them."""
+        index = np.asarray(index, dtype=np.int64).reshape(-1)
+        n = self.count
+        if len(index) and (index.min() < 0 or index.max() >= n):
+            raise IndexError("point index out of range")
+        order = np.argsort(index, kind="stable")
+        srt = index[order]
+        xyz = np.empty((len(index), 3), dtype=np.float64)
+        out_attrs: Dict[str, np.ndarray] = {}
+        if len(index) == 0:
+            for a in attrs:
+                out_attrs[a] = self._empty_attr(a)
+            return xyz, out_attrs
+        # windows of BLOCK points holding at least one wanted point, merged when adjacent
+        w = srt // BLOCK
+        starts = np.unique(w)
+        runs: List[Tuple[int, int]] = []
+        for s in starts.tolist():
+            if runs and runs[-1][1] == s:
+                runs[-1] = (runs[-1][0], s + 1)
+            else:
+                runs.append((s, s + 1))
+        for a0, a1 in runs:
+            lo, hi = a0 * BLOCK, min(n, a1 * BLOCK)
+            i0, i1 = np.searchsorted(srt, [lo, hi])
+            for st, bxyz, battrs in self._blocks(lo, hi, attrs):
+                j0, j1 = np.searchsorted(srt[i0:i1], [st, st + len(bxyz)])
+                sel = srt[i0 + j0:i0 + j1] - st
+                dst = order[i0 + j0:i0 + j1]
+                xyz[dst] = bxyz[sel]
+                for a in attrs:
+                    arr = battrs[a]
+                    if a not in out_attrs:
+                        out_attrs[a] = np.empty((len(index),) + arr.shape[1:], dtype=arr.dtype)
+                    out_attrs[a][dst] = arr[sel]
+        return xyz, out_attrs
+
+    def _empty_attr(self, name):
+        return np.zeros((0, 3) if name in ("rgb", "normal") else 0,
+                        dtype=np.uint8 if name == "rgb" else np.float32)
+
+    def _gather_columns(self, index):
+        xyz, _ = self._gather(index)
+        return xyz[:, 0], xyz[:, 1], xyz[:, 2]
+
+    def local_xyz(self, index=None) -> np.ndarray:
+        if index is None:
+            out = np.empty((self.count, 3), dtype=np.float32)
+            for st, loc in self.local_blocks():
+                out[st:st + len(loc)] = loc
+            return out
+        xyz, _ = self._gather(index)
+        return self._local(xyz).astype(np.float32)
+
+    def attribute(self, name: str, index=None) -> np.ndarray:
+        if name not in self.attribute_names():
+            raise KeyError(name)
+        if index is None:
+            parts = [a[name] for _, _, a in self._blocks(0, None, (name,))]
+            return np.concatenate(parts) if parts else self._empty_attr(name)
+        _, attrs = self._gather(index, (name,))
+        return attrs[name]
+
+    def load(self) -> PointCloud:
+        names = tuple(self.attribute_names())
+        n = self.count
+        xyz = np.empty((n, 3), dtype=np.float32)
+        parts: Dict[str, list] = {a: [] for a in names}
+        got = 0
+        for st, bxyz, battrs in self._blocks(0, None, names):
+            xyz[st:st + len(bxyz)] = self._local(bxyz)
+            got = st + len(bxyz)
+            for a in names:
+                parts[a].append(battrs[a])
+        xyz = xyz[:got]
+        attrs = {a: (np.concatenate(p) if p else self._empty_attr(a)) for a, p in parts.items()}
+        keep = np.isfinite(xyz).all(axis=1)
+        dropped = int(len(xyz) - np.count_nonzero(keep))
+        if dropped:
+            xyz = xyz[keep]
+            attrs = {a: v[keep] for a, v in attrs.items()}
+        return PointCloud(xyz=xyz, shift=self.shift, attributes=attrs, source=self.path,
+                          dropped_nonfinite=dropped)
+
+    # -- slab queries --------------------------------------------------------------
+    def index_source(self):
+        """The spatial index standing in for this file (built or reused per
+        :func:`core.io.index.auto_index`), or None to stream."""
+        if not self._index_checked:
+            self._index_checked = True
+            if self.indexable:
+                from .. import index as index_mod
+                self._index_source = index_mod.auto_index(self)
+        return self._index_source
+
+    def select_points(self, plane, dmin, dmax, progress=None):
+        idx = self.index_source()
+        if idx is not None:
+            return idx.select_points(plane, dmin, dmax, progress=progress, source_order=True)
+        scanner = SlabScanner(plane, dmin, dmax, self.shift)
+        parts = scan_blocks(self.local_blocks(), scanner, self.count, progress)
+        return scanner.slab(parts, self.count)
+
+
+def file_signature(path: str) -> dict:
+    st = os.stat(path)
+    return {"path": os.path.abspath(path), "size": int(st.st_size), "mtime_ns": int(st.st_mtime_ns)}
+
+
+def wrap_errors(path: str, what: str):
+    """Decorator-free helper: a one-line XSectionError for a library exception."""
+    def make(exc):
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return XSectionError(f"{what} {os.path.basename(path)}: {msg}")
+    return make

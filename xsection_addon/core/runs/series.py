@@ -1,0 +1,774 @@
+"""Section series: many parallel sections from ONE pass over the data.
+
+``run_series(cloud, planes, params, out_dir)`` cuts every plane of a family
+of parallel planes (same normal and in-plane axes, e.g. ``y = 2.0, 2.5, …``):
+
+1. **one chunked scan** of the source (2 threads, cache-sized chunks, only the
+   coordinate along the normal for axis planes — as :func:`plane.select_points`
+   does) assigns each point to every slab it falls in; slabs overlap when the
+   step is smaller than the thickness.  Membership uses exactly the
+   arithmetic of :func:`plane.select_points`, so a series section holds the
+   same points, bit for bit, as a ``section`` run on that plane;
+2. every section then runs through the normal pipeline
+   (:func:`pipeline.run_section` on a source that answers its slab query from
+   step 1 — auto, context fill and every parameter behave as in ``section``);
+3. each section is written with :func:`export.write_section` into
+   ``OUT/<nnn>_<axis><value>/`` (the same output contract), plus an
+   ``index.json`` (every plane, its files and stats) and a ``contact.png``
+   contact sheet.
+
+**Frames.**  By default the series shares **one frame** (``frame_mode=
+"common"``): the robust extent of all slabs together plus the margin, so the
+masks stack pixel for pixel and compare directly (a practitioner flipping
+through a series wants walls to stay put).  The frame is recorded as the
+explicit ``--frame`` of every section's parameters, so ``section --frame``
+reproduces any one of them.  ``frame_mode="own"`` gives each section its own
+extent, as separate ``section`` runs would.
+
+**Backdrops** (optional) are computed in the same pass: with a common frame,
+a sweep along the normal keeps, per pixel, the nearest point behind each plane
+in turn (O(points + sections × pixels)), so a backdrop costs little more per
+section than its image.
+
+Sources that answer slab queries themselves (indexed or streamed files) get
+one query for the union of all slabs instead of the column scan.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
+
+import cv2
+import numpy as np
+
+from ..cloud import CloudSource
+from ..errors import XSectionError
+from ..section.plane import SCAN_CHUNK, Plane, Slab, check_thickness, column_values
+from ..section.raster import Frame
+
+FORMAT = "xsection-series"
+FORMAT_VERSION = 1
+MAX_SECTIONS = 5000
+FRAME_MODES = ("common", "own")
+ProgressFn = Optional[Callable[[float, str], None]]
+
+
+# ---------------------------------------------------------------------------
+# planes
+# ---------------------------------------------------------------------------
+def series_values(start: float, stop: float, step: float) -> List[float]:
+    """start, start + step, … up to and including ``stop`` (within 1e-9 of a step)."""
+    for name, x in (("--from", start), ("--to", stop), ("--step", step)):
+        if not np.isfinite(x):
+            raise XSectionError(f"{name} must be finite, got {x}")
+    if step <= 0:
+        raise XSectionError(f"--step must be > 0 metres, got {step}")
+    if stop < start:
+        raise XSectionError(f"--to ({stop:g}) must not be below --from ({start:g})")
+    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    if n > MAX_SECTIONS:
+        raise XSectionError(f"the series would have {n} sections (at most {MAX_SECTIONS}); use a larger --step")
+    return [round(start + i * step, 9) for i in range(n)]
+
+
+def axis_series(axis: str, start: float, stop: float, step: float) -> List[Tuple[str, Plane]]:
+    """``[(name, Plane)]`` of axis planes ``axis = start … stop``."""
+    out = []
+    vals = series_values(start, stop, step)
+    for i, c in enumerate(vals):
+        p = Plane.axis(axis, c)
+        a = "xyz"[p.axis_index]
+        out.append((f"{i:03d}_{a}{c:+.3f}", p))
+    return out
+
+
+def offset_series(base: Plane, start: float, stop: float, step: float) -> List[Tuple[str, Plane]]:
+    """``[(name, Plane)]`` of ``base`` moved start … stop metres along its normal."""
+    return [(f"{i:03d}_d{c:+.3f}", base.shifted(c)) for i, c in enumerate(series_values(start, stop, step))]
+
+
+def check_parallel(planes: Sequence[Plane]) -> None:
+    if not planes:
+        raise XSectionError("a series needs at least one plane")
+    p0 = planes[0]
+    for p in planes[1:]:
+        if not (np.allclose(p.normal, p0.normal, atol=1e-12) and np.allclose(p.u, p0.u, atol=1e-12)
+                and np.allclose(p.v, p0.v, atol=1e-12)):
+            raise XSectionError("the planes of a series must be parallel with the same image axes")
+
+
+# ---------------------------------------------------------------------------
+# the one pass
+# ---------------------------------------------------------------------------
+@dataclass
+class _Window:
+    """Points near one plane: indices and the raw value the slab test compares."""
+
+    index: np.ndarray
+    value: np.ndarray        # axis planes: the local coordinate; else the distance sum (see _scan)
+
+
+@dataclass
+class ScanResult:
+    windows: List[_Window]
+    total: int
+    bad: int                 # non-finite coordinates along the normal
+    axis: Optional[int]
+    o_loc: List[np.ndarray]
+    half: float              # half-width of each stored window (m)
+    backdrop: Optional[dict] = None
+    seconds: float = 0.0
+
+
+def _thresholds(plane: Plane, o_loc: np.ndarray, dmin: float, dmax: float):
+    """(lo, hi) that select_points compares the raw values against for [dmin, dmax]."""
+    n = plane.normal
+    axis = plane.axis_index
+    if axis is not None:
+        lo = o_loc[axis] + (dmin if n[axis] > 0 else -dmax)
+        hi = o_loc[axis] + (dmax if n[axis] > 0 else -dmin)
+        return float(lo), float(hi), 0.0
+    return float(dmin), float(dmax), float(np.dot(o_loc, n))
+
+
+def _scan(src: CloudSource, planes: Sequence[Plane], half: float, backdrop_depth: Optional[float],
+          progress: ProgressFn, workers: int = 2) -> ScanResult:
+    """One threaded chunked pass: for each plane the points with |d| <= half,
+    and (optionally) every point within ``backdrop_depth`` behind some plane."""
+    t0 = time.perf_counter()
+    shift = src.shift
+    cols = src.columns()
+    total = len(cols[0])
+    p0 = planes[0]
+    n = p0.normal
+    axis = p0.axis_index
+    used = [axis] if axis is not None else [k for k in range(3) if n[k] != 0.0]
+    o_loc = [p.origin - shift for p in planes]
+    # the test of select_points, per plane: lo <= value - off <= hi (off = 0 for axis planes)
+    th = [_thresholds(p, o, -half, half) for p, o in zip(planes, o_loc)]
+    lo = np.array([t[0] for t in th])
+    hi = np.array([t[1] for t in th])
+    off = np.array([t[2] for t in th])
+    # where a value lands, in plane order (plane positions ascending along the raw value)
+    centre = (lo + hi) / 2 + off
+    order = np.argsort(centre, kind="stable")
+    c_sorted = centre[order]
+    width = float(np.max(hi - lo)) / 2 if len(lo) else 0.0
+    if backdrop_depth is not None:
+        # behind a plane (d in [-depth, 0)) in raw values: below its centre along +n
+        sgn = 1.0 if (axis is None or n[axis] > 0) else -1.0
+        if sgn > 0:
+            lo_b, hi_b = c_sorted[0] - backdrop_depth - 1e-3, c_sorted[-1] + 1e-3
+        else:
+            lo_b, hi_b = c_sorted[0] - 1e-3, c_sorted[-1] + backdrop_depth + 1e-3
+    nplanes = len(planes)
+    if nplanes > 65535:  # pragma: no cover - MAX_SECTIONS is lower
+        raise XSectionError("too many planes in one series")
+    gaps = np.diff(c_sorted)
+    uniform = nplanes == 1 or (gaps.min() > 0 and np.allclose(gaps, gaps.mean(), rtol=1e-9, atol=1e-12))
+    c0 = float(c_sorted[0])
+    inv_step = 1.0 / float(gaps.mean()) if nplanes > 1 else 0.0
+
+    def work(a, b):
+        bufs = {}
+        lo_t = hi_t = off_t = None
+        pairs_p, pairs_i, pairs_v = [], [], []
+        bd_idx = []
+        bad = 0
+        for s0 in range(a, b, SCAN_CHUNK):
+            e = min(b, s0 + SCAN_CHUNK)
+            vals = column_values(cols, shift, used, s0, e, bufs)
+            if axis is not None:
+                val = vals[axis]
+            else:
+                val = None
+                for k in used:
+                    term = vals[k] * n[k]
+                    val = term if val is None else val + term
+            bad += (e - s0) - int(np.count_nonzero(np.isfinite(val)))
+            if lo_t is None or lo_t.dtype != val.dtype:
+                # select_points compares in the values' dtype (a Python float is cast to it)
+                lo_t, hi_t, off_t = lo.astype(val.dtype), hi.astype(val.dtype), off.astype(val.dtype)
+            # candidate planes by position (a safety margin of 1 mm), then the exact test
+            if uniform:
+                first = np.ceil((val - (c0 + width + 1e-3)) * inv_step)
+                last = np.floor((val - (c0 - width - 1e-3)) * inv_step)
+                with np.errstate(invalid="ignore"):
+                    np.clip(first, 0, nplanes, out=first)
+                    np.clip(last, -1, nplanes - 1, out=last)
+                    cnt = last - first + 1
+                    bad_v = ~np.isfinite(cnt)
+                    cnt[bad_v] = 0
+                    first[bad_v] = 0
+                first = first.astype(np.int64)
+                cnt = cnt.astype(np.int64)
+            else:
+                vv = val.astype(np.float64)
+                first = np.searchsorted(c_sorted, vv - width - 1e-3, "left")
+                cnt = np.searchsorted(c_sorted, vv + width + 1e-3, "right") - first
+            if backdrop_depth is not None:
+                with np.errstate(invalid="ignore"):
+                    bsel = np.flatnonzero((val >= lo_b) & (val <= hi_b))
+                if len(bsel):
+                    bd_idx.append(bsel + s0)
+            kmax = int(cnt.max()) if len(cnt) else 0
+            chunk_p, chunk_i, chunk_v = [], [], []
+            for kk in range(kmax):
+                pt = np.flatnonzero(cnt > kk)
+                pl = order[first[pt] + kk]
+                v_sel = val[pt]
+                if axis is not None:
+                    d = v_sel
+                else:
+                    d = v_sel - off_t[pl]
+                ok = (d >= lo_t[pl]) & (d <= hi_t[pl])
+                chunk_p.append(pl[ok].astype(np.uint16))
+                chunk_i.append(pt[ok] + s0)
+                chunk_v.append(v_sel[ok])
+            if not chunk_p:
+                continue
+            P = np.concatenate(chunk_p)
+            I = np.concatenate(chunk_i)
+            V = np.concatenate(chunk_v)
+            if kmax > 1:                            # passes are sorted runs: timsort merges them
+                srt = np.argsort(I, kind="stable")
+                P, I, V = P[srt], I[srt], V[srt]
+            srt = np.argsort(P, kind="stable")      # radix sort (uint16): file order kept per plane
+            P, I, V = P[srt], I[srt], V[srt]
+            cuts = np.searchsorted(P, np.arange(nplanes + 1))
+            for pi in np.flatnonzero(np.diff(cuts)):
+                pairs_p.append(int(pi))
+                pairs_i.append(I[cuts[pi]:cuts[pi + 1]])
+                pairs_v.append(V[cuts[pi]:cuts[pi + 1]])
+        return pairs_p, pairs_i, pairs_v, bd_idx, bad
+
+    parts = max(1, min(4 * workers, total // SCAN_CHUNK + 1))
+    bounds = np.linspace(0, total, parts + 1).astype(np.int64)
+    ranges = [(int(bounds[i]), int(bounds[i + 1])) for i in range(parts)]
+    results = []
+    if workers > 1 and parts > 1:
+        with ThreadPoolExecutor(workers) as pool:
+            futs = [pool.submit(work, a, b) for a, b in ranges]
+            for k, f in enumerate(futs):
+                results.append(f.result())
+                if progress:
+                    progress((k + 1) / parts, "scanning")
+    else:
+        for k, (a, b) in enumerate(ranges):
+            results.append(work(a, b))
+            if progress:
+                progress((k + 1) / parts, "scanning")
+    bad = int(sum(r[4] for r in results))
+    per_i = [[] for _ in range(nplanes)]
+    per_v = [[] for _ in range(nplanes)]
+    for r in results:                         # ranges in file order: indices stay sorted
+        for pi, ii, vv in zip(r[0], r[1], r[2]):
+            per_i[pi].append(ii)
+            per_v[pi].append(vv)
+    vdt = np.float32
+    for r in results:
+        for vv in r[2]:
+            vdt = vv.dtype
+            break
+    windows = [_Window(np.concatenate(per_i[i]) if per_i[i] else np.zeros(0, np.int64),
+                       np.concatenate(per_v[i]) if per_v[i] else np.zeros(0, vdt)) for i in range(nplanes)]
+    bd = None
+    if backdrop_depth is not None:
+        bd = {"index": np.concatenate([x for r in results for x in r[3]] or [np.zeros(0, np.int64)])}
+    return ScanResult(windows, total, bad, axis, o_loc, half, bd, round(time.perf_counter() - t0, 4))
+
+
+def _slab_from_window(src: CloudSource, plane: Plane, o_loc: np.ndarray, win: _Window, dmin: float,
+                      dmax: float, total: int, bad: int) -> Slab:
+    """The Slab select_points would return for [dmin, dmax], from a stored window."""
+    lo, hi, off = _thresholds(plane, o_loc, dmin, dmax)
+    v = win.value
+    d = v if off == 0.0 and plane.axis_index is not None else v - np.asarray(off, dtype=v.dtype)
+    m = (d >= np.asarray(lo, dtype=v.dtype)) & (d <= np.asarray(hi, dtype=v.dtype))
+    index = win.index[m]
+    nonfinite = bad
+    loc = src.local_xyz(index)
+    if plane.axis_index is not None and len(loc):
+        finite = np.isfinite(loc).all(axis=1)
+        if not finite.all():
+            nonfinite += int(len(finite) - finite.sum())
+            index, loc = index[finite], loc[finite]
+    loc = loc.astype(np.float64)
+    loc -= plane.origin - src.shift
+    u, v2, dd = loc @ plane.u, loc @ plane.v, (loc @ plane.normal).astype(np.float32)
+    return Slab(plane, float(dmin), float(dmax), u, v2, dd, index, total, nonfinite)
+
+
+class _SeriesSource(CloudSource):
+    """A source that answers the slab queries of the series' planes from the scan
+    (and passes everything else to the real source)."""
+
+    def __init__(self, base: CloudSource, planes: Sequence[Plane], scan: Optional[ScanResult],
+                 slabs: Optional[List[Slab]] = None):
+        super().__init__()
+        self.base = base
+        self.planes = list(planes)
+        self.scan = scan
+        self.slabs = slabs
+        self.path = getattr(base, "path", "")
+        self.format = getattr(base, "format", "")
+        self._shift = base.shift
+
+    def _columns(self):
+        return self.base.columns()
+
+    def attribute_names(self):
+        return self.base.attribute_names()
+
+    def attribute(self, name, index=None):
+        return self.base.attribute(name, index)
+
+    def local_xyz(self, index=None):
+        return self.base.local_xyz(index)
+
+    def _find(self, plane) -> Optional[int]:
+        for i, p in enumerate(self.planes):
+            if plane is p:
+                return i
+        for i, p in enumerate(self.planes):
+            if np.array_equal(plane.origin, p.origin) and np.array_equal(plane.normal, p.normal):
+                return i
+        return None
+
+    def select_points(self, plane, dmin, dmax, progress=None):
+        i = self._find(plane)
+        same = i is not None
+        p = self.planes[i] if same else plane
+        if same and self.scan is not None and -self.scan.half <= dmin and dmax <= self.scan.half:
+            return _slab_from_window(self.base, p, self.scan.o_loc[i], self.scan.windows[i], dmin, dmax,
+                                     self.scan.total, self.scan.bad)
+        if same and self.slabs is not None:
+            s = self.slabs[i]
+            if dmin >= s.dmin and dmax <= s.dmax:
+                keep = (s.d >= dmin) & (s.d <= dmax)
+                return Slab(plane, float(dmin), float(dmax), s.u[keep], s.v[keep], s.d[keep],
+                            s.index[keep], s.total_points, s.nonfinite)
+        from ..section.plane import select_points
+        return select_points(self.base, plane, dmin, dmax, progress=progress)
+
+
+# ---------------------------------------------------------------------------
+# the series
+# ---------------------------------------------------------------------------
+@dataclass
+class BackdropSpec:
+    depth_limit: float = 10.0
+    shade: str = "depth"
+    fade: float = 0.4
+    gap_fill: int = 1
+
+
+@dataclass
+class SeriesResult:
+    out_dir: str
+    index: dict
+    sections: List[dict] = field(default_factory=list)
+    warnings: List[str] = field(default_factory=list)
+    timings: Dict[str, float] = field(default_factory=dict)
+
+
+def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_mode: str = "common",
+                backdrop: Optional[BackdropSpec] = None, progress: ProgressFn = None,
+                timings: Optional[dict] = None, workers: int = 2) -> Iterator[Tuple[int, str, Plane, object, object]]:
+    """Yield ``(i, name, plane, result, backdrop)`` for each plane, in order, after
+    one pass over ``cloud``: ``result`` is a :class:`SectionResult`, or a
+    :class:`SeriesEmpty` (with its ``reason``) when the slab held no points;
+    ``backdrop`` a :class:`Backdrop` or None.  Every section is on the common
+    frame unless ``frame_mode="own"``.  ``workers`` sections are processed at a
+    time (threads; OpenCV and NumPy release the GIL)."""
+    from ..section.pipeline import DEFAULT_THICKNESS, SectionParams, as_source, frame_for_slab, run_section
+    params = params or SectionParams()
+    params.validate()
+    if frame_mode not in FRAME_MODES:
+        raise XSectionError(f"unknown frame mode '{frame_mode}' (use {', '.join(FRAME_MODES)})")
+    names = [n for n, _ in planes]
+    pls = [p for _, p in planes]
+    check_parallel(pls)
+    if backdrop is not None:
+        from ..drawings.backdrop import check_backdrop_args
+        check_backdrop_args(backdrop.depth_limit, backdrop.shade, backdrop.fade, backdrop.gap_fill)
+    timings = {} if timings is None else timings
+    say = progress or (lambda f, m: None)
+    t0 = time.perf_counter()
+    src = as_source(cloud)
+    if backdrop is not None and backdrop.shade == "rgb" and "rgb" not in src.attribute_names():
+        raise XSectionError("rgb shading needs point colours, and the cloud has none; use --shade depth")
+    t = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
+    check_thickness(t)
+    half = t / 2.0
+    if params.context:
+        half = (params.context_offset or t) + t / 2.0
+    timings["open"] = round(time.perf_counter() - t0, 4)
+    scan = None
+    slabs = None
+    t1 = time.perf_counter()
+    if hasattr(src, "select_points"):
+        slabs = _union_query(src, pls, half, say)
+    else:
+        scan = _scan(src, pls, half, backdrop.depth_limit if backdrop else None,
+                     lambda f, m: say(0.3 * f, m))
+    timings["scan"] = round(time.perf_counter() - t1, 4)
+    sseries = _SeriesSource(src, pls, scan, slabs)
+
+    # the common frame: all slabs together (an even subsample), the section margin rule
+    frame = None
+    eff_params = params
+    if frame_mode == "common" and params.frame is None:
+        t2 = time.perf_counter()
+        us, vs = [], []
+        for i, p in enumerate(pls):
+            sl = sseries.select_points(p, -t / 2, t / 2)
+            step = max(1, len(sl) // max(1, 2_000_000 // len(pls)))
+            us.append(sl.u[::step])
+            vs.append(sl.v[::step])
+        if backdrop is not None and scan is not None and len(scan.backdrop["index"]):
+            # the elevation behind the cuts is part of the drawing: frame it too
+            bi = scan.backdrop["index"]
+            bi = bi[:: max(1, len(bi) // 1_000_000)]
+            loc = src.local_xyz(bi).astype(np.float64)
+            loc = loc[np.isfinite(loc).all(axis=1)] - (pls[0].origin - src.shift)
+            us.append(loc @ pls[0].u)
+            vs.append(loc @ pls[0].v)
+        u_all, v_all = np.concatenate(us), np.concatenate(vs)
+        if not len(u_all):
+            raise XSectionError(f"every slab of the series is empty (no points within ±{t / 2:g} m "
+                                f"of any of its {len(pls)} planes)")
+        fake = Slab(pls[0], -t / 2, t / 2, u_all, v_all, np.zeros(len(u_all), np.float32),
+                    np.zeros(len(u_all), np.int64))
+        frame = frame_for_slab(fake, params)
+        eff_params = SectionParams(**{**params.as_dict(),
+                                      "frame": [frame.u0, frame.v1, frame.u1, frame.v0]})
+        timings["frame"] = round(time.perf_counter() - t2, 4)
+    elif params.frame is not None:
+        from ..section.raster import make_frame
+        frame = make_frame(None, None, params.pixel, bounds=params.frame, pixel_budget=params.pixel_budget,
+                           force=params.force)
+
+    bd_sweep = None
+    if backdrop is not None and frame is not None and scan is not None:
+        bd_sweep = _BackdropSweep(src, pls, scan, frame, backdrop)
+
+    def one(i):
+        t3 = time.perf_counter()
+        try:
+            res = run_section(sseries, pls[i], SectionParams(**eff_params.as_dict()))
+        except XSectionError as exc:
+            if "empty slab" not in str(exc) and "no slab points fall inside" not in str(exc):
+                raise
+            res = SeriesEmpty(str(exc))
+        return res, time.perf_counter() - t3
+
+    # sections run `workers` at a time (OpenCV and NumPy release the GIL); results come in order
+    workers = max(1, int(workers))
+    pool = ThreadPoolExecutor(workers) if workers > 1 and len(pls) > 1 else None
+    try:
+        ahead = {}
+        nxt = 0
+        for i, (name, p) in enumerate(zip(names, pls)):
+            while pool is not None and nxt < len(pls) and nxt <= i + workers:
+                ahead[nxt] = pool.submit(one, nxt)
+                nxt += 1
+            say(0.3 + 0.7 * i / len(pls), f"section {i + 1}/{len(pls)}")
+            res, dt = ahead.pop(i).result() if pool is not None else one(i)
+            t4 = time.perf_counter()
+            bd = None
+            if backdrop is not None:
+                fr = frame if frame is not None else (None if isinstance(res, SeriesEmpty) else res.frame)
+                if fr is not None:
+                    if bd_sweep is not None:
+                        bd = bd_sweep.at(i)
+                    else:
+                        from ..drawings.backdrop import make_backdrop
+                        bd = make_backdrop(src, p, fr, backdrop.depth_limit, backdrop.shade, backdrop.fade,
+                                           backdrop.gap_fill)
+            timings[f"section_{i}"] = round(dt + time.perf_counter() - t4, 4)
+            yield i, name, p, res, bd
+    finally:
+        if pool is not None:
+            for f in ahead.values():
+                f.cancel()
+            pool.shutdown(wait=True)
+    say(1.0, "done")
+
+
+class SeriesEmpty:
+    """Placeholder for a series plane whose slab held no points."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+
+
+def _union_query(src, planes, half, say):
+    """Indexed/streamed sources: one slab query over the union, split per plane."""
+    from ..section.plane import select_points
+    p0 = planes[0]
+    offs = np.array([float(np.dot(p.origin - p0.origin, p0.normal)) for p in planes])
+    big = select_points(src, p0, float(offs.min() - half), float(offs.max() + half),
+                        progress=lambda f, m: say(0.3 * f, m))
+    out = []
+    d64 = big.d.astype(np.float64)
+    for p, o in zip(planes, offs):
+        keep = np.abs(d64 - o) <= half
+        shift_uv = (p.origin - p0.origin)
+        du, dv = float(shift_uv @ p0.u), float(shift_uv @ p0.v)
+        out.append(Slab(p, -half, half, big.u[keep] - du, big.v[keep] - dv,
+                        (d64[keep] - o).astype(np.float32), big.index[keep], big.total_points,
+                        big.nonfinite))
+    return out
+
+
+class _BackdropSweep:
+    """Backdrops of all planes of a series on a common frame, by one sweep along
+    the normal: per pixel the largest distance value below each plane in turn."""
+
+    def __init__(self, src, planes, scan: ScanResult, frame: Frame, spec: BackdropSpec):
+        self.planes, self.frame, self.spec = planes, frame, spec
+        idx = scan.backdrop["index"]
+        p0 = planes[0]
+        loc = src.local_xyz(idx).astype(np.float64)
+        fin = np.isfinite(loc).all(axis=1)
+        idx, loc = idx[fin], loc[fin]
+        loc -= p0.origin - src.shift
+        u, v = loc @ p0.u, loc @ p0.v
+        d0 = loc @ p0.normal                      # distance from the first plane
+        col, row, inside = frame.pixel_of(u, v)
+        self.c = np.array([float(np.dot(p.origin - p0.origin, p0.normal)) for p in planes])
+        self.order = np.argsort(self.c, kind="stable")
+        cs = self.c[self.order]
+        keep = inside & (d0 >= cs[0] - spec.depth_limit) & (d0 < cs[-1])
+        self.idx, self.pix, self.d0 = idx[keep], (row * frame.width + col)[keep], d0[keep]
+        # bucket b holds cs[b-1] <= d0 < cs[b] (bucket 0: below the first plane)
+        b = np.searchsorted(cs, self.d0, "right")
+        srt = np.argsort(b, kind="stable")
+        self.idx, self.pix, self.d0, b = self.idx[srt], self.pix[srt], self.d0[srt], b[srt]
+        self.cuts = np.searchsorted(b, np.arange(len(cs) + 1))
+        self.rgb = src.attribute("rgb") if spec.shade == "rgb" else None
+        self.z = np.full(frame.width * frame.height, -np.inf)
+        self.who = np.full(frame.width * frame.height, -1, np.int64)
+        self.done = -1
+        self.cache = {}
+
+    def _advance(self, j):
+        """Add the buckets up to rank j (planes sorted along the normal)."""
+        while self.done < j:
+            self.done += 1
+            a, b = self.cuts[self.done], self.cuts[self.done + 1]
+            if b > a:
+                pix, d0 = self.pix[a:b], self.d0[a:b]
+                np.maximum.at(self.z, pix, d0)
+                w = d0 == self.z[pix]
+                self.who[pix[w]] = self.idx[a:b][w]
+
+    def at(self, i):
+        from ..drawings.backdrop import Backdrop, _splat, shade_image
+        rank = int(np.flatnonzero(self.order == i)[0])
+        if rank < self.done:                  # planes asked out of order: start the sweep again
+            self.z[:] = -np.inf
+            self.who[:] = -1
+            self.done = -1
+        self._advance(rank)
+        s = self.spec
+        depth = (self.c[i] - self.z).astype(np.float32)
+        ok = np.isfinite(depth) & (depth <= s.depth_limit) & (depth > 0)
+        depth = np.where(ok, depth, np.nan).reshape(self.frame.shape)
+        who = np.where(ok, self.who, -1).reshape(self.frame.shape)
+        hits = int(np.count_nonzero(ok))
+        depth, who = _splat(depth, who, int(s.gap_fill))
+        rgb = None
+        if self.rgb is not None:
+            rgb = self.rgb
+        img = shade_image(depth, who, s.depth_limit, s.shade, rgb, s.fade)
+        info = {"points": None, "pixels_hit": hits, "pixels_covered": int(np.count_nonzero(np.isfinite(depth))),
+                "gap_fill": int(s.gap_fill), "fade": float(s.fade) if s.shade == "rgb" else None,
+                "series_sweep": True}
+        return Backdrop(img, depth, self.frame, self.planes[i], float(s.depth_limit), s.shade, info)
+
+
+def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=None,
+               frame_mode: str = "common", backdrop: Optional[BackdropSpec] = None,
+               stages: bool = True, vectors: Optional[dict] = None, progress: ProgressFn = None,
+               describe: Optional[dict] = None) -> SeriesResult:
+    """Cut and write a whole series into ``out_dir`` (see the module docstring).
+
+    ``vectors`` = ``{"svg": bool, "dxf": bool, "scale": N, "tolerance": m,
+    "dxf_coords": ...}`` also writes ``outline.svg`` / ``outline.dxf`` into
+    every section directory.  Everything goes into a temporary directory
+    beside ``out_dir`` first and is moved into place at the end; a failure
+    leaves nothing behind.
+    """
+    from ..drawings.backdrop import backdrop_files
+    from ..io.export import write_section
+    t0 = time.perf_counter()
+    timings: Dict[str, float] = {}
+    out_dir = os.path.abspath(os.fspath(out_dir))
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise XSectionError(f"output path exists and is not a directory: {out_dir}")
+    if os.path.isdir(out_dir) and os.listdir(out_dir) and not os.path.exists(os.path.join(out_dir, "index.json")):
+        raise XSectionError(f"{out_dir} exists and is not a series folder (no index.json); "
+                            f"choose a new --out")
+    parent = os.path.dirname(out_dir)
+    try:
+        os.makedirs(parent, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.partial-", dir=parent)
+    except OSError as exc:
+        raise XSectionError(f"cannot write to {parent}: {exc.strerror or exc}")
+    entries: List[dict] = []
+    warnings: List[str] = []
+    thumbs = []
+    frame_info = None
+    try:
+        for i, name, plane, res, bd in iter_series(cloud, planes, params, frame_mode, backdrop,
+                                                   progress, timings):
+            entry = {"name": name, "dir": name, "plane": plane.to_dict(),
+                     "offset": float(np.dot(plane.origin - planes[0][1].origin, planes[0][1].normal))}
+            if isinstance(res, SeriesEmpty):
+                entry.update(empty=True, reason=res.reason, files={})
+                warnings.append(f"{name}: {res.reason}")
+                entries.append(entry)
+                thumbs.append((name, None, None))
+                continue
+            extra = {}
+            if bd is not None:
+                extra.update(backdrop_files(bd))
+            files = write_section(res, os.path.join(tmp, name), stages=stages, extra_files=extra)
+            if vectors and (vectors.get("svg") or vectors.get("dxf")):
+                files.update(_write_vectors(res, os.path.join(tmp, name), bd is not None, vectors))
+            frame_info = frame_info or {"geotransform": res.frame.geotransform, **res.frame.to_dict()}
+            entry.update(empty=False, files={k: os.path.join(name, os.path.basename(v)) for k, v in files.items()},
+                         points_in_slab=int(res.slab_points), frame=res.frame.to_dict(),
+                         stats={k: res.stats.get(k) for k in ("section_area_m2", "section_pixels",
+                                                              "points_outside_frame", "nonfinite_dropped")},
+                         k=res.params["k"], depth=res.params["depth"], thickness=res.params["thickness"],
+                         warnings=list(res.warnings))
+            entries.append(entry)
+            thumbs.append((name, res.mask, bd.image if bd is not None else None))
+        if not any(not e["empty"] for e in entries):
+            raise XSectionError(f"every slab of the series is empty ({len(entries)} planes)")
+        t1 = time.perf_counter()
+        contact = contact_sheet(thumbs, common=frame_mode == "common")
+        ok, png = cv2.imencode(".png", contact)
+        with open(os.path.join(tmp, "contact.png"), "wb") as fh:
+            fh.write(png.tobytes())
+        timings["contact"] = round(time.perf_counter() - t1, 4)
+        timings["total"] = round(time.perf_counter() - t0, 4)
+        from ... import __version__
+        import datetime as _dt
+        index = {"format": FORMAT, "format_version": FORMAT_VERSION, "xsection_version": __version__,
+                 "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                 "source": _source_info(cloud), "frame_mode": frame_mode,
+                 "common_frame": frame_info if frame_mode == "common" else None,
+                 "series": describe or {}, "count": len(entries),
+                 "empty": sum(1 for e in entries if e["empty"]),
+                 "backdrop": vars(backdrop) if backdrop is not None else None,
+                 "contact_sheet": "contact.png", "sections": entries, "warnings": warnings,
+                 "timings_s": {k: v for k, v in timings.items() if not k.startswith("section_")},
+                 "section_seconds": [timings.get(f"section_{i}") for i in range(len(entries))]}
+        with open(os.path.join(tmp, "index.json"), "w") as fh:
+            json.dump(index, fh, indent=1)
+        _move_into_place(tmp, out_dir, [e["dir"] for e in entries if not e["empty"]])
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return SeriesResult(out_dir, index, entries, warnings, timings)
+
+
+def _source_info(cloud) -> dict:
+    if isinstance(cloud, (str, os.PathLike)):
+        return {"path": os.path.abspath(os.fspath(cloud))}
+    return {"path": getattr(cloud, "path", "") or getattr(cloud, "source", "")}
+
+
+def _write_vectors(res, sdir, has_bd, vec) -> dict:
+    from ..drawings.vector import vectorize
+    out = {}
+    outline = vectorize(res.mask, res.frame, res.plane, vec.get("tolerance"))
+    scale = float(vec.get("scale", 100.0))
+    fill = res.params.get("color", "#1e1e1e")
+    if vec.get("svg"):
+        from ..drawings.backdrop import read_backdrop
+        from ..drawings.svg import write_svg
+        bd = read_backdrop(sdir) if has_bd else None
+        out["outline.svg"] = write_svg(outline, os.path.join(sdir, "outline.svg"), scale=scale, backdrop=bd,
+                                       fill=fill)
+    if vec.get("dxf"):
+        from ..drawings.dxf import write_dxf
+        bdp = os.path.join(sdir, "backdrop.png") if has_bd else None
+        out["outline.dxf"] = write_dxf(outline, os.path.join(sdir, "outline.dxf"), scale=scale,
+                                       coords=vec.get("dxf_coords", "both"), backdrop_path=bdp, fill=fill)
+    return out
+
+
+def _move_into_place(tmp, out_dir, names):
+    if not os.path.exists(out_dir):
+        os.rename(tmp, out_dir)
+        return
+    old = set()
+    ip = os.path.join(out_dir, "index.json")
+    if os.path.exists(ip):
+        try:
+            with open(ip) as fh:
+                old = {e["dir"] for e in json.load(fh).get("sections", []) if e.get("dir")}
+        except (OSError, ValueError, KeyError, TypeError):
+            old = set()
+    for name in names:
+        dst = os.path.join(out_dir, name)
+        if os.path.isdir(dst):
+            shutil.rmtree(dst)
+        os.rename(os.path.join(tmp, name), dst)
+    for stale in old - set(names):
+        p = os.path.join(out_dir, stale)
+        if os.path.isdir(p) and os.path.exists(os.path.join(p, "section.json")):
+            shutil.rmtree(p)
+    for f in ("contact.png", "index.json"):
+        os.replace(os.path.join(tmp, f), os.path.join(out_dir, f))
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def contact_sheet(thumbs, width: int = 1800, columns: Optional[int] = None, common: bool = True) -> np.ndarray:
+    """BGR contact sheet: every section's mask (over its backdrop) with its name."""
+    n = len(thumbs)
+    cols = columns or max(1, min(n, int(math.ceil(math.sqrt(n * 1.6)))))
+    rows = int(math.ceil(n / cols))
+    shapes = [m.shape for _, m, _ in thumbs if m is not None]
+    if not shapes:
+        return np.full((60, 200, 3), 255, np.uint8)
+    h0 = max(s[0] for s in shapes)
+    w0 = max(s[1] for s in shapes)
+    cell_w = max(60, (width - 10) // cols - 10)
+    scale = cell_w / w0
+    cell_h = max(20, int(round(h0 * scale)))
+    lab_h = 22
+    H = 10 + rows * (cell_h + lab_h + 10)
+    W = 10 + cols * (cell_w + 10)
+    out = np.full((H, W, 3), 255, np.uint8)
+    for k, (name, mask, bd) in enumerate(thumbs):
+        r, c = divmod(k, cols)
+        x, y = 10 + c * (cell_w + 10), 10 + r * (cell_h + lab_h + 10)
+        cv2.putText(out, name, (x, y + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (40, 40, 40), 1, cv2.LINE_AA)
+        y += lab_h
+        cv2.rectangle(out, (x - 1, y - 1), (x + cell_w, y + cell_h), (190, 190, 190), 1)
+        if mask is None:
+            cv2.putText(out, "empty", (x + 5, y + cell_h // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                        (60, 60, 200), 1, cv2.LINE_AA)
+            continue
+        s = min(cell_w / mask.shape[1], cell_h / mask.shape[0])
+        tw, th = max(1, int(round(mask.shape[1] * s))), max(1, int(round(mask.shape[0] * s)))
+        base = (cv2.cvtColor(bd, cv2.COLOR_RGB2BGR) if bd is not None
+                else np.full(mask.shape + (3,), 255, np.uint8))
+        comp = base.copy()
+        comp[mask > 0] = (30, 30, 30)
+        small = cv2.resize(comp, (tw, th), interpolation=cv2.INTER_AREA)
+        out[y:y + th, x:x + tw] = small
+    return out

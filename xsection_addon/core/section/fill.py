@@ -1,0 +1,177 @@
+"""Hole filling: wall cavities become solid, rooms and courtyards stay open.
+
+A scan samples the two faces of a wall, never its core, so after closing a
+wall's section is an outline around an empty cavity.  The background is split
+into 4-connected components (the foreground is 8-connected); components that
+touch the frame are the outside and are never filled.  Of the enclosed
+components ("holes"), a rule decides which are cavities:
+
+``inscribed`` (default, scale-aware)
+    fill a hole when its largest inscribed circle is narrower than
+    ``max_wall`` metres (default 1.2 m).  A long wall cavity is narrow however
+    long it is; a room or courtyard is wide however small its area.
+``area`` (the thesis)
+    fill holes whose area is below ``max_area`` m²; larger holes are rooms.
+
+The inscribed diameter of a hole is ``(2·max(DT) − 1)·pixel`` where DT is the
+Euclidean distance (in pixels) from each hole pixel to the nearest section
+pixel: a one-pixel hole has diameter one pixel.
+
+``leak_gap`` (metres, 0 = off) extends the ``inscribed`` rule to cavities whose
+outline is broken by occlusion gaps up to that width: see :func:`leaky_cavities`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..errors import XSectionError
+
+FILL_RULES = ("inscribed", "area", "none")
+#: ratio between successive levels of the leaky-cavity sweep
+LEVEL_STEP = 2 ** 0.5
+
+
+@dataclass
+class HoleReport:
+    enclosed: int = 0       # background components not touching the frame
+    filled: int = 0         # of those, filled as cavities
+    kept: int = 0           # of those, kept open (rooms, courtyards)
+    filled_area_m2: float = 0.0
+    leaky_filled_area_m2: float = 0.0
+    kept_examples: list = field(default_factory=list)
+
+    def to_dict(self):
+        return {"enclosed": self.enclosed, "filled": self.filled, "kept": self.kept,
+                "filled_area_m2": round(self.filled_area_m2, 4),
+                "leaky_filled_area_m2": round(self.leaky_filled_area_m2, 4)}
+
+
+def dt_peaks(dist: np.ndarray):
+    """Rows, columns and values of the local maxima of a distance map
+    (3 × 3, plateaus included).  A connected part of any super-level set
+    {DT > h} attains its maximum at one of these, so per-component maxima
+    only need these few pixels, not the whole image."""
+    dil = cv2.dilate(dist, np.ones((3, 3), np.uint8))
+    m = cv2.compare(dist, dil, cv2.CMP_GE) & cv2.compare(dist, 0, cv2.CMP_GT)
+    r, c = np.nonzero(m)
+    return r, c, dist[r, c]
+
+
+def labels_of(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int) -> np.ndarray:
+    """Boolean per label: does any of the pixels (rows, cols) carry it?"""
+    return np.bincount(labels[rows, cols], minlength=n)[:n] > 0
+
+
+def border_labels(labels: np.ndarray, n: int) -> np.ndarray:
+    """Boolean per label: does the component touch the image edge?"""
+    edge = np.concatenate([labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1]])
+    return np.bincount(edge, minlength=n)[:n] > 0
+
+
+def _background_components(closed: np.ndarray):
+    bg = cv2.compare(closed, 0, cv2.CMP_EQ)          # 255 where background
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(bg, connectivity=4, ltype=cv2.CV_32S)
+    border = border_labels(labels, n)
+    border[0] = True  # label 0 is the foreground itself
+    return bg, n, labels, stats, border
+
+
+def find_holes(closed: np.ndarray, pixel: float, rule: str = "inscribed",
+               max_wall: float = 1.2, max_area: float = 2.0, leak_gap: float = 0.0):
+    """Holes of ``closed`` that are wall cavities, as a 0/255 image, plus a report."""
+    if rule not in FILL_RULES:
+        raise XSectionError(f"unknown fill rule '{rule}' (use one of: {', '.join(FILL_RULES)})")
+    report = HoleReport()
+    holes = np.zeros_like(closed)
+    if rule == "none":
+        return holes, report
+    bg, n, labels, stats, border = _background_components(closed)
+    enclosed = ~border
+    report.enclosed = int(enclosed.sum())
+    fill = np.zeros(n, dtype=bool)
+    dist = None
+    if rule == "area":
+        if max_area <= 0:
+            raise XSectionError(f"--max-hole-area must be > 0 m², got {max_area}")
+        area_m2 = stats[:, cv2.CC_STAT_AREA] * pixel * pixel
+        fill = enclosed & (area_m2 < max_area)
+    else:
+        if max_wall <= 0:
+            raise XSectionError(f"--max-wall must be > 0 metres, got {max_wall}")
+        dist = cv2.distanceTransform(bg, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        peaks = dt_peaks(dist)
+        # keep a hole when its inscribed diameter (2·maxDT − 1) px reaches max_wall
+        wide_level = (max_wall / pixel + 1.0) / 2.0
+        w = peaks[2] >= wide_level
+        wide = labels_of(labels, peaks[0][w], peaks[1][w], n)
+        fill = enclosed & ~wide
+    report.filled = int(fill.sum())
+    report.kept = report.enclosed - report.filled
+    lut = np.where(fill, 255, 0).astype(np.uint8)
+    holes = lut[labels]
+    report.filled_area_m2 = float(stats[fill, cv2.CC_STAT_AREA].sum() * pixel * pixel)
+    if rule == "inscribed" and leak_gap > 0:
+        leaky = leaky_cavities(closed, pixel, max_wall, leak_gap, dist=dist, peaks=peaks)
+        add = (leaky > 0) & (holes == 0)
+        report.leaky_filled_area_m2 = float(np.count_nonzero(add) * pixel * pixel)
+        holes[add] = 255
+    return holes, report
+
+
+def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: float,
+                   prominence: float = 0.75, dist=None, peaks=None) -> np.ndarray:
+    """Cavities whose outline is broken by gaps narrower than ``leak_gap``.
+
+    An occlusion hole in one face of a wall (or a corner the scan did not
+    reach) joins the wall's cavity to the room beside it, so the cavity is
+    no longer an enclosed hole.  In the distance map DT of the background
+    such a cavity is still a *basin*: a region whose DT peaks at half the
+    wall thickness and that joins the room only through a pass (saddle) of
+    DT = gap / 2.  At levels h = 1, √2, 2, ... pixels up to ``leak_gap / 2``,
+    the parts of {DT > h} that hold no wide pixel (DT ≥ half of
+    ``max_wall``), do not touch the frame, and peak at ``h / prominence`` or
+    more are cavity cores; each core grown back by h (within the
+    background) is filled.  Doorways, niches and room corners are not
+    basins (DT rises from them into the room), so they stay open.
+    """
+    bg = cv2.compare(closed, 0, cv2.CMP_EQ)
+    if dist is None:
+        dist = cv2.distanceTransform(bg, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    pr, pc, pv = dt_peaks(dist) if peaks is None else peaks
+    wide_peak = pv >= (max_wall / pixel + 1.0) / 2.0
+    h_max = leak_gap / pixel / 2.0
+    # each core pixel remembers the lowest level it was found at: that is how far it grows
+    # (levels run from high to low, so a lower level overwrites)
+    radius = np.zeros(closed.shape, np.float32)
+    levels = []
+    h = 1.0
+    while h <= h_max + 1e-9:
+        levels.append(h)
+        h *= LEVEL_STEP
+    for h in reversed(levels):
+        core = cv2.compare(dist, h, cv2.CMP_GT)
+        n, lab = cv2.connectedComponents(core, connectivity=8, ltype=cv2.CV_32S)
+        if n > 1:
+            bad = labels_of(lab, pr[wide_peak], pc[wide_peak], n) | border_labels(lab, n)
+            bad[0] = True
+            high = pv >= h / prominence
+            good = ~bad & labels_of(lab, pr[high], pc[high], n)
+            if good.any():
+                np.putmask(radius, np.take(good, lab), h)
+    out = np.zeros_like(closed)
+    if not radius.any():
+        return out
+    # grow every core by its level at once: distance to the nearest core pixel, labelled
+    seeds = np.where(radius > 0, 0, 255).astype(np.uint8)
+    d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    r_of = np.concatenate([[0.0], radius[radius > 0]]).astype(np.float32)
+    out[(d2 <= r_of[lab]) & (bg > 0)] = 255
+    return out
+
+
+def fill_holes(closed: np.ndarray, holes: np.ndarray) -> np.ndarray:
+    """The closed section with its cavity holes filled."""
+    return np.maximum(closed, holes)
