@@ -191,8 +191,8 @@ def measure(a) -> dict:
            "mask_sha1": hashlib.sha1(np.ascontiguousarray(mask).tobytes()).hexdigest()[:12],
            "mask_px": int(np.count_nonzero(mask)), "size": [res.frame.width, res.frame.height],
            "slab_s": res.timings.get("slab"), "format": res.source.get("format")}
-    idx = getattr(src, "_index_source", None) or (src if hasattr(src, "bytes_read") else None)
-    if idx is not None and hasattr(idx, "bytes_read"):
+    idx = src.spatial_index() or (src if hasattr(src, "bytes_read") else None)
+    if idx is not None:
         out["index_read_mb"] = round(idx.bytes_read / 1e6)
     if a.save_mask:
         np.save(a.save_mask, mask)

@@ -14,7 +14,8 @@ from xsection_addon.core.io.readers import open_cloud, read_cloud
 from xsection_addon.core.io.readers import las as las_mod
 from xsection_addon.core.io.readers import stream as stream_mod
 from xsection_addon.core.io.readers.las import write_copc
-from xsection_addon.core.section.plane import Plane, select_points
+from xsection_addon.core.section.plane import Plane
+from xsection_addon.core.section.slab import SlabWindow, select_points
 
 UTM = np.array([512345.0, 5401234.0, 212.0])
 
@@ -124,7 +125,7 @@ def test_copc_reads_only_touched_nodes(tmp_path, room_utm):
         src.bytes_read = 0
         slab = select_points(src, plane, a, b)
         assert np.array_equal(np.sort(slab.index), _brute(file_xyz, plane, a, b))
-        assert len(src.nodes_for(plane, a, b)) < src.nodes
+        assert len(src.nodes_for(SlabWindow(plane, a, b))) < src.nodes
         assert 0 < src.bytes_read < full
     # attributes follow the points
     def rows(x, c):

@@ -4,8 +4,9 @@ import pytest
 
 from xsection_addon.core.cloud import PointCloud
 from xsection_addon.core.errors import XSectionError
-from xsection_addon.core.section.plane import Plane, parse_plane, select_points, select_slab
+from xsection_addon.core.section.plane import Plane, parse_plane
 from xsection_addon.core.section.raster import Frame, make_frame, rasterize, robust_bounds
+from xsection_addon.core.section.slab import select_points, select_slab
 
 
 def _orthonormal(p):
@@ -67,13 +68,15 @@ def test_slab_matches_brute_force(plane):
 
 
 def test_slab_chunks_and_threads_give_same_result(monkeypatch):
-    import xsection_addon.core.section.plane as pl
+    import xsection_addon.core.section.slab as sl
     xyz = np.random.default_rng(4).random((10000, 3))
     xyz[::97, 1] = np.nan
     for plane in (Plane.axis("x", 0.5), Plane.from_normal([0.5, 0.5, 0.5], [1, 2, 3])):
-        a = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1, workers=1)
-        monkeypatch.setattr(pl, "SCAN_CHUNK", 777)
-        b = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1, workers=2)
+        monkeypatch.setattr(sl, "SCAN_WORKERS", 1)
+        a = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1)
+        monkeypatch.setattr(sl, "SCAN_WORKERS", 2)
+        monkeypatch.setattr(sl, "SCAN_CHUNK", 777)
+        b = select_points(PointCloud(xyz=xyz), plane, -0.1, 0.1)
         monkeypatch.undo()
         assert np.array_equal(a.index, b.index) and a.nonfinite == b.nonfinite > 0
 

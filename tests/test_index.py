@@ -13,7 +13,8 @@ from xsection_addon.core.io import index as ix
 from xsection_addon.core.io.readers import open_cloud
 from xsection_addon.core.io.readers.las import LasSource, write_las
 from xsection_addon.core.section.pipeline import SectionParams, run_section
-from xsection_addon.core.section.plane import Plane, select_points
+from xsection_addon.core.section.plane import Plane
+from xsection_addon.core.section.slab import SlabWindow, select_points
 
 UTM = np.array([512345.0, 5401234.0, 212.0])
 
@@ -46,14 +47,14 @@ def test_index_slabs_equal_full_scan_and_read_less(cloud, tmp_path, monkeypatch)
     for plane, a, b in PLANES:
         ref = select_points(src, plane, a, b)
         idx.bytes_read = 0
-        got = idx.select_points(plane, a, b, source_order=True)      # positions in the source
+        got = idx.select(SlabWindow(plane, a, b), source_order=True)  # positions in the source
         order = np.argsort(got.index)
         assert np.array_equal(got.index[order], ref.index)
         assert np.array_equal(got.u[order], ref.u) and np.array_equal(got.d[order], ref.d)
         assert got.nonfinite == ref.nonfinite == 1
         assert idx.bytes_read < 0.6 * full
-        assert len(idx.cells_for(plane, a, b)) < len(idx.cells)
-        own = select_points(idx, plane, a, b)                          # its own order, through plane.py
+        assert len(idx.cells_for(SlabWindow(plane, a, b))) < len(idx.cells)
+        own = select_points(idx, plane, a, b)                          # its own order
         loc = idx.local_xyz(own.index).astype(np.float64) - (plane.origin - idx.shift)
         assert np.allclose(loc @ plane.normal, own.d, atol=1e-5)
     keep = np.isfinite(cloud.xyz).all(axis=1)
@@ -99,7 +100,7 @@ def test_cache_reused_and_invalidated(tmp_path, monkeypatch):
     src = open_cloud(las)
     s2 = select_points(src, Plane.axis("z", 2.0), -0.25, 0.25)   # a second section: the index only
     assert sum(reads) == 0 and len(s2) > 0
-    assert src.index_source().path == str(cache / built[0])
+    assert src.spatial_index().path == str(cache / built[0])
     # positions are the LAS file's own
     assert np.allclose(src.local_xyz(s1.index)[:, 2], xyz[s1.index, 2], atol=1e-3)
     # the file changes: the index is rebuilt

@@ -12,10 +12,11 @@ from xsection_addon.core.cloud import MemorySource, PointCloud
 from xsection_addon.core.drawings.backdrop import make_backdrop
 from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.io.readers.ply import write_ply
-from xsection_addon.core.runs.series import (BackdropSpec, _scan, _SeriesSource, axis_series,
-                                             iter_series, offset_series, run_series, series_values)
+from xsection_addon.core.runs.series import (BackdropSpec, SeriesSource, axis_series, iter_series,
+                                             offset_series, run_series, scan_series, series_values)
 from xsection_addon.core.section.pipeline import SectionParams, run_section
-from xsection_addon.core.section.plane import Plane, select_points
+from xsection_addon.core.section.plane import Plane
+from xsection_addon.core.section.slab import SlabWindow, select_points
 from xsection_synth import ruins
 
 
@@ -64,10 +65,10 @@ def test_slab_membership_is_bitwise_that_of_select_points(shifted):
     oblique = offset_series(Plane.from_normal(shift + (1.0, 1.0, 0.0), (0.6, 0.8, 0.0)), -1.0, 1.0, 0.2)
     for fam in (planes, oblique):
         pls = [p for _, p in fam]
-        scan = _scan(src, pls, t / 2, None, None)
-        ss = _SeriesSource(src, pls, scan)
+        scan = scan_series(src, pls, t / 2, None, None)
+        ss = SeriesSource(src, pls, scan)
         for i, p in enumerate(pls):
-            got = ss.select_points(p, -t / 2, t / 2)
+            got = ss.select(SlabWindow(p, -t / 2, t / 2))
             ref = select_points(src, p, -t / 2, t / 2)
             assert np.array_equal(got.index, ref.index), i
             assert np.array_equal(got.u, ref.u) and np.array_equal(got.d, ref.d)

@@ -12,7 +12,7 @@ from xsection_addon.blender import camera as cam_mod  # noqa: E402
 from xsection_addon.blender import coords  # noqa: E402
 from xsection_addon.core.io.export import read_section  # noqa: E402
 from xsection_addon.core.section.pipeline import run_section  # noqa: E402
-from xsection_addon.core.section.plane import select_slab  # noqa: E402
+from xsection_addon.core.section.slab import select_slab  # noqa: E402
 from xsection_addon.core.section.raster import rasterize  # noqa: E402
 
 

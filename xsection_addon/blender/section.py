@@ -31,7 +31,8 @@ from ..core.io.readers import open_cloud
 from ..core.section import auto as auto_mod
 from ..core.section.pipeline import (DEFAULT_THICKNESS, SectionParams, SectionResult, check_slab,
                                      frame_for_slab, run_section, section_from_raster)
-from ..core.section.plane import Plane, select_points, select_slab
+from ..core.section.plane import Plane
+from ..core.section.slab import select_points, select_slab
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords

@@ -309,7 +309,7 @@ def _frame_with_backdrop(src, plane, params, depth_limit):
     section's own margin rule and robust extent), so the elevation is not cut off at
     the edge of the slab's extent."""
     from ..core.section.pipeline import DEFAULT_THICKNESS, SectionParams, frame_for_slab
-    from ..core.section.plane import select_points
+    from ..core.section.slab import select_points
     t = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
     sl = select_points(src, plane, -float(depth_limit), t / 2.0)
     if len(sl) == 0 or not np.any(np.abs(sl.d) <= t / 2.0):

@@ -22,7 +22,6 @@ def cmd_index(a) -> int:
     from ..core.errors import XSectionError
     from ..core.io import index as ix
     from ..core.io.readers import open_cloud
-    from ..core.io.readers.stream import file_signature
     from .options import Progress
     t0 = time.perf_counter()
     src = open_cloud(a.cloud)
@@ -34,9 +33,9 @@ def cmd_index(a) -> int:
     grid = None
     try:
         if a.cell is not None:
-            sample = ix.sample_local(src)
+            sample = src.sample_local(ix.SAMPLE_POINTS)
             grid = ix.Grid(sample.min(axis=0) if len(sample) else np.zeros(3), np.full(3, a.cell))
-        sig = dict(file_signature(src.path), format=src.format, count=int(src.count))
+        sig = dict(ix.file_signature(src.path), format=src.format, count=int(src.count))
         target = os.path.abspath(a.out) if a.out else ix.index_path_for(src.path, a.cache)
         if a.out and not target.endswith("." + ix.EXT):
             raise XSectionError(f"--out must end in .{ix.EXT}")

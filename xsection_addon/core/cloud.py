@@ -9,6 +9,10 @@ Two views of the same data:
 * :class:`PointCloud` — points loaded into memory as float32 *local*
   coordinates plus a float64 global ``shift``: ``file = xyz + shift``.
 
+Both answer the slab query of :mod:`.section.slab` with ``select(window)``:
+a source with coordinate columns scans them (the default here), one read in
+blocks (:class:`BlockSource`) or from a spatial index overrides it.
+
 Georeferenced data (6–7 digit UTM metres) keeps millimetre precision because
 the shift is subtracted in float64 before anything is stored as float32.
 Every output of the add-on reports coordinates in the file's own system, i.e.
@@ -21,6 +25,8 @@ from typing import Dict, Iterator, Optional, Sequence
 
 import numpy as np
 
+from .section.slab import Slab, SlabWindow, select_from_columns
+
 #: Coordinates whose magnitude stays below this need no shift: float32 keeps
 #: better than 1 mm up to 10 km from the origin.
 SHIFT_THRESHOLD = 1.0e4
@@ -29,6 +35,8 @@ SHIFT_THRESHOLD = 1.0e4
 SHIFT_ROUNDING = 100.0
 #: Points per chunk when a source is visited in pieces.
 CHUNK = 4_000_000
+#: Points per block of :meth:`CloudSource.local_blocks`.
+BLOCK = 2_000_000
 
 
 def choose_shift(sample_xyz: np.ndarray) -> np.ndarray:
@@ -90,6 +98,10 @@ class PointCloud:
         shift = np.asarray(shift, dtype=np.float64)
         return cls(xyz=(xyz - shift).astype(np.float32), shift=shift, **kw)
 
+    def select(self, window: SlabWindow, progress=None) -> Slab:
+        """The slab query on the points in memory (see :mod:`.section.slab`)."""
+        return MemorySource(self).select(window, progress)
+
 
 class CloudSource:
     """An opened point file, visited in chunks of raw file coordinates.
@@ -100,6 +112,8 @@ class CloudSource:
 
     path: str = ""
     format: str = ""
+    #: whether a spatial index may stand in for this file (see core.io.index.auto_index)
+    indexable: bool = False
 
     def __init__(self):
         self._shift = None
@@ -174,6 +188,46 @@ class CloudSource:
             out[:, k] = c
         return out
 
+    def local_blocks(self, start: int = 0, stop: Optional[int] = None):
+        """``(start, local xyz)`` blocks of the points ``start .. stop``: float32 for
+        float32 columns without a shift, else float64."""
+        cols = self.columns()
+        s = self.shift
+        stop = len(cols[0]) if stop is None else min(int(stop), len(cols[0]))
+        single = not np.any(s) and all(np.asarray(c[:1]).dtype == np.float32 for c in cols)
+        for s0 in range(int(start), stop, BLOCK):
+            e = min(stop, s0 + BLOCK)
+            loc = np.empty((e - s0, 3), dtype=np.float64)
+            for k in range(3):
+                loc[:, k] = np.asarray(cols[k][s0:e], dtype=np.float64) - s[k]
+            yield s0, (loc.astype(np.float32) if single else loc)
+
+    def local_blocks_with(self, attrs: Sequence[str] = ()):
+        """``(start, local float64 (n, 3), {attribute: array})`` blocks of every point."""
+        s = self.shift
+        for st, x, y, z in self.chunks():
+            loc = np.empty((len(x), 3), dtype=np.float64)
+            loc[:, 0], loc[:, 1], loc[:, 2] = x, y, z
+            if np.any(s != 0):
+                loc -= s
+            idx = np.arange(st, st + len(x))
+            yield st, loc, {a: self.attribute(a, idx) for a in attrs}
+
+    def sample_local(self, n: int) -> np.ndarray:
+        """About ``n`` local points spread over the whole source."""
+        step = max(1, self.count // n)
+        parts = [loc[::step].copy() for _, loc, _ in self.local_blocks_with(())]
+        return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+    def spatial_index(self):
+        """The spatial index (:class:`~xsection_addon.core.io.index.IndexedSource`) that
+        answers this source's slab queries, or None."""
+        return None
+
+    def select(self, window: SlabWindow, progress=None) -> Slab:
+        """The slab query (see :mod:`.section.slab`): here a scan of the coordinate columns."""
+        return select_from_columns(self, window, progress)
+
     def load(self, faces: bool = True) -> PointCloud:
         """Read everything into a :class:`PointCloud`; non-finite points dropped.
         ``faces=False`` skips reading and triangulating faces (imports of big meshes)."""
@@ -197,6 +251,24 @@ class CloudSource:
                 faces = new_index[faces[ok]]
         return PointCloud(xyz=xyz, shift=self.shift, attributes=attrs, faces=faces,
                           source=self.path, dropped_nonfinite=dropped)
+
+
+class BlockSource(CloudSource):
+    """A source read block by block (compressed, parsed or indexed files), not as columns.
+
+    Subclasses implement :meth:`local_blocks` and :meth:`_gather_local` (float32
+    local coordinates of the points ``index``)."""
+
+    def _gather_local(self, index) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def local_xyz(self, index=None) -> np.ndarray:
+        if index is None:
+            out = np.empty((self.count, 3), dtype=np.float32)
+            for st, loc in self.local_blocks():
+                out[st:st + len(loc)] = loc
+            return out
+        return self._gather_local(index)
 
 
 class MemorySource(CloudSource):

@@ -264,7 +264,7 @@ def slice_spacing(cloud, plane, params=None, progress: ProgressFn = None, sectio
     """
     from ..section.bridges import free_ends
     from ..section.pipeline import SectionParams, as_source, run_section
-    from ..section.plane import select_slab
+    from ..section.slab import select_slab
     src = as_source(cloud)
     params = params or SectionParams()
     res = section if section is not None else run_section(src, plane, params, progress=progress)

@@ -34,8 +34,9 @@ import numpy as np
 from ..errors import XSectionError
 from ..io import georef
 from ..io.outdir import write_file
-from ..section.plane import Plane, select_points
+from ..section.plane import Plane
 from ..section.raster import Frame
+from ..section.slab import select_points
 
 SHADES = ("depth", "rgb")
 DEFAULT_DEPTH_LIMIT = 10.0

@@ -19,8 +19,8 @@ the cloud's extent, so a flat site gets flat cells) and stored cell after cell
 in Morton (Z-order) order; coordinates are float32 *local* coordinates with the
 float64 ``shift`` kept in the metadata, as everywhere in xsection.
 
-A slab query (:meth:`IndexedSource.select_points`, the hook that
-:func:`core.section.plane.select_points` delegates to) computes, for every cell, the
+A slab query (:meth:`IndexedSource.select`, the index's answer to the
+:class:`~xsection_addon.core.section.slab.SlabWindow` query) computes, for every cell, the
 signed-distance interval of its bounding box — exact for any plane, axis or
 oblique — and reads only the cells that intersect the slab, with two threads.
 Bytes read are counted in :attr:`IndexedSource.bytes_read`.
@@ -57,9 +57,9 @@ from typing import Callable, List, Optional, Sequence
 
 import numpy as np
 
-from ..cloud import CHUNK, CloudSource, PointCloud
+from ..cloud import CHUNK, BlockSource, CloudSource, PointCloud
 from ..errors import XSectionError
-from .readers.stream import SlabScanner, file_signature
+from ..section.slab import Slab, SlabWindow
 
 log = logging.getLogger("xsection")
 
@@ -147,34 +147,9 @@ def choose_grid(sample_local: np.ndarray, total: int, target: int = TARGET_CELL_
 
 
 # -- building ----------------------------------------------------------------------
-def _source_blocks(src: CloudSource, attrs: Sequence[str]):
-    """``(start, local float64 (n,3), {attr: array})`` blocks of any source."""
-    from .readers.stream import StreamSource
-    if isinstance(src, StreamSource):
-        for st, xyz, a in src._blocks(0, None, attrs):
-            yield st, src._local(xyz), a
-        return
-    s = src.shift
-    for st, x, y, z in src.chunks():
-        loc = np.empty((len(x), 3), dtype=np.float64)
-        loc[:, 0], loc[:, 1], loc[:, 2] = x, y, z
-        if np.any(s != 0):
-            loc -= s
-        idx = np.arange(st, st + len(x))
-        yield st, loc, {a: src.attribute(a, idx) for a in attrs}
-
-
-def sample_local(src: CloudSource, n: int = SAMPLE_POINTS) -> np.ndarray:
-    """About ``n`` local points spread over the whole source."""
-    fn = getattr(src, "sample_local", None)
-    if fn is not None:
-        return fn(n)
-    total = src.count
-    step = max(1, total // n)
-    parts = []
-    for _, loc, _ in _source_blocks(src, ()):
-        parts.append(loc[::step].copy())
-    return np.concatenate(parts) if parts else np.zeros((0, 3))
+def file_signature(path: str) -> dict:
+    st = os.stat(path)
+    return {"path": os.path.abspath(path), "size": int(st.st_size), "mtime_ns": int(st.st_mtime_ns)}
 
 
 def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Optional[Sequence[str]] = None,
@@ -198,8 +173,8 @@ def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Opt
         have = set(src.attribute_names())
         attributes = [a for a in (ATTRIBUTES if attributes is None else attributes) if a in have]
         say(0.0, "sampling")
-        sample = sample_local(src)
-        blocks = _source_blocks(src, attributes)
+        sample = src.sample_local(SAMPLE_POINTS)
+        blocks = src.local_blocks_with(attributes)
     else:
         attributes = list(attributes or ())
     shift = np.asarray(shift, dtype=np.float64).reshape(3)
@@ -320,8 +295,8 @@ def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Opt
 
 
 # -- reading -----------------------------------------------------------------------
-class IndexedSource(CloudSource):
-    """A ``.xsidx`` file as a :class:`CloudSource` that answers slab queries itself."""
+class IndexedSource(BlockSource):
+    """A ``.xsidx`` file as a source that answers slab queries from the cells they touch."""
 
     format = "xsidx"
 
@@ -387,7 +362,7 @@ class IndexedSource(CloudSource):
             self.bytes_read += nbytes
         return buf
 
-    def _read_block(self, name: str, start: int, count: int) -> np.ndarray:
+    def read_block(self, name: str, start: int, count: int) -> np.ndarray:
         """Points ``start .. start+count`` (global order, within one page) of block ``name``."""
         pg = int(np.searchsorted(self.pages[:, 0], start, side="right") - 1)
         pstart = int(self.pages[pg, 0])
@@ -402,7 +377,7 @@ class IndexedSource(CloudSource):
         arr = np.frombuffer(self._pread(count * item, off), dtype=dt)
         return arr.reshape(count, w) if w > 1 else arr
 
-    def _runs(self, cell_ids: np.ndarray, max_points: int = READ_RUN_POINTS):
+    def runs(self, cell_ids: np.ndarray, max_points: int = READ_RUN_POINTS):
         """Group cells (sorted) into runs contiguous in the file, within one page."""
         runs = []
         c = self.cells
@@ -435,11 +410,11 @@ class IndexedSource(CloudSource):
 
     def local_blocks(self, start: int = 0, stop: Optional[int] = None):
         for st, n in self._page_ranges():
-            yield st, self._read_block("xyz", st, n)
+            yield st, self.read_block("xyz", st, n)
 
     def chunks(self, size: int = CHUNK):
         for st, n in self._page_ranges(size):
-            loc = self._read_block("xyz", st, n).astype(np.float64)
+            loc = self.read_block("xyz", st, n).astype(np.float64)
             loc += self._shift
             yield st, loc[:, 0], loc[:, 1], loc[:, 2]
 
@@ -457,10 +432,10 @@ class IndexedSource(CloudSource):
         srt = index[order]
         cell_of = np.searchsorted(self.cells["start"], srt, side="right") - 1
         out = None
-        for run in self._runs(np.unique(cell_of)):
+        for run in self.runs(np.unique(cell_of)):
             st, n = run[0], run[1]
             i0, i1 = np.searchsorted(srt, [st, st + n])
-            block = self._read_block(name, st, n)
+            block = self.read_block(name, st, n)
             if out is None:
                 out = np.empty((len(index),) + block.shape[1:], dtype=block.dtype)
             out[order[i0:i1]] = block[srt[i0:i1] - st]
@@ -469,23 +444,18 @@ class IndexedSource(CloudSource):
             out = np.zeros((0, w) if w > 1 else 0, dtype=dt)
         return out
 
-    def local_xyz(self, index=None) -> np.ndarray:
-        if index is None:
-            out = np.empty((self.count, 3), dtype=np.float32)
-            for st, loc in self.local_blocks():
-                out[st:st + len(loc)] = loc
-            return out
+    def _gather_local(self, index) -> np.ndarray:
         return np.asarray(self._gather("xyz", index), dtype=np.float32)
 
-    def _gather_columns(self, index):
-        loc = self.local_xyz(index).astype(np.float64) + self._shift
-        return loc[:, 0], loc[:, 1], loc[:, 2]
+    def local_blocks_with(self, attrs: Sequence[str] = ()):
+        for st, n in self._page_ranges():
+            yield st, self.read_block("xyz", st, n), {a: self.read_block(a, st, n) for a in attrs}
 
     def attribute(self, name: str, index=None) -> np.ndarray:
         if name not in self._attrs:
             raise KeyError(name)
         if index is None:
-            parts = [self._read_block(name, st, n) for st, n in self._page_ranges()]
+            parts = [self.read_block(name, st, n) for st, n in self._page_ranges()]
             arr = np.concatenate(parts) if parts else self._gather(name, [])
         else:
             arr = self._gather(name, index)
@@ -505,30 +475,32 @@ class IndexedSource(CloudSource):
         return c["lo"].min(axis=0).astype(np.float64), c["hi"].max(axis=0).astype(np.float64)
 
     # -- slab queries ---------------------------------------------------------------
-    def cells_for(self, plane, dmin: float, dmax: float) -> np.ndarray:
-        """Ids of the cells whose bounds intersect the slab."""
-        sc = SlabScanner(plane, dmin, dmax, self._shift)
-        return np.flatnonzero(sc.touches(self.cells["lo"], self.cells["hi"]))
+    def spatial_index(self):
+        return self
 
-    def select_points(self, plane, dmin, dmax, progress=None, source_order: bool = False,
-                      cells: Optional[np.ndarray] = None):
+    def cells_for(self, window: SlabWindow) -> np.ndarray:
+        """Ids of the cells whose bounds meet the slab window."""
+        return np.flatnonzero(window.in_local(self._shift).touches(self.cells["lo"], self.cells["hi"]))
+
+    def select(self, window: SlabWindow, progress=None, source_order: bool = False,
+               cells: Optional[np.ndarray] = None) -> Slab:
         """The slab, reading only the cells it touches.  ``source_order``: answer
         with positions in the indexed file (an index built with ``keep_order``)."""
-        sc = SlabScanner(plane, dmin, dmax, self._shift)
-        ids = self.cells_for(plane, dmin, dmax) if cells is None else np.asarray(cells)
-        a, b = sc.interval(self.cells["lo"][ids], self.cells["hi"][ids])
-        inside = (a >= dmin) & (b <= dmax)
-        runs = self._runs(ids)
+        lw = window.in_local(self._shift)
+        ids = self.cells_for(window) if cells is None else np.asarray(cells)
+        a, b = lw.interval(self.cells["lo"][ids], self.cells["hi"][ids])
+        inside = (a >= lw.dmin) & (b <= lw.dmax)
+        runs = self.runs(ids)
         inside_of = dict(zip(ids.tolist(), inside.tolist()))
         want_orig = source_order and "orig" in self._block_col
         total_pts = sum(r[1] for r in runs)
 
         def job(run):
             st, n = run[0], run[1]
-            loc = self._read_block("xyz", st, n)
-            part = sc.part(st, loc, inside=all(inside_of[i] for i in run[3]))
+            loc = self.read_block("xyz", st, n)
+            part = lw.block(st, loc, inside=all(inside_of[i] for i in run[3]))
             if want_orig and len(part[0]):
-                orig = self._read_block("orig", st, n)
+                orig = self.read_block("orig", st, n)
                 part = (orig[part[0] - st],) + part[1:]
             return part, n
 
@@ -540,7 +512,7 @@ class IndexedSource(CloudSource):
                 done += n
                 if progress is not None and total_pts:
                     progress(done / total_pts, "selecting slab")
-        return sc.slab(parts, self.count + self._nonfinite, self._nonfinite)
+        return lw.assemble(parts, self.count + self._nonfinite, self._nonfinite)
 
 
 # -- the cache ----------------------------------------------------------------------
@@ -626,7 +598,7 @@ def proxy_points(src: CloudSource, max_points: int = 2_000_000, seed: int = 0):
     (sections are computed from the source, never from the proxy).
     """
     mapped = None
-    if not isinstance(src, IndexedSource) and getattr(src, "indexable", False):
+    if src.indexable:
         try:  # an index built already is faster to sample than the file (LAZ, text)
             mapped = cached_index(src, build=False)
         except OSError:
@@ -639,7 +611,7 @@ def proxy_points(src: CloudSource, max_points: int = 2_000_000, seed: int = 0):
     p = min(1.0, max_points / max(n, 1))
     keep_attrs = [a for a in src.attribute_names() if a in ("rgb", "intensity")]
     xs, ids, at = [], [], {a: [] for a in keep_attrs}
-    for st, loc, attrs in _proxy_blocks(src, keep_attrs):
+    for st, loc, attrs in src.local_blocks_with(keep_attrs):
         m = rng.random(len(loc)) < p if p < 1.0 else np.ones(len(loc), bool)
         sel = np.flatnonzero(m)
         xs.append(np.asarray(loc[sel], dtype=np.float32))
@@ -664,13 +636,5 @@ def proxy_points(src: CloudSource, max_points: int = 2_000_000, seed: int = 0):
     else:
         shift = src.shift
     cloud = PointCloud(xyz=xyz, shift=shift, attributes=attrs,
-                       source=mapped.meta["source"].get("path", "") if mapped is not None else getattr(src, "path", ""))
+                       source=mapped.meta["source"].get("path", "") if mapped is not None else src.path)
     return cloud, index
-
-
-def _proxy_blocks(src, attrs):
-    if isinstance(src, IndexedSource):
-        for st, n in src._page_ranges():
-            yield st, src._read_block("xyz", st, n), {a: src._read_block(a, st, n) for a in attrs}
-        return
-    yield from _source_blocks(src, attrs)

@@ -42,9 +42,10 @@ import numpy as np
 
 from ..cloud import CloudSource
 from ..errors import XSectionError
-from ..io.readers.stream import BLOCK, SlabScanner, StreamSource
+from ..io.readers.stream import BLOCK
 from ..section.plane import Plane, parse_plane, parse_vector
 from ..section.raster import EXTENT_TRIM, EXTENT_WIDEN, make_frame
+from ..section.slab import SlabWindow
 
 #: points per tile task (other than index cells, which group to about this)
 TILE_POINTS = 8_000_000
@@ -128,27 +129,24 @@ def _source(path: str) -> CloudSource:
 
 
 def _effective(src):
-    if isinstance(src, StreamSource):
-        idx = src.index_source()
-        if idx is not None:
-            return idx
-    return src
+    """The source tiles read: the spatial index standing in for a big file, or the file."""
+    return src.spatial_index() or src
 
 
 def plan_tiles(paths: Sequence[str], jobs: Sequence[PlaneJob], tile_points: int = TILE_POINTS) -> List[dict]:
     """The tile tasks of a site (only index cells some slab touches)."""
-    from ..io.index import IndexedSource
     tiles = []
     for path in paths:
-        src = _effective(_source(path))
-        if isinstance(src, IndexedSource):
-            touch = np.zeros(len(src.cells), bool)
+        src = _source(path)
+        idx = src.spatial_index()
+        if idx is not None:
+            touch = np.zeros(len(idx.cells), bool)
             for j in jobs:
-                touch[src.cells_for(j.plane, -j.thickness / 2, j.thickness / 2)] = True
+                touch[idx.cells_for(SlabWindow.centred(j.plane, j.thickness))] = True
             ids = np.flatnonzero(touch)
             cur, n = [], 0
             for i in ids.tolist():
-                c = int(src.cells["count"][i])
+                c = int(idx.cells["count"][i])
                 if cur and n + c > tile_points:
                     tiles.append({"path": path, "cells": cur})
                     cur, n = [], 0
@@ -166,31 +164,17 @@ def plan_tiles(paths: Sequence[str], jobs: Sequence[PlaneJob], tile_points: int 
 
 def _tile_blocks(tile):
     """``(local xyz, shift, cell bounds or None)`` pieces of a tile."""
-    from ..io.index import IndexedSource
     src = _effective(_source(tile["path"]))
     if "cells" in tile:
-        assert isinstance(src, IndexedSource)
-        for run in src._runs(np.asarray(tile["cells"])):
+        for run in src.runs(np.asarray(tile["cells"])):
             ids = run[3]
             lo = src.cells["lo"][ids].min(axis=0)
             hi = src.cells["hi"][ids].max(axis=0)
-            yield src._read_block("xyz", run[0], run[1]), src.shift, (lo, hi)
+            yield src.read_block("xyz", run[0], run[1]), src.shift, (lo, hi)
         return
     a, b = tile["range"]
-    if isinstance(src, StreamSource):
-        for _, loc in src.local_blocks(a, b):
-            yield loc, src.shift, None
-        return
-    cols = src.columns()
-    s = src.shift
-    for s0 in range(a, b, BLOCK):
-        e = min(b, s0 + BLOCK)
-        loc = np.empty((e - s0, 3), dtype=np.float64)
-        for k in range(3):
-            loc[:, k] = np.asarray(cols[k][s0:e], dtype=np.float64) - s[k]
-        if not np.any(s):
-            loc = loc.astype(np.float32) if all(np.asarray(c[:1]).dtype == np.float32 for c in cols) else loc
-        yield loc, s, None
+    for _, loc in src.local_blocks(a, b):
+        yield loc, src.shift, None
 
 
 def tile_partials(tile: dict, planes: List[dict]) -> List[Optional[dict]]:
@@ -201,16 +185,16 @@ def tile_partials(tile: dict, planes: List[dict]) -> List[Optional[dict]]:
     jobs = [(Plane.from_dict(p["plane"]), float(p["dmin"]), float(p["dmax"]), float(p["pixel"])) for p in planes]
     acc: List[list] = [[] for _ in jobs]
     stats = [[0, 0] for _ in jobs]
-    scanners = {}
+    windows = {}
     for loc, shift, bounds in _tile_blocks(tile):
         key = tuple(shift)
         for j, (plane, a, b, p) in enumerate(jobs):
-            sc = scanners.get((j, key))
-            if sc is None:
-                sc = scanners[(j, key)] = SlabScanner(plane, a, b, shift)
-            if bounds is not None and not sc.touches(bounds[0][None], bounds[1][None])[0]:
+            lw = windows.get((j, key))
+            if lw is None:
+                lw = windows[(j, key)] = SlabWindow(plane, a, b).in_local(shift)
+            if bounds is not None and not lw.touches(bounds[0][None], bounds[1][None])[0]:
                 continue
-            _, u, v, d, bad = sc.part(0, loc)
+            _, u, v, d, bad = lw.block(0, loc)
             stats[j][1] += bad
             if len(u) == 0:
                 continue

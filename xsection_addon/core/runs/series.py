@@ -3,12 +3,13 @@
 ``run_series(cloud, planes, params, out_dir)`` cuts every plane of a family
 of parallel planes (same normal and in-plane axes, e.g. ``y = 2.0, 2.5, …``):
 
-1. **one chunked scan** of the source (2 threads, cache-sized chunks, only the
-   coordinate along the normal for axis planes — as :func:`plane.select_points`
-   does) assigns each point to every slab it falls in; slabs overlap when the
-   step is smaller than the thickness.  Membership uses exactly the
-   arithmetic of :func:`plane.select_points`, so a series section holds the
-   same points, bit for bit, as a ``section`` run on that plane;
+1. **one chunked scan** of the source (:func:`slab.column_pass`, the scan of
+   every slab query on coordinate columns: 2 threads, cache-sized chunks,
+   only the coordinate along the normal for axis planes) assigns each point
+   to every slab it falls in; slabs overlap when the step is smaller than the
+   thickness.  Membership is the test of :class:`slab.LocalWindow`, so a series
+   section holds the same points, bit for bit, as a ``section`` run on that
+   plane;
 2. every section then runs through the normal pipeline
    (:func:`pipeline.run_section` on a source that answers its slab query from
    step 1 — auto, context fill and every parameter behave as in ``section``);
@@ -30,8 +31,8 @@ a sweep along the normal keeps, per pixel, the nearest point behind each plane
 in turn (O(points + sections × pixels)), so a backdrop costs little more per
 section than its image.
 
-Sources that answer slab queries themselves (indexed or streamed files) get
-one query for the union of all slabs instead of the column scan.
+Sources read block by block (indexed or streamed files) get one slab query
+for the union of all slabs instead of the column scan.
 """
 from __future__ import annotations
 
@@ -48,9 +49,11 @@ from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 import cv2
 import numpy as np
 
-from ..cloud import CloudSource
+from ..cloud import BlockSource, CloudSource
 from ..errors import XSectionError
-from ..section.plane import SCAN_CHUNK, Plane, Slab, check_thickness, column_values
+from ..section.plane import Plane
+from ..section.slab import (LocalWindow, Slab, SlabWindow, check_thickness, column_pass,
+                             split_windows, window_slab)
 from ..section.raster import Frame
 
 FORMAT = "xsection-series"
@@ -108,207 +111,146 @@ def check_parallel(planes: Sequence[Plane]) -> None:
 # the one pass
 # ---------------------------------------------------------------------------
 @dataclass
-class _Window:
-    """Points near one plane: indices and the raw value the slab test compares."""
+class Near:
+    """Points near one plane: their indices and the raw values the slab test compares."""
 
     index: np.ndarray
-    value: np.ndarray        # axis planes: the local coordinate; else the distance sum (see _scan)
+    raw: np.ndarray          # axis planes: the local coordinate; else n · local (see LocalWindow)
 
 
 @dataclass
 class ScanResult:
-    windows: List[_Window]
+    near: List[Near]         # per plane, the points within ±half
     total: int
-    bad: int                 # non-finite coordinates along the normal
-    axis: Optional[int]
-    o_loc: List[np.ndarray]
+    bad: int                 # non-finite raw values
     half: float              # half-width of each stored window (m)
     backdrop: Optional[dict] = None
     seconds: float = 0.0
 
 
-def _thresholds(plane: Plane, o_loc: np.ndarray, dmin: float, dmax: float):
-    """(lo, hi) that select_points compares the raw values against for [dmin, dmax]."""
-    n = plane.normal
-    axis = plane.axis_index
-    if axis is not None:
-        lo = o_loc[axis] + (dmin if n[axis] > 0 else -dmax)
-        hi = o_loc[axis] + (dmax if n[axis] > 0 else -dmin)
-        return float(lo), float(hi), 0.0
-    return float(dmin), float(dmax), float(np.dot(o_loc, n))
+class _PlaneSorter:
+    """Per chunk of raw values: the points of every plane's window ±half (the test of
+    :class:`LocalWindow`, plane by plane), and those just behind the planes for the
+    backdrops.  Candidate planes come from the value's position first (planes sorted
+    along the normal, with a 1 mm margin), then the exact test."""
 
-
-def _scan(src: CloudSource, planes: Sequence[Plane], half: float, backdrop_depth: Optional[float],
-          progress: ProgressFn, workers: int = 2) -> ScanResult:
-    """One threaded chunked pass: for each plane the points with |d| <= half,
-    and (optionally) every point within ``backdrop_depth`` behind some plane."""
-    t0 = time.perf_counter()
-    shift = src.shift
-    cols = src.columns()
-    total = len(cols[0])
-    p0 = planes[0]
-    n = p0.normal
-    axis = p0.axis_index
-    used = [axis] if axis is not None else [k for k in range(3) if n[k] != 0.0]
-    o_loc = [p.origin - shift for p in planes]
-    # the test of select_points, per plane: lo <= value - off <= hi (off = 0 for axis planes)
-    th = [_thresholds(p, o, -half, half) for p, o in zip(planes, o_loc)]
-    lo = np.array([t[0] for t in th])
-    hi = np.array([t[1] for t in th])
-    off = np.array([t[2] for t in th])
-    # where a value lands, in plane order (plane positions ascending along the raw value)
-    centre = (lo + hi) / 2 + off
-    order = np.argsort(centre, kind="stable")
-    c_sorted = centre[order]
-    width = float(np.max(hi - lo)) / 2 if len(lo) else 0.0
-    if backdrop_depth is not None:
-        # behind a plane (d in [-depth, 0)) in raw values: below its centre along +n
-        sgn = 1.0 if (axis is None or n[axis] > 0) else -1.0
-        if sgn > 0:
-            lo_b, hi_b = c_sorted[0] - backdrop_depth - 1e-3, c_sorted[-1] + 1e-3
-        else:
-            lo_b, hi_b = c_sorted[0] - 1e-3, c_sorted[-1] + backdrop_depth + 1e-3
-    nplanes = len(planes)
-    if nplanes > 65535:  # pragma: no cover - MAX_SECTIONS is lower
-        raise XSectionError("too many planes in one series")
-    gaps = np.diff(c_sorted)
-    uniform = nplanes == 1 or (gaps.min() > 0 and np.allclose(gaps, gaps.mean(), rtol=1e-9, atol=1e-12))
-    c0 = float(c_sorted[0])
-    inv_step = 1.0 / float(gaps.mean()) if nplanes > 1 else 0.0
-
-    def work(a, b):
-        bufs = {}
-        lo_t = hi_t = off_t = None
-        pairs_p, pairs_i, pairs_v = [], [], []
-        bd_idx = []
-        bad = 0
-        for s0 in range(a, b, SCAN_CHUNK):
-            e = min(b, s0 + SCAN_CHUNK)
-            vals = column_values(cols, shift, used, s0, e, bufs)
-            if axis is not None:
-                val = vals[axis]
+    def __init__(self, windows: Sequence[LocalWindow], backdrop_depth: Optional[float]):
+        self.axis = windows[0].axis
+        self.lo = np.array([w.lo for w in windows])
+        self.hi = np.array([w.hi for w in windows])
+        self.off = np.array([w.offset for w in windows])
+        self.nplanes = len(windows)
+        if self.nplanes > 65535:  # pragma: no cover - MAX_SECTIONS is lower
+            raise XSectionError("too many planes in one series")
+        centre = (self.lo + self.hi) / 2 + self.off
+        self.order = np.argsort(centre, kind="stable")
+        self.c_sorted = centre[self.order]
+        self.width = float(np.max(self.hi - self.lo)) / 2 if len(self.lo) else 0.0
+        gaps = np.diff(self.c_sorted)
+        self.uniform = self.nplanes == 1 or (gaps.min() > 0 and np.allclose(gaps, gaps.mean(), rtol=1e-9,
+                                                                             atol=1e-12))
+        self.c0 = float(self.c_sorted[0])
+        self.inv_step = 1.0 / float(gaps.mean()) if self.nplanes > 1 else 0.0
+        self.backdrop = backdrop_depth is not None
+        if self.backdrop:
+            # behind a plane (d in [-depth, 0)) in raw values: below its centre along +n
+            n = windows[0].plane.normal
+            cs = self.c_sorted
+            if self.axis is None or n[self.axis] > 0:
+                self.lo_b, self.hi_b = cs[0] - backdrop_depth - 1e-3, cs[-1] + 1e-3
             else:
-                val = None
-                for k in used:
-                    term = vals[k] * n[k]
-                    val = term if val is None else val + term
-            bad += (e - s0) - int(np.count_nonzero(np.isfinite(val)))
-            if lo_t is None or lo_t.dtype != val.dtype:
-                # select_points compares in the values' dtype (a Python float is cast to it)
-                lo_t, hi_t, off_t = lo.astype(val.dtype), hi.astype(val.dtype), off.astype(val.dtype)
-            # candidate planes by position (a safety margin of 1 mm), then the exact test
-            if uniform:
-                first = np.ceil((val - (c0 + width + 1e-3)) * inv_step)
-                last = np.floor((val - (c0 - width - 1e-3)) * inv_step)
-                with np.errstate(invalid="ignore"):
-                    np.clip(first, 0, nplanes, out=first)
-                    np.clip(last, -1, nplanes - 1, out=last)
-                    cnt = last - first + 1
-                    bad_v = ~np.isfinite(cnt)
-                    cnt[bad_v] = 0
-                    first[bad_v] = 0
-                first = first.astype(np.int64)
-                cnt = cnt.astype(np.int64)
-            else:
-                vv = val.astype(np.float64)
-                first = np.searchsorted(c_sorted, vv - width - 1e-3, "left")
-                cnt = np.searchsorted(c_sorted, vv + width + 1e-3, "right") - first
-            if backdrop_depth is not None:
-                with np.errstate(invalid="ignore"):
-                    bsel = np.flatnonzero((val >= lo_b) & (val <= hi_b))
-                if len(bsel):
-                    bd_idx.append(bsel + s0)
-            kmax = int(cnt.max()) if len(cnt) else 0
-            chunk_p, chunk_i, chunk_v = [], [], []
-            for kk in range(kmax):
-                pt = np.flatnonzero(cnt > kk)
-                pl = order[first[pt] + kk]
-                v_sel = val[pt]
-                if axis is not None:
-                    d = v_sel
-                else:
-                    d = v_sel - off_t[pl]
-                ok = (d >= lo_t[pl]) & (d <= hi_t[pl])
-                chunk_p.append(pl[ok].astype(np.uint16))
-                chunk_i.append(pt[ok] + s0)
-                chunk_v.append(v_sel[ok])
-            if not chunk_p:
-                continue
-            P = np.concatenate(chunk_p)
-            I = np.concatenate(chunk_i)
-            V = np.concatenate(chunk_v)
-            if kmax > 1:                            # passes are sorted runs: timsort merges them
-                srt = np.argsort(I, kind="stable")
-                P, I, V = P[srt], I[srt], V[srt]
-            srt = np.argsort(P, kind="stable")      # radix sort (uint16): file order kept per plane
+                self.lo_b, self.hi_b = cs[0] - 1e-3, cs[-1] + backdrop_depth + 1e-3
+        self.typed = {}
+
+    def _candidates(self, val):
+        """(first candidate plane rank, number of candidates) of each value."""
+        if self.uniform:
+            first = np.ceil((val - (self.c0 + self.width + 1e-3)) * self.inv_step)
+            last = np.floor((val - (self.c0 - self.width - 1e-3)) * self.inv_step)
+            with np.errstate(invalid="ignore"):
+                np.clip(first, 0, self.nplanes, out=first)
+                np.clip(last, -1, self.nplanes - 1, out=last)
+                cnt = last - first + 1
+                bad_v = ~np.isfinite(cnt)
+                cnt[bad_v] = 0
+                first[bad_v] = 0
+            return first.astype(np.int64), cnt.astype(np.int64)
+        vv = val.astype(np.float64)
+        first = np.searchsorted(self.c_sorted, vv - self.width - 1e-3, "left")
+        cnt = np.searchsorted(self.c_sorted, vv + self.width + 1e-3, "right") - first
+        return first, cnt
+
+    def __call__(self, val, s0):
+        # the window test compares in the values' dtype (a Python float is cast to it)
+        if val.dtype not in self.typed:
+            self.typed[val.dtype] = tuple(x.astype(val.dtype) for x in (self.lo, self.hi, self.off))
+        lo_t, hi_t, off_t = self.typed[val.dtype]
+        first, cnt = self._candidates(val)
+        bd = None
+        if self.backdrop:
+            with np.errstate(invalid="ignore"):
+                bsel = np.flatnonzero((val >= self.lo_b) & (val <= self.hi_b))
+            bd = bsel + s0 if len(bsel) else None
+        kmax = int(cnt.max()) if len(cnt) else 0
+        chunk_p, chunk_i, chunk_v = [], [], []
+        for kk in range(kmax):
+            pt = np.flatnonzero(cnt > kk)
+            pl = self.order[first[pt] + kk]
+            v_sel = val[pt]
+            d = v_sel if self.axis is not None else v_sel - off_t[pl]
+            ok = (d >= lo_t[pl]) & (d <= hi_t[pl])
+            chunk_p.append(pl[ok].astype(np.uint16))
+            chunk_i.append(pt[ok] + s0)
+            chunk_v.append(v_sel[ok])
+        return self._by_plane(chunk_p, chunk_i, chunk_v, kmax), bd
+
+    def _by_plane(self, chunk_p, chunk_i, chunk_v, kmax):
+        """``[(plane, indices, raw values)]`` of one chunk, file order kept per plane."""
+        if not chunk_p:
+            return []
+        P = np.concatenate(chunk_p)
+        I = np.concatenate(chunk_i)
+        V = np.concatenate(chunk_v)
+        if kmax > 1:                            # passes are sorted runs: timsort merges them
+            srt = np.argsort(I, kind="stable")
             P, I, V = P[srt], I[srt], V[srt]
-            cuts = np.searchsorted(P, np.arange(nplanes + 1))
-            for pi in np.flatnonzero(np.diff(cuts)):
-                pairs_p.append(int(pi))
-                pairs_i.append(I[cuts[pi]:cuts[pi + 1]])
-                pairs_v.append(V[cuts[pi]:cuts[pi + 1]])
-        return pairs_p, pairs_i, pairs_v, bd_idx, bad
+        srt = np.argsort(P, kind="stable")      # radix sort (uint16): file order kept per plane
+        P, I, V = P[srt], I[srt], V[srt]
+        cuts = np.searchsorted(P, np.arange(self.nplanes + 1))
+        return [(int(pi), I[cuts[pi]:cuts[pi + 1]], V[cuts[pi]:cuts[pi + 1]]) for pi in np.flatnonzero(np.diff(cuts))]
 
-    parts = max(1, min(4 * workers, total // SCAN_CHUNK + 1))
-    bounds = np.linspace(0, total, parts + 1).astype(np.int64)
-    ranges = [(int(bounds[i]), int(bounds[i + 1])) for i in range(parts)]
-    results = []
-    if workers > 1 and parts > 1:
-        with ThreadPoolExecutor(workers) as pool:
-            futs = [pool.submit(work, a, b) for a, b in ranges]
-            for k, f in enumerate(futs):
-                results.append(f.result())
-                if progress:
-                    progress((k + 1) / parts, "scanning")
-    else:
-        for k, (a, b) in enumerate(ranges):
-            results.append(work(a, b))
-            if progress:
-                progress((k + 1) / parts, "scanning")
-    bad = int(sum(r[4] for r in results))
-    per_i = [[] for _ in range(nplanes)]
-    per_v = [[] for _ in range(nplanes)]
-    for r in results:                         # ranges in file order: indices stay sorted
-        for pi, ii, vv in zip(r[0], r[1], r[2]):
-            per_i[pi].append(ii)
-            per_v[pi].append(vv)
+
+def scan_series(src: CloudSource, planes: Sequence[Plane], half: float, backdrop_depth: Optional[float],
+                progress: ProgressFn, workers: int = 2) -> ScanResult:
+    """One threaded chunked pass over the columns (:func:`slab.column_pass`): for each
+    plane the points with |d| <= half, and (optionally) every point within
+    ``backdrop_depth`` behind some plane."""
+    t0 = time.perf_counter()
+    windows = [SlabWindow(p, -half, half).in_local(src.shift) for p in planes]
+    sorter = _PlaneSorter(windows, backdrop_depth)
+    results, total, bad = column_pass(src, windows[0], sorter, progress, workers, "scanning")
+    per_i = [[] for _ in planes]
+    per_v = [[] for _ in planes]
     vdt = np.float32
-    for r in results:
-        for vv in r[2]:
-            vdt = vv.dtype
-            break
-    windows = [_Window(np.concatenate(per_i[i]) if per_i[i] else np.zeros(0, np.int64),
-                       np.concatenate(per_v[i]) if per_v[i] else np.zeros(0, vdt)) for i in range(nplanes)]
+    for chunks in results:                    # ranges in file order: indices stay sorted
+        for pairs, _ in chunks:
+            for pi, ii, vv in pairs:
+                per_i[pi].append(ii)
+                per_v[pi].append(vv)
+                vdt = vv.dtype
+    near = [Near(np.concatenate(per_i[i]) if per_i[i] else np.zeros(0, np.int64),
+                 np.concatenate(per_v[i]) if per_v[i] else np.zeros(0, vdt)) for i in range(len(planes))]
     bd = None
     if backdrop_depth is not None:
-        bd = {"index": np.concatenate([x for r in results for x in r[3]] or [np.zeros(0, np.int64)])}
-    return ScanResult(windows, total, bad, axis, o_loc, half, bd, round(time.perf_counter() - t0, 4))
+        got = [b for chunks in results for _, b in chunks if b is not None]
+        bd = {"index": np.concatenate(got or [np.zeros(0, np.int64)])}
+    return ScanResult(near, total, bad, half, bd, round(time.perf_counter() - t0, 4))
 
 
-def _slab_from_window(src: CloudSource, plane: Plane, o_loc: np.ndarray, win: _Window, dmin: float,
-                      dmax: float, total: int, bad: int) -> Slab:
-    """The Slab select_points would return for [dmin, dmax], from a stored window."""
-    lo, hi, off = _thresholds(plane, o_loc, dmin, dmax)
-    v = win.value
-    d = v if off == 0.0 and plane.axis_index is not None else v - np.asarray(off, dtype=v.dtype)
-    m = (d >= np.asarray(lo, dtype=v.dtype)) & (d <= np.asarray(hi, dtype=v.dtype))
-    index = win.index[m]
-    nonfinite = bad
-    loc = src.local_xyz(index)
-    if plane.axis_index is not None and len(loc):
-        finite = np.isfinite(loc).all(axis=1)
-        if not finite.all():
-            nonfinite += int(len(finite) - finite.sum())
-            index, loc = index[finite], loc[finite]
-    loc = loc.astype(np.float64)
-    loc -= plane.origin - src.shift
-    u, v2, dd = loc @ plane.u, loc @ plane.v, (loc @ plane.normal).astype(np.float32)
-    return Slab(plane, float(dmin), float(dmax), u, v2, dd, index, total, nonfinite)
-
-
-class _SeriesSource(CloudSource):
-    """A source that answers the slab queries of the series' planes from the scan
-    (and passes everything else to the real source)."""
+class SeriesSource(CloudSource):
+    """A source that answers the slab queries of the series' planes from the one pass
+    (``scan``, or ``slabs`` of one query of the union) and passes everything else to
+    the real source."""
 
     def __init__(self, base: CloudSource, planes: Sequence[Plane], scan: Optional[ScanResult],
                  slabs: Optional[List[Slab]] = None):
@@ -317,8 +259,8 @@ class _SeriesSource(CloudSource):
         self.planes = list(planes)
         self.scan = scan
         self.slabs = slabs
-        self.path = getattr(base, "path", "")
-        self.format = getattr(base, "format", "")
+        self.path = base.path
+        self.format = base.format
         self._shift = base.shift
 
     def _columns(self):
@@ -342,21 +284,18 @@ class _SeriesSource(CloudSource):
                 return i
         return None
 
-    def select_points(self, plane, dmin, dmax, progress=None):
-        i = self._find(plane)
-        same = i is not None
-        p = self.planes[i] if same else plane
-        if same and self.scan is not None and -self.scan.half <= dmin and dmax <= self.scan.half:
-            return _slab_from_window(self.base, p, self.scan.o_loc[i], self.scan.windows[i], dmin, dmax,
-                                     self.scan.total, self.scan.bad)
-        if same and self.slabs is not None:
-            s = self.slabs[i]
-            if dmin >= s.dmin and dmax <= s.dmax:
-                keep = (s.d >= dmin) & (s.d <= dmax)
-                return Slab(plane, float(dmin), float(dmax), s.u[keep], s.v[keep], s.d[keep],
-                            s.index[keep], s.total_points, s.nonfinite)
-        from ..section.plane import select_points
-        return select_points(self.base, plane, dmin, dmax, progress=progress)
+    def select(self, window: SlabWindow, progress=None) -> Slab:
+        i = self._find(window.plane)
+        if i is not None and self.scan is not None and -self.scan.half <= window.dmin \
+                and window.dmax <= self.scan.half:
+            lw = SlabWindow(self.planes[i], window.dmin, window.dmax).in_local(self.base.shift)
+            near = self.scan.near[i]
+            return lw.from_index(self.base, near.index[lw.inside(near.raw)], self.scan.total, self.scan.bad)
+        if i is not None and self.slabs is not None:
+            got = window_slab(self.slabs[i], window)
+            if got is not None:
+                return got
+        return self.base.select(window, progress)
 
 
 # ---------------------------------------------------------------------------
@@ -414,13 +353,18 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
     scan = None
     slabs = None
     t1 = time.perf_counter()
-    if hasattr(src, "select_points"):
-        slabs = _union_query(src, pls, half, say)
+    if isinstance(src, BlockSource):
+        # read block by block (or from an index): one query for the union of the slabs
+        p0 = pls[0]
+        offs = np.array([float(np.dot(p.origin - p0.origin, p0.normal)) for p in pls])
+        big = src.select(SlabWindow(p0, float(offs.min() - half), float(offs.max() + half)),
+                         progress=lambda f, m: say(0.3 * f, m))
+        slabs = split_windows(big, pls, half)
     else:
-        scan = _scan(src, pls, half, backdrop.depth_limit if backdrop else None,
-                     lambda f, m: say(0.3 * f, m))
+        scan = scan_series(src, pls, half, backdrop.depth_limit if backdrop else None,
+                           lambda f, m: say(0.3 * f, m))
     timings["scan"] = round(time.perf_counter() - t1, 4)
-    sseries = _SeriesSource(src, pls, scan, slabs)
+    sseries = SeriesSource(src, pls, scan, slabs)
 
     # the common frame: all slabs together (an even subsample), the section margin rule
     frame = None
@@ -429,7 +373,7 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
         t2 = time.perf_counter()
         us, vs = [], []
         for i, p in enumerate(pls):
-            sl = sseries.select_points(p, -t / 2, t / 2)
+            sl = sseries.select(SlabWindow(p, -t / 2, t / 2))
             step = max(1, len(sl) // max(1, 2_000_000 // len(pls)))
             us.append(sl.u[::step])
             vs.append(sl.v[::step])
@@ -508,25 +452,6 @@ class SeriesEmpty:
 
     def __init__(self, reason: str):
         self.reason = reason
-
-
-def _union_query(src, planes, half, say):
-    """Indexed/streamed sources: one slab query over the union, split per plane."""
-    from ..section.plane import select_points
-    p0 = planes[0]
-    offs = np.array([float(np.dot(p.origin - p0.origin, p0.normal)) for p in planes])
-    big = select_points(src, p0, float(offs.min() - half), float(offs.max() + half),
-                        progress=lambda f, m: say(0.3 * f, m))
-    out = []
-    d64 = big.d.astype(np.float64)
-    for p, o in zip(planes, offs):
-        keep = np.abs(d64 - o) <= half
-        shift_uv = (p.origin - p0.origin)
-        du, dv = float(shift_uv @ p0.u), float(shift_uv @ p0.v)
-        out.append(Slab(p, -half, half, big.u[keep] - du, big.v[keep] - dv,
-                        (d64[keep] - o).astype(np.float32), big.index[keep], big.total_points,
-                        big.nonfinite))
-    return out
 
 
 class _BackdropSweep:

@@ -34,9 +34,10 @@ from .bridges import bridges, supported
 from .bridges import draw as draw_segments
 from .fill import FILL_RULES, fill_holes, find_holes
 from .morphology import dilate, erode, extra_closing
-from .plane import Plane, Slab, check_thickness, select_points, select_slab
+from .plane import Plane
 from .post import PixelStats, denoise, fill_pinholes, ground_base, ground_profile, subpixel_trim
 from .raster import DEFAULT_PIXEL_BUDGET, Frame, make_frame, rasterize
+from .slab import Slab, check_thickness, select_points, select_slab
 
 #: stage names in order, with their fixed file numbers (stage_<n>_<name>.png)
 STAGES = ("raw", "dilated", "closed", "holes", "filled", "denoised", "ground", "final")

@@ -1,4 +1,4 @@
-"""Section planes and slabs.
+"""Section planes.
 
 A :class:`Plane` has an ``origin`` (float64, file coordinates), a unit
 ``normal`` n, and in-plane axes ``u`` (image right) and ``v`` (image up) with
@@ -19,18 +19,17 @@ For axis planes the origin is the point on the plane with the other two
 coordinates zero, so a top section's (u, v) are world (x, y) and its
 geotransform is a GIS geotransform.
 
-The slab of thickness t is the set of points with ``|signed distance| <= t/2``
-(both ends included).
+The slab of thickness t around a plane (the points with ``|signed distance| <=
+t/2``, both ends included) is the query of :mod:`.slab`.
 """
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
-from ..cloud import CloudSource, MemorySource, PointCloud
 from ..errors import XSectionError
 
 AXIS_NAMES = {"z": "top", "y": "front", "x": "side"}
@@ -165,205 +164,3 @@ def parse_vector(text: str, what: str) -> np.ndarray:
     if len(vals) != 3 or not all(np.isfinite(vals)):
         raise XSectionError(f"{what} must be three comma-separated finite numbers, got '{text}'")
     return np.array(vals)
-
-
-@dataclass
-class Slab:
-    """Points between two planes parallel to the section plane."""
-
-    plane: Plane
-    dmin: float
-    dmax: float
-    #: plane coordinates (metres, float64) and signed distance (float32)
-    u: np.ndarray
-    v: np.ndarray
-    d: np.ndarray
-    #: indices into the source's points
-    index: np.ndarray
-    #: points visited in the source, and of those, with a NaN/inf coordinate
-    total_points: int = 0
-    nonfinite: int = 0
-    #: number of points, for a slab whose point arrays were let go (u, v, d = None)
-    count: Optional[int] = None
-
-    def __len__(self):
-        return len(self.u) if self.u is not None else int(self.count or 0)
-
-    @property
-    def thickness(self) -> float:
-        return self.dmax - self.dmin
-
-    def subset(self, keep: np.ndarray) -> "Slab":
-        return Slab(self.plane, self.dmin, self.dmax, self.u[keep], self.v[keep], self.d[keep],
-                    None if self.index is None else self.index[keep], self.total_points, self.nonfinite)
-
-
-ProgressFn = Optional[Callable[[float, str], None]]
-
-
-def _as_source(cloud) -> CloudSource:
-    if isinstance(cloud, CloudSource):
-        return cloud
-    if isinstance(cloud, PointCloud):
-        return MemorySource(cloud)
-    raise TypeError(f"expected a CloudSource or PointCloud, got {type(cloud).__name__}")
-
-
-#: points per work item when scanning a source (fits the CPU cache)
-SCAN_CHUNK = 1 << 18
-
-
-def column_values(cols, shift, used, s0: int, e: int, bufs: dict) -> dict:
-    """Local values (file − shift) of the columns ``used`` for points [s0, e).
-
-    Each column chunk is copied into a small contiguous buffer (kept in
-    ``bufs`` between calls): file records are often 15 or 27 bytes long, and
-    NumPy is 3-4x slower on such unaligned strided data.  float32 columns stay
-    float32 unless a shift applies (the arithmetic ``select_points`` uses, which
-    other scans of the same slabs must repeat exactly)."""
-    vals = {}
-    for k in used:
-        c = cols[k]
-        dt = np.float64 if (c.dtype.itemsize > 4 or shift[k] != 0.0) else np.float32
-        buf = bufs.get(k)
-        if buf is None or buf.dtype != dt:
-            buf = bufs[k] = np.empty(SCAN_CHUNK, dtype=dt)
-        v = buf[:e - s0]
-        np.copyto(v, c[s0:e], casting="unsafe")
-        if shift[k] != 0.0:
-            v -= shift[k]
-        vals[k] = v
-    return vals
-
-
-def _scan_range(cols, shift, plane: Plane, dmin: float, dmax: float, a: int, b: int):
-    """Indices in [a, b) whose signed distance lies in [dmin, dmax], and the
-    number of non-finite coordinates seen."""
-    n = plane.normal
-    o_loc = plane.origin - shift
-    axis = plane.axis_index
-    used = [axis] if axis is not None else [k for k in range(3) if n[k] != 0.0]
-    bufs = {}
-    picked = []
-    bad = 0
-    for s0 in range(a, b, SCAN_CHUNK):
-        e = min(b, s0 + SCAN_CHUNK)
-        vals = column_values(cols, shift, used, s0, e, bufs)
-        if axis is not None:
-            v = vals[axis]
-            # signed distance = sign * (c - o); the window in c:
-            lo_c = o_loc[axis] + (dmin if n[axis] > 0 else -dmax)
-            hi_c = o_loc[axis] + (dmax if n[axis] > 0 else -dmin)
-            m = v >= lo_c
-            m &= v <= hi_c
-            bad += (e - s0) - int(np.count_nonzero(np.isfinite(v)))
-        else:
-            dist = None
-            for k in used:
-                term = vals[k] * n[k]
-                dist = term if dist is None else dist + term
-            dist -= float(np.dot(o_loc, n))
-            m = dist >= dmin
-            m &= dist <= dmax
-            bad += (e - s0) - int(np.count_nonzero(np.isfinite(dist)))
-        idx = np.flatnonzero(m)
-        if len(idx):
-            idx += s0
-            picked.append(idx)
-    return picked, bad
-
-
-def select_points(cloud, plane: Plane, dmin: float, dmax: float,
-                  progress: ProgressFn = None, workers: int = 2) -> Slab:
-    """Points whose signed distance to ``plane`` lies in [dmin, dmax].
-
-    The source is scanned in cache-sized chunks by ``workers`` threads (NumPy
-    releases the GIL); for an axis plane only one coordinate column is read.
-    Distances are computed in local coordinates (the source's float64 shift
-    subtracted first), so UTM-sized numbers keep their precision.
-
-    Points with a NaN/inf coordinate are left out and counted: every point's
-    coordinates along the normal are checked, and for axis planes the other
-    two coordinates of the points inside the slab window.
-
-    A source with a ``select_points(plane, dmin, dmax, progress=None)`` method
-    (an indexed or streamed file) answers the query itself and must return the
-    same :class:`Slab`.
-    """
-    src = _as_source(cloud)
-    if hasattr(src, "select_points"):
-        # indexed / streamed sources answer slab queries themselves (reading only what they need)
-        return src.select_points(plane, dmin, dmax, progress=progress)
-    shift = src.shift
-    cols = src.columns()
-    total = len(cols[0])
-    parts = max(1, min(4 * workers, total // SCAN_CHUNK + 1))
-    bounds = np.linspace(0, total, parts + 1).astype(np.int64)
-    ranges = [(int(bounds[i]), int(bounds[i + 1])) for i in range(parts)]
-    results = []
-    if workers > 1 and parts > 1:
-        from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(workers) as pool:
-            futs = [pool.submit(_scan_range, cols, shift, plane, dmin, dmax, a, b) for a, b in ranges]
-            for k, f in enumerate(futs):
-                results.append(f.result())
-                if progress is not None:
-                    progress((k + 1) / parts, "selecting slab")
-    else:
-        for k, (a, b) in enumerate(ranges):
-            results.append(_scan_range(cols, shift, plane, dmin, dmax, a, b))
-            if progress is not None:
-                progress((k + 1) / parts, "selecting slab")
-    picked = [i for r in results for i in r[0]]
-    nonfinite = sum(r[1] for r in results)
-    index = np.concatenate(picked) if picked else np.zeros(0, dtype=np.int64)
-    loc = src.local_xyz(index)
-    if plane.axis_index is not None and len(loc):
-        finite = np.isfinite(loc).all(axis=1)
-        if not finite.all():
-            nonfinite += int(len(finite) - finite.sum())
-            index, loc = index[finite], loc[finite]
-    # plane coordinates in float64, a few million points at a time (bounded temporaries)
-    m = len(loc)
-    u, v, d = np.empty(m), np.empty(m), np.empty(m, np.float32)
-    o_loc = plane.origin - shift
-    axes = [_axis_of(vec) for vec in (plane.u, plane.v, plane.normal)]
-    for s0 in range(0, m, 4_000_000):
-        blk = loc[s0:s0 + 4_000_000]
-        e = s0 + len(blk)
-        if all(a is not None for a in axes):
-            # an axis plane: each plane coordinate is one column, ±, minus the origin's
-            for out, (k, sgn) in zip((u, v, d), axes):
-                col = blk[:, k].astype(np.float64)
-                col -= o_loc[k]
-                if sgn < 0:
-                    np.negative(col, out=col)
-                out[s0:e] = col
-            continue
-        blk = blk.astype(np.float64)
-        blk -= o_loc
-        u[s0:e] = blk @ plane.u
-        v[s0:e] = blk @ plane.v
-        d[s0:e] = blk @ plane.normal
-    del loc
-    return Slab(plane, float(dmin), float(dmax), u, v, d, index, total, nonfinite)
-
-
-def _axis_of(vec: np.ndarray):
-    """(k, sign) when ``vec`` is ±e_k exactly, else None."""
-    k = int(np.argmax(np.abs(vec)))
-    if abs(abs(vec[k]) - 1.0) < 1e-15 and np.count_nonzero(vec) == 1:
-        return k, (1.0 if vec[k] > 0 else -1.0)
-    return None
-
-
-def select_slab(cloud, plane: Plane, thickness: float, progress: ProgressFn = None) -> Slab:
-    """The thesis slab: points with |signed distance| <= thickness / 2."""
-    check_thickness(thickness)
-    h = thickness / 2.0
-    return select_points(cloud, plane, -h, h, progress=progress)
-
-
-def check_thickness(thickness: float) -> None:
-    if not np.isfinite(thickness) or thickness <= 0:
-        raise XSectionError(f"slab thickness must be > 0 metres, got {thickness}")

@@ -25,13 +25,13 @@ from __future__ import annotations
 import io
 import os
 import struct
-from concurrent.futures import ThreadPoolExecutor
 from typing import Dict, Iterable, Optional, Sequence, Tuple
 
 import numpy as np
 
 from ...errors import XSectionError
-from .stream import BLOCK, SlabScanner, StreamSource
+from ...section.slab import Slab, SlabWindow, scan_blocks
+from .stream import BLOCK, StreamSource
 
 try:
     import laspy
@@ -358,13 +358,15 @@ class CopcSource(_LasAttributes, StreamSource):
             sub = rec[lo:hi]
             yield b0 + lo, self._xyz_of(sub), self._attrs_of(sub, attrs)
 
-    def nodes_for(self, plane, dmin, dmax) -> np.ndarray:
-        sc = SlabScanner(plane, dmin, dmax, self.shift)
-        return np.flatnonzero(sc.touches(self._node_lo - self.shift, self._node_hi - self.shift))
+    def nodes_for(self, window: SlabWindow) -> np.ndarray:
+        """Ids of the octree nodes whose bounds meet the slab window."""
+        lw = window.in_local(self.shift)
+        return np.flatnonzero(lw.touches(self._node_lo - self.shift, self._node_hi - self.shift))
 
-    def select_points(self, plane, dmin, dmax, progress=None):
-        sc = SlabScanner(plane, dmin, dmax, self.shift)
-        ids = self.nodes_for(plane, dmin, dmax)
+    def select(self, window: SlabWindow, progress=None) -> Slab:
+        """The slab query, decompressing only the nodes the slab touches."""
+        lw = window.in_local(self.shift)
+        ids = self.nodes_for(window)
         total = int(sum(self._nodes[i].point_count for i in ids))
 
         def blocks():
@@ -375,26 +377,11 @@ class CopcSource(_LasAttributes, StreamSource):
                 gidx = np.concatenate([np.arange(self._starts[i], self._starts[i + 1]) for i in batch])
                 yield gidx, loc
 
-        parts = []
-        done = 0
-        with ThreadPoolExecutor(1) as pool:
-            pending = None
-            for gidx, loc in blocks():
-                fut = pool.submit(self._part, sc, gidx, loc)
-                if pending is not None:
-                    parts.append(pending.result())
-                pending = fut
-                done += len(loc)
-                if progress is not None and total:
-                    progress(done / total, "selecting slab")
-            if pending is not None:
-                parts.append(pending.result())
-        return sc.slab(parts, self.count)
+        def part(gidx, loc):
+            idx, u, v, d, bad = lw.block(0, loc)
+            return gidx[idx], u, v, d, bad
 
-    @staticmethod
-    def _part(sc, gidx, loc):
-        idx, u, v, d, bad = sc.part(0, loc)
-        return gidx[idx], u, v, d, bad
+        return lw.assemble(scan_blocks(blocks(), part, total, progress), self.count)
 
 
 # -- writers ---------------------------------------------------------------------------

@@ -8,156 +8,33 @@ plus the attributes asked for) and everything else is generic:
 
 * ``count``, ``shift`` (from the header bounds where the format has them),
   ``chunks()`` and ``local_xyz()`` stream the blocks, with bounded memory;
-* :meth:`StreamSource.select_points` is the slab hook of
-  :func:`xsection_addon.core.section.plane.select_points`: a streaming scan that keeps
-  only the slab's points (or, for big files, a query of the spatial index of
+* :meth:`StreamSource.select` answers the slab query of
+  :mod:`xsection_addon.core.section.slab` with a streaming scan that keeps only
+  the slab's points (or, for big files, with the spatial index of
   :mod:`xsection_addon.core.io.index`, built once and cached);
 * ``load()`` reads coordinates and attributes in one pass.
 
-The slab returned is the one the generic scan would return: the window test in
-float64 local coordinates, then (u, v, d) from the float32 local coordinates.
+The slab returned is the one the column scan of an in-memory cloud returns:
+the same window test (:class:`~xsection_addon.core.section.slab.LocalWindow`),
+in float64 local coordinates here, and (u, v, d) from the float32 local
+coordinates.
 """
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ...cloud import CHUNK, CloudSource, PointCloud, choose_shift
+from ...cloud import CHUNK, BlockSource, PointCloud, choose_shift
 from ...errors import XSectionError
+from ...section.slab import Slab, SlabWindow, scan_blocks
 
 #: points per block read from a streamed file
 BLOCK = 2_000_000
 
 
-class SlabScanner:
-    """Per-block slab selection with the semantics of :func:`plane.select_points`.
-
-    ``part(start, local)`` takes an (n, 3) float64 array of *local*
-    coordinates (file coordinates minus the shift) of points ``start ..
-    start + n`` and returns ``(index, u, v, d, nonfinite)`` for the points in
-    the slab; :meth:`slab` concatenates parts into a :class:`Slab`.
-    """
-
-    def __init__(self, plane, dmin: float, dmax: float, shift: np.ndarray):
-        self.plane, self.dmin, self.dmax = plane, float(dmin), float(dmax)
-        self.shift = np.asarray(shift, dtype=np.float64)
-        n = plane.normal
-        self.o_loc = plane.origin - self.shift
-        self.axis = plane.axis_index
-        if self.axis is not None:
-            k = self.axis
-            self.lo_c = self.o_loc[k] + (dmin if n[k] > 0 else -dmax)
-            self.hi_c = self.o_loc[k] + (dmax if n[k] > 0 else -dmin)
-        self.used = [k for k in range(3) if n[k] != 0.0]
-        self.off = float(np.dot(self.o_loc, n))
-
-    def interval(self, lo: np.ndarray, hi: np.ndarray):
-        """Signed-distance range [a, b] of axis boxes (…, 3) given in local coordinates."""
-        n = self.plane.normal
-        lo = np.asarray(lo, dtype=np.float64)
-        hi = np.asarray(hi, dtype=np.float64)
-        a = np.minimum(lo * n, hi * n).sum(axis=-1) - self.off
-        b = np.maximum(lo * n, hi * n).sum(axis=-1) - self.off
-        return a, b
-
-    def touches(self, lo, hi, eps: float = 1e-6):
-        a, b = self.interval(lo, hi)
-        return (b >= self.dmin - eps) & (a <= self.dmax + eps)
-
-    def _dtype(self, local):
-        return np.float32 if (local.dtype == np.float32 and not np.any(self.shift)) else np.float64
-
-    def part(self, start: int, local, inside: bool = False):
-        """Slab points of one block.  ``local`` is (n, 3), float64 or float32.
-        ``inside``: the whole block is known to lie in the slab (skip the test)."""
-        n = self.plane.normal
-        m = len(local)
-        bad = 0
-        if inside:
-            idx = np.arange(m, dtype=np.int64)
-            fin = np.isfinite(local).all(axis=1)
-            if not fin.all():
-                bad += int(m - fin.sum())
-                idx = idx[fin]
-        elif self.axis is not None:
-            # float32 arithmetic for float32 data without a shift, as the generic scan does
-            dt = self._dtype(local)
-            c = np.asarray(local[:, self.axis], dtype=dt)
-            mask = c >= dt(self.lo_c)
-            mask &= c <= dt(self.hi_c)
-            bad += m - int(np.count_nonzero(np.isfinite(c)))
-            idx = np.flatnonzero(mask)
-            if len(idx):
-                fin = np.isfinite(local[idx]).all(axis=1)
-                if not fin.all():
-                    bad += int(len(fin) - fin.sum())
-                    idx = idx[fin]
-        else:
-            dt = self._dtype(local)
-            dist = None
-            for k in self.used:
-                term = np.asarray(local[:, k], dtype=dt) * dt(n[k])
-                dist = term if dist is None else dist + term
-            dist -= dt(self.off)
-            mask = dist >= dt(self.dmin)
-            mask &= dist <= dt(self.dmax)
-            bad += m - int(np.count_nonzero(np.isfinite(dist)))
-            idx = np.flatnonzero(mask)
-        loc = np.asarray(local[idx], dtype=np.float32).astype(np.float64)
-        loc -= self.o_loc
-        u = loc @ self.plane.u
-        v = loc @ self.plane.v
-        d = (loc @ n).astype(np.float32)
-        return idx + int(start), u, v, d, bad
-
-    def slab(self, parts, total: int, extra_nonfinite: int = 0):
-        from ...section.plane import Slab
-        parts[:] = [p for p in parts if p is not None]  # in place: the caller keeps no references
-        # filled part by part, each part released once copied: peak memory is the slab
-        # plus one part, not twice the slab (a billion-point site has ~50 M slab points)
-        n = sum(len(p[0]) for p in parts)
-        index = np.empty(n, np.int64)
-        u = np.empty(n)
-        v = np.empty(n)
-        d = np.empty(n, np.float32)
-        bad = 0
-        pos = 0
-        parts.reverse()
-        while parts:
-            p = parts.pop()
-            m = len(p[0])
-            index[pos:pos + m], u[pos:pos + m], v[pos:pos + m], d[pos:pos + m] = p[0], p[1], p[2], p[3]
-            bad += p[4]
-            pos += m
-            del p
-        return Slab(self.plane, self.dmin, self.dmax, u, v, d, index, int(total),
-                    int(bad + extra_nonfinite))
-
-
-def scan_blocks(blocks, scanner: SlabScanner, total: int, progress=None):
-    """Run ``scanner`` over ``(start, local_xyz)`` blocks, computing one block while the
-    next is read (reading and decompressing release the GIL in laspy/lazrs/NumPy)."""
-    parts = []
-    with ThreadPoolExecutor(1) as pool:
-        pending = None
-        done = 0
-        for start, local in blocks:
-            fut = pool.submit(scanner.part, start, local)
-            if pending is not None:
-                parts.append(pending.result())
-            pending = fut
-            done += len(local)
-            if progress is not None and total:
-                progress(min(1.0, done / total), "selecting slab")
-        if pending is not None:
-            parts.append(pending.result())
-    return parts
-
-
-class StreamSource(CloudSource):
+class StreamSource(BlockSource):
     """A :class:`CloudSource` read block by block (see the module docstring).
 
     Subclasses implement :meth:`_count`, :meth:`_blocks` and optionally
@@ -171,7 +48,7 @@ class StreamSource(CloudSource):
     def __init__(self):
         super().__init__()
         self._cols = None
-        self._index_source = None
+        self._index = None
         self._index_checked = False
 
     # -- to implement ----------------------------------------------------------
@@ -239,6 +116,10 @@ class StreamSource(CloudSource):
         for st, xyz, _ in self._blocks(start, stop):
             yield st, self._local(xyz)
 
+    def local_blocks_with(self, attrs: Sequence[str] = ()):
+        for st, xyz, a in self._blocks(0, None, attrs):
+            yield st, self._local(xyz), a
+
     def _gather(self, index: np.ndarray, attrs: Sequence[str] = ()):
         """xyz (float64 file coordinates) and attributes of the points ``index``
         (any order), reading only the blocks that hold them."""
@@ -282,16 +163,7 @@ class StreamSource(CloudSource):
         return np.zeros((0, 3) if name in ("rgb", "normal") else 0,
                         dtype=np.uint8 if name == "rgb" else np.float32)
 
-    def _gather_columns(self, index):
-        xyz, _ = self._gather(index)
-        return xyz[:, 0], xyz[:, 1], xyz[:, 2]
-
-    def local_xyz(self, index=None) -> np.ndarray:
-        if index is None:
-            out = np.empty((self.count, 3), dtype=np.float32)
-            for st, loc in self.local_blocks():
-                out[st:st + len(loc)] = loc
-            return out
+    def _gather_local(self, index) -> np.ndarray:
         xyz, _ = self._gather(index)
         return self._local(xyz).astype(np.float32)
 
@@ -326,28 +198,24 @@ class StreamSource(CloudSource):
                           dropped_nonfinite=dropped)
 
     # -- slab queries --------------------------------------------------------------
-    def index_source(self):
+    def spatial_index(self):
         """The spatial index standing in for this file (built or reused per
         :func:`core.io.index.auto_index`), or None to stream."""
         if not self._index_checked:
             self._index_checked = True
             if self.indexable:
                 from .. import index as index_mod
-                self._index_source = index_mod.auto_index(self)
-        return self._index_source
+                self._index = index_mod.auto_index(self)
+        return self._index
 
-    def select_points(self, plane, dmin, dmax, progress=None):
-        idx = self.index_source()
+    def select(self, window: SlabWindow, progress=None) -> Slab:
+        """A streaming scan that keeps only the window's points, or the cached index's answer."""
+        idx = self.spatial_index()
         if idx is not None:
-            return idx.select_points(plane, dmin, dmax, progress=progress, source_order=True)
-        scanner = SlabScanner(plane, dmin, dmax, self.shift)
-        parts = scan_blocks(self.local_blocks(), scanner, self.count, progress)
-        return scanner.slab(parts, self.count)
-
-
-def file_signature(path: str) -> dict:
-    st = os.stat(path)
-    return {"path": os.path.abspath(path), "size": int(st.st_size), "mtime_ns": int(st.st_mtime_ns)}
+            return idx.select(window, progress=progress, source_order=True)
+        lw = window.in_local(self.shift)
+        parts = scan_blocks(self.local_blocks(), lw.block, self.count, progress)
+        return lw.assemble(parts, self.count)
 
 
 def wrap_errors(path: str, what: str):
