@@ -172,7 +172,8 @@ def measure(a) -> dict:
     """One section in this process; prints a JSON line."""
     from xsection_addon.core.io.export import write_section
     from xsection_addon.core.io.readers import open_cloud
-    from xsection_addon.core.section.pipeline import SectionParams, run_section
+    from xsection_addon.core.section.params import SectionParams
+    from xsection_addon.core.section.pipeline import run_section
     from xsection_addon.core.section.plane import parse_plane
     io0 = _io()
     t0 = time.perf_counter()
@@ -204,7 +205,7 @@ def measure_batch(a) -> dict:
     """The same plane through core.runs.batch (one process): memory O(pixels)."""
     from xsection_addon.core.io.export import write_section
     from xsection_addon.core.runs import batch
-    from xsection_addon.core.section.pipeline import SectionParams
+    from xsection_addon.core.section.params import SectionParams
     io0 = _io()
     t0 = time.perf_counter()
     jobs = batch.load_planes([{"name": "p", "plane": a.plane, "thickness": a.thickness}])

@@ -33,7 +33,8 @@ from common import ROOT, git_rev, machine, md_table, replace_block
 
 from xsection_addon.core.analysis import charts
 from xsection_addon.core.analysis.evaluate import compare_masks
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_synth import ruins
 
 VARIANTS = ("dense", "medium", "sparse", "patchy")

@@ -34,7 +34,7 @@ from fidelity import write_sheet
 from xsection_addon.core.analysis import meshsection as ms
 from xsection_addon.core.analysis import charts
 from xsection_addon.core.analysis.subdivision import densify_experiment, refine
-from xsection_addon.core.section.pipeline import SectionParams
+from xsection_addon.core.section.params import SectionParams
 from xsection_addon.core.section.plane import Plane
 from xsection_synth import meshes as mg
 from xsection_synth import ruins

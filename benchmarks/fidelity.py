@@ -29,7 +29,8 @@ import numpy as np
 from common import ROOT, git_rev, machine, md_table, replace_block
 
 from xsection_addon.core.analysis.evaluate import compare_masks, overlay
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_synth import ruins
 from xsection_synth.demo import contact_sheet
 

@@ -21,7 +21,8 @@ from xs_testutil import ROOT
 from xsection_addon.core.analysis.evaluate import compare_masks
 from xsection_addon.core.cloud import PointCloud
 from xsection_addon.core.io.readers.ply import write_ply
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_addon.core.section.plane import Plane
 from xsection_synth import ruins
 

@@ -13,7 +13,8 @@ from xsection_addon.core.io import index as ix
 from xsection_addon.core.io.readers.las import write_las
 from xsection_addon.core.io.readers.ply import write_ply
 from xsection_addon.core.runs import batch
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 
 PLANES = [{"name": "plan", "plane": "z=1.0"},
           {"name": "side", "plane": "x=2.0"},

@@ -8,7 +8,7 @@ from xs_cliutil import cli, one_line_error
 from xsection_addon.core.analysis import meshsection as ms
 from xsection_addon.core.analysis.subdivision import densify_experiment, subdivide, unique_edges
 from xsection_addon.core.io.readers.ply import write_ply
-from xsection_addon.core.section.pipeline import SectionParams
+from xsection_addon.core.section.params import SectionParams
 from xsection_addon.core.section.plane import Plane
 from xsection_synth import meshes as mg
 

@@ -10,7 +10,7 @@ from xsection_addon.core.analysis import meshsection as ms
 from xsection_addon.core.analysis.subdivision import subdivide
 from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.io.readers.ply import write_ply
-from xsection_addon.core.section.pipeline import SectionParams
+from xsection_addon.core.section.params import SectionParams
 from xsection_addon.core.section.plane import Plane
 from xsection_addon.core.section.raster import Frame
 from xsection_synth import meshes as mg

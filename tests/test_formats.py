@@ -93,7 +93,8 @@ def test_las_8bit_colours_kept(tmp_path, room_utm):
 
 def test_las_and_laz_and_ply_same_section(tmp_path):
     from xsection_addon.core.io.readers.ply import write_ply
-    from xsection_addon.core.section.pipeline import SectionParams, run_section
+    from xsection_addon.core.section.params import SectionParams
+    from xsection_addon.core.section.pipeline import run_section
     xyz, _ = room_cloud(spacing=0.03)
     q = np.round(xyz / 2.0 ** -20) * 2.0 ** -20          # exactly representable in all three
     write_ply(str(tmp_path / "r.ply"), q)

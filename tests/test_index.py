@@ -12,7 +12,8 @@ from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.io import index as ix
 from xsection_addon.core.io.readers import open_cloud
 from xsection_addon.core.io.readers.las import LasSource, write_las
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_addon.core.section.plane import Plane
 from xsection_addon.core.section.slab import SlabWindow, select_points
 

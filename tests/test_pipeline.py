@@ -11,7 +11,8 @@ from xsection_addon.core.cloud import PointCloud
 from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.io.export import read_section, write_section
 from xsection_addon.core.io.readers.ply import write_ply
-from xsection_addon.core.section.pipeline import STAGES, SectionParams, process_raster, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import STAGES, process_raster, run_section
 from xsection_addon.core.section.plane import Plane
 
 

@@ -14,7 +14,8 @@ from xsection_addon.core.errors import XSectionError
 from xsection_addon.core.io.readers.ply import write_ply
 from xsection_addon.core.runs.series import (BackdropSpec, SeriesSource, axis_series, iter_series,
                                              offset_series, run_series, scan_series, series_values)
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_addon.core.section.plane import Plane
 from xsection_addon.core.section.slab import SlabWindow, select_points
 from xsection_synth import ruins

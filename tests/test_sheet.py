@@ -15,7 +15,8 @@ from xsection_addon.core.drawings.sheet import render_sheet
 from xsection_addon.core.drawings.vector import vectorize
 from xsection_addon.core.io import georef
 from xsection_addon.core.io.readers.ply import write_ply
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_addon.core.section.plane import Plane
 
 

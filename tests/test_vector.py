@@ -13,7 +13,8 @@ from xsection_addon.core.analysis.evaluate import compare_masks
 from xsection_addon.core.drawings.dxf import LAYERS, read_dxf_regions, write_dxf
 from xsection_addon.core.drawings.svg import read_svg_rings, svg_document, write_svg
 from xsection_addon.core.drawings.vector import ring_area, trace_mask, vectorize
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_addon.core.section.plane import Plane
 from xsection_addon.core.section.raster import Frame
 from xsection_synth import ruins

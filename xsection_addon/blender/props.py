@@ -15,7 +15,7 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorPro
                        IntProperty, PointerProperty, StringProperty)
 from bpy.types import PropertyGroup
 
-from ..core.section.pipeline import SectionParams
+from ..core.section.params import SectionParams
 from . import nodes
 from .util import clean_float, hex_color
 

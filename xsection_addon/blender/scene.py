@@ -28,7 +28,7 @@ import numpy as np
 from ..core.cloud import PointCloud
 from ..core.errors import XSectionError
 from ..core.io.readers import open_cloud
-from ..core.section.pipeline import SectionParams
+from ..core.section.params import SectionParams
 from ..core.section.plane import AXIS_NAMES, Plane, parse_plane
 from ..core.section.raster import make_frame
 from . import camera as cam_mod

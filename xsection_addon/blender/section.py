@@ -4,11 +4,12 @@
 
 1. the core plane of the section plane object (file coordinates, see
    :mod:`.coords`) and the core parameters from its settings;
-2. the raster: ``CORE`` runs :func:`core.section.pipeline.run_section` on the source
-   file at full resolution (or the mesh's vertices when there is no file);
-   ``CAMERA`` projects every point with the fitted section camera's matrices
-   and ``RENDER`` renders the slab through it with Workbench, both then
-   going through :func:`core.section.pipeline.process_raster`;
+2. the section: :func:`core.section.pipeline.section` on the source file at
+   full resolution (or the mesh's vertices when there is no file); the raw
+   raster is the core's (``CORE``), or comes through the section camera
+   fitted to the slab's frame (:func:`camera_projector`): ``CAMERA``
+   projects every point with the camera's matrices, ``RENDER`` renders the
+   slab through it with Workbench;
 3. :func:`core.io.export.write_section` writes the CLI's files;
 4. the filled section comes back as a plane mesh textured with
    ``section.png`` (alpha), exactly at the cut, parented to the plane object.
@@ -28,11 +29,11 @@ from ..core.cloud import CloudSource, MemorySource
 from ..core.errors import XSectionError
 from ..core.io.export import write_section
 from ..core.io.readers import open_cloud
-from ..core.section import auto as auto_mod
-from ..core.section.pipeline import (DEFAULT_THICKNESS, SectionParams, SectionResult, check_slab,
-                                     frame_for_slab, run_section, section_from_raster)
+from ..core.section.params import SectionParams
+from ..core.section.pipeline import (Projection, Projector, SectionRequest, SectionResult, run_section,
+                                     section)
 from ..core.section.plane import Plane
-from ..core.section.slab import select_points, select_slab
+from ..core.section.slab import Slab, select_points
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords
@@ -137,12 +138,6 @@ def ensure_section_camera(plane_obj):
     return cam
 
 
-def _frame_for(src, plane: Plane, params: SectionParams, thickness: float):
-    slab = select_slab(src, plane, thickness)
-    check_slab(slab, plane, thickness)
-    return slab, frame_for_slab(slab, params)
-
-
 def _world_chunks(src: CloudSource, cloud_obj):
     for _, x, y, z in src.chunks():
         xyz = np.empty((len(x), 3), dtype=np.float64)
@@ -150,61 +145,44 @@ def _world_chunks(src: CloudSource, cloud_obj):
         yield coords.file_to_world(cloud_obj, xyz)
 
 
+def camera_projector(src: CloudSource, cloud_obj, cam_obj, method: str = 'CAMERA') -> Projector:
+    """The raw raster through the section camera, fitted to the slab's frame and thickness
+    (see the module docstring): a :data:`~xsection_addon.core.section.pipeline.Projector`."""
+    if method not in ('CAMERA', 'RENDER'):
+        raise XSectionError(f"unknown raster method '{method}' (use CORE, CAMERA or RENDER)")
+
+    def project(slab: Slab, frame, thickness: float) -> Projection:
+        cam_mod.fit_section_camera(cam_obj, slab.plane, frame, thickness, cloud_obj)
+        bpy.context.view_layer.update()
+        w, h, p = frame.width, frame.height, frame.pixel
+        if method == 'CAMERA':
+            raw, ndc, col, row = cam_mod.projection_raster(cam_obj, w, h, _world_chunks(src, cloud_obj))
+            # plane coordinates of the points, back from the camera's normalised device coordinates
+            # (orthographic: x, y linear over the frame; z from +t/2 at clip_start to -t/2 at clip_end)
+            u = frame.u0 + (ndc[:, 0] + 1.0) * 0.5 * w * p
+            v = frame.v0 - (1.0 - ndc[:, 1]) * 0.5 * h * p
+            d = (-ndc[:, 2] * thickness / 2.0).astype(np.float32)
+            proj = Projection(raw, u, v, d, col, row, label="camera-projection")
+        else:
+            near = select_points(src, slab.plane, -thickness / 2 - p, thickness / 2 + p)
+            local = src.local_xyz(near.index).astype(np.float64) + (src.shift - coords.shift_of(cloud_obj))
+            raw = cam_mod.render_raster(cloud_obj, cam_obj, w, h, p, local_points=local)
+            # the rendered slab points, for the sub-pixel and oblique-surface stages
+            col, row, inside = frame.pixel_of(slab.u, slab.v)
+            proj = Projection(raw, slab.u[inside], slab.v[inside], slab.d[inside], col[inside], row[inside],
+                              label="workbench-render")
+        if not raw.any():
+            raise XSectionError("no slab points fall inside the section camera's view")
+        return proj
+    return project
+
+
 def camera_section(src: CloudSource, plane: Plane, params: SectionParams, cloud_obj, cam_obj,
                    method: str = 'CAMERA', progress=None) -> SectionResult:
-    """A section whose raw raster comes through the section camera (see module docstring)."""
-    import time
-    say = progress or (lambda f, m="": None)
-    params.validate()
-    timings: dict = {}
-    t0 = time.perf_counter()
-    thickness = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
-    say(0.05, "selecting slab")
-    slab, frame = _frame_for(src, plane, params, thickness)
-    timings["slab"] = round(time.perf_counter() - t0, 6)
-    cam_mod.fit_section_camera(cam_obj, plane, frame, thickness, cloud_obj)
-    bpy.context.view_layer.update()
-    say(0.3, "rasterizing through the camera")
-    t1 = time.perf_counter()
-    w, h, p = frame.width, frame.height, frame.pixel
-    if method == 'CAMERA':
-        raw, ndc, col, row = cam_mod.projection_raster(cam_obj, w, h, _world_chunks(src, cloud_obj))
-        # plane coordinates of the points, back from the camera's normalised device coordinates
-        # (orthographic: x, y linear over the frame; z from +t/2 at clip_start to -t/2 at clip_end)
-        u = frame.u0 + (ndc[:, 0] + 1.0) * 0.5 * w * p
-        v = frame.v0 - (1.0 - ndc[:, 1]) * 0.5 * h * p
-        d = (-ndc[:, 2] * thickness / 2.0).astype(np.float32)
-        label = "camera-projection"
-    elif method == 'RENDER':
-        near = select_points(src, plane, -thickness / 2 - p, thickness / 2 + p)
-        local = src.local_xyz(near.index).astype(np.float64) + (src.shift - coords.shift_of(cloud_obj))
-        raw = cam_mod.render_raster(cloud_obj, cam_obj, w, h, p, local_points=local)
-        # the rendered slab points, for the sub-pixel and oblique-surface stages
-        col, row, inside = frame.pixel_of(slab.u, slab.v)
-        u, v, d, col, row = slab.u[inside], slab.v[inside], slab.d[inside], col[inside], row[inside]
-        label = "workbench-render"
-    else:
-        raise XSectionError(f"unknown raster method '{method}' (use CORE, CAMERA or RENDER)")
-    timings["raster"] = round(time.perf_counter() - t1, 6)
-    warnings = []
-    k, n = params.k, params.depth
-    auto_info = None
-    if params.auto:
-        col, row, inside = frame.pixel_of(slab.u, slab.v)
-        choice = auto_mod.calibrate(raw, col, row, inside, p, thickness, w, user_thickness=thickness)
-        k, n = choice.k, choice.n
-        auto_info = choice.to_dict()
-        warnings.extend(choice.warnings)
-    if not raw.any():
-        raise XSectionError("no slab points fall inside the section camera's view")
-    say(0.6, "closing")
-    result = section_from_raster(src, plane, params, slab, frame, raw, thickness, k, n,
-                                 u=u, v=v, d=d, col=col, row=row, timings=timings,
-                                 warnings=warnings, auto_info=auto_info,
-                                 source_extra={"raster": label}, context=False)
-    result.stats["raster"] = label
-    say(1.0, "done")
-    return result
+    """A section whose raw raster comes through the section camera (see module docstring):
+    the core's one orchestration with the camera as its projector (no context fill)."""
+    return section(SectionRequest(src, plane, params, projector=camera_projector(src, cloud_obj, cam_obj, method),
+                                  context_fill=False, progress=progress))
 
 
 # -- the textured section in the scene ----------------------------------------------------------

@@ -1,7 +1,6 @@
 """``batch``: many planes through a site (one or many files), optionally on Dask."""
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -40,6 +39,7 @@ def cmd_batch(a) -> int:
     finally:
         bar.done()
     from ..core.io.export import write_section
+    from ..core.io.outdir import write_file
     out = os.path.abspath(a.out)
     summary = {"format": "xsection-batch", "clouds": [os.path.abspath(c) for c in a.clouds],
                "workers": res.workers, "tiles": res.tiles, "planes": []}
@@ -54,10 +54,7 @@ def cmd_batch(a) -> int:
             print(f"{name}: {r.frame.width}x{r.frame.height} px, {r.slab_points} slab points, "
                   f"{r.stats['section_area_m2']:.2f} m² -> {os.path.dirname(files['mask.png'])}")
     summary["seconds"] = round(time.perf_counter() - t0, 3)
-    tmp = os.path.join(out, ".batch.json.partial")
-    with open(tmp, "w") as f:
-        json.dump(summary, f, indent=1)
-    os.replace(tmp, os.path.join(out, "batch.json"))
+    write_file(os.path.join(out, "batch.json"), summary)
     if not a.quiet:
         print(f"{len(jobs)} planes, {res.tiles} tiles, {res.workers} ({summary['seconds']:.2f} s)")
     return 0

@@ -308,7 +308,8 @@ def _frame_with_backdrop(src, plane, params, depth_limit):
     """Params whose explicit frame covers the slab AND what is seen behind it (the
     section's own margin rule and robust extent), so the elevation is not cut off at
     the edge of the slab's extent."""
-    from ..core.section.pipeline import DEFAULT_THICKNESS, SectionParams, frame_for_slab
+    from ..core.section.params import DEFAULT_THICKNESS, SectionParams
+    from ..core.section.pipeline import frame_for_slab
     from ..core.section.slab import select_points
     t = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
     sl = select_points(src, plane, -float(depth_limit), t / 2.0)

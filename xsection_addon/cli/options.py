@@ -70,7 +70,7 @@ def add_section_args(p: argparse.ArgumentParser) -> None:
 
 
 def params_from_args(a):
-    from ..core.section.pipeline import SectionParams
+    from ..core.section.params import SectionParams
     from ..core.section.raster import DEFAULT_PIXEL_BUDGET
     kw = dict(thickness=a.thickness, pixel=a.pixel, k=a.k, depth=a.depth,
               extra_closing=a.extra_closing, fill_rule=a.fill_rule, max_wall=a.max_wall,

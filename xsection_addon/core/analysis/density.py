@@ -263,7 +263,8 @@ def slice_spacing(cloud, plane, params=None, progress: ProgressFn = None, sectio
     earlier :func:`point_spacing`.
     """
     from ..section.bridges import free_ends
-    from ..section.pipeline import SectionParams, as_source, run_section
+    from ..section.params import SectionParams
+    from ..section.pipeline import as_source, run_section
     from ..section.slab import select_slab
     src = as_source(cloud)
     params = params or SectionParams()
@@ -383,7 +384,8 @@ def analyse(cloud, plane=None, params=None, sample: Optional[int] = None, seed: 
     src = as_source(cloud)
     section = None
     if plane is not None:      # first, so that a bad plane or an empty slab fails at once
-        from ..section.pipeline import SectionParams, run_section
+        from ..section.params import SectionParams
+        from ..section.pipeline import run_section
         say(0.0, "section")
         section = run_section(src, plane, params or SectionParams())
     say(0.3, "reading")

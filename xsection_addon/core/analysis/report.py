@@ -149,7 +149,8 @@ def run_items(cloud, planes: Sequence, params=None, density: bool = False, mesh:
     faces, unless ``mesh`` is False) and optionally analyse its density.
     ``save_dir`` also writes each result's files as the commands would."""
     from ..io.export import write_section
-    from ..section.pipeline import SectionParams, as_source, run_section
+    from ..section.params import SectionParams
+    from ..section.pipeline import as_source, run_section
     from .density import analyse, slice_spacing
     from .meshsection import evaluate_mesh
     say = progress or (lambda f, m: None)

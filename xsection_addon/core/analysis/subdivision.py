@@ -174,7 +174,8 @@ def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: flo
                        max_vertices: int = MAX_VERTICES, keep_meshes: bool = False,
                        progress: Optional[Callable[[float, str], None]] = None) -> DensifyResult:
     """Levels 0..``levels`` of :func:`subdivide`, each evaluated (see module doc)."""
-    from ..section.pipeline import DEFAULT_THICKNESS, SectionParams, as_source
+    from ..section.params import DEFAULT_THICKNESS, SectionParams
+    from ..section.pipeline import as_source
     from .density import peak_density
     from .meshsection import evaluate_mesh, mesh_arrays
     from .neighbours import nn_distance

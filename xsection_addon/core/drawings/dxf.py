@@ -61,7 +61,7 @@ def _ezdxf():
 
 
 def _rgb(color: str):
-    from ..section.pipeline import parse_color
+    from ..section.params import parse_color
     return parse_color(color)
 
 

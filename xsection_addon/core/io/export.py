@@ -23,7 +23,8 @@ import numpy as np
 
 from ... import __version__
 from ..errors import XSectionError
-from ..section.pipeline import STAGES, SectionResult, parse_color
+from ..section.params import parse_color
+from ..section.pipeline import STAGES, SectionResult
 from . import png
 from .georef import frame_world_file, world_file_text
 from .outdir import write_files

@@ -1,10 +1,14 @@
-"""Atomic output folders for the analysis commands (density, evaluate, densify).
+"""Atomic output: every file xsection writes goes through here.
 
-Like :func:`xsection_addon.core.io.export.write_section`: every file is written
-into a temporary folder beside the target and moved into place at the end,
-so a failure leaves nothing half-written.  Writing into an existing folder
-replaces the files named and removes files of an earlier run that this
-command owns (``owned`` glob patterns) but did not write this time.
+* :func:`staged_folder` — a temporary folder beside the target, moved into
+  place when the writing succeeds, so a failure leaves nothing half-written.
+  Writing into an existing folder replaces the files named and removes files
+  of an earlier run that the writer owns (``owned`` glob patterns) but did not
+  write this time.  Sections (:func:`~xsection_addon.core.io.export.write_section`),
+  series, batches and the analysis commands write through it;
+* :func:`write_files` — a dict of files into a folder that way;
+* :func:`atomic_path` / :func:`write_file` — one file (SVG, DXF, sheets, JSON),
+  written beside its target and renamed into place.
 """
 from __future__ import annotations
 
@@ -40,12 +44,16 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def write_files(out_dir: str, files: Dict[str, Blob], owned: Iterable[str] = ()) -> Dict[str, str]:
-    """Write ``files`` (relative name → bytes / text / JSON dict) into ``out_dir``.
+@contextmanager
+def staged_folder(out_dir: str, owned: Iterable[str] = ()) -> Iterator[str]:
+    """A temporary folder beside ``out_dir`` to write into.
 
-    Names may contain one level of sub-folder (``"level_1/overlay.png"``).
-    Returns name → absolute path.
-    """
+    When the block succeeds, every file written there is moved into ``out_dir``
+    (replacing a file of the same name); files of an earlier run that match an
+    ``owned`` glob pattern (relative, ``/``-separated) and were not written again
+    are removed, and so are the folders that leaves empty.  When it fails, the
+    temporary folder is removed and ``out_dir`` is untouched.  An OSError
+    becomes a one-line :class:`XSectionError`."""
     out_dir = os.path.abspath(os.fspath(out_dir))
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise XSectionError(f"output path exists and is not a directory: {out_dir}")
@@ -56,31 +64,57 @@ def write_files(out_dir: str, files: Dict[str, Blob], owned: Iterable[str] = ())
     except OSError as exc:
         raise XSectionError(f"cannot write to {parent}: {exc.strerror or exc}")
     try:
-        for name, data in files.items():
-            path = os.path.join(tmp, name)
-            os.makedirs(os.path.dirname(path), exist_ok=True)
-            with open(path, "wb") as fh:
-                fh.write(_bytes(name, data))
-        if not os.path.exists(out_dir):
-            os.rename(tmp, out_dir)
-        else:
-            owned = list(owned)
-            for root, _, names in os.walk(out_dir):
-                for n in names:
-                    rel = os.path.relpath(os.path.join(root, n), out_dir).replace(os.sep, "/")
-                    if rel not in files and any(fnmatch.fnmatch(rel, pat) for pat in owned):
-                        os.remove(os.path.join(root, n))
-            for name in files:
-                dst = os.path.join(out_dir, name)
-                os.makedirs(os.path.dirname(dst), exist_ok=True)
-                os.replace(os.path.join(tmp, name), dst)
-            shutil.rmtree(tmp, ignore_errors=True)
+        yield tmp
+        _move_into(tmp, out_dir, list(owned))
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         raise XSectionError(f"cannot write to {out_dir}: {exc.strerror or exc}")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _files_under(root: str) -> list:
+    return [os.path.relpath(os.path.join(d, n), root).replace(os.sep, "/")
+            for d, _, names in os.walk(root) for n in names]
+
+
+def _move_into(tmp: str, out_dir: str, owned: list) -> None:
+    if not os.path.exists(out_dir):
+        os.rename(tmp, out_dir)
+        return
+    written = set(_files_under(tmp))
+    for rel in _files_under(out_dir):
+        if rel not in written and any(fnmatch.fnmatch(rel, pat) for pat in owned):
+            os.remove(os.path.join(out_dir, rel))
+            _remove_empty_parents(os.path.dirname(os.path.join(out_dir, rel)), out_dir)
+    for rel in sorted(written):
+        dst = os.path.join(out_dir, rel)
+        os.makedirs(os.path.dirname(dst), exist_ok=True)
+        os.replace(os.path.join(tmp, rel), dst)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _remove_empty_parents(folder: str, root: str) -> None:
+    while os.path.abspath(folder) != os.path.abspath(root) and not os.listdir(folder):
+        os.rmdir(folder)
+        folder = os.path.dirname(folder)
+
+
+def write_files(out_dir: str, files: Dict[str, Blob], owned: Iterable[str] = ()) -> Dict[str, str]:
+    """Write ``files`` (relative name → bytes / text / JSON dict) into ``out_dir``
+    atomically (:func:`staged_folder`).
+
+    Names may contain one level of sub-folder (``"level_1/overlay.png"``).
+    Returns name → absolute path.
+    """
+    out_dir = os.path.abspath(os.fspath(out_dir))
+    with staged_folder(out_dir, owned) as tmp:
+        for name, data in files.items():
+            path = os.path.join(tmp, name)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "wb") as fh:
+                fh.write(_bytes(name, data))
     return {n: os.path.join(out_dir, n) for n in files}
 
 

@@ -283,8 +283,10 @@ def _robust(idx: np.ndarray, w: np.ndarray) -> Tuple[float, float]:
 
 
 def finish_plane(job: PlaneJob, combined: Optional[dict], params, sources: Sequence[dict]):
-    """Stages 2–8 of one plane from its combined partial raster → SectionResult."""
-    from ..section.pipeline import SectionParams, SectionResult, process_raster
+    """One plane from its combined partial raster: the pipeline's :func:`section`
+    from stage 2 on → SectionResult."""
+    from ..section.params import SectionParams
+    from ..section.pipeline import SectionRequest, SlabRaster, section
     from ..section.post import PixelStats
     t0 = time.perf_counter()
     p = params.pixel
@@ -324,24 +326,19 @@ def finish_plane(job: PlaneJob, combined: Optional[dict], params, sources: Seque
     col, row, n_in = col[inside], row[inside], n[inside]
     raw = np.zeros(frame.shape, np.uint8)
     raw[row, col] = 255
-    eff = SectionParams(**{**params.as_dict(), "thickness": job.thickness, "frame": None})
     timings: Dict[str, float] = {"raster": round(time.perf_counter() - t0, 6)}
     # the trim works on per-pixel sums, which is exactly what the tiles added up
     pstats = PixelStats.from_sums(frame, col, row, n_in, tab["sdx"][inside], tab["sdy"][inside],
                                   tab["sd"][inside]) if params.subpixel else None
-    stages, stats = process_raster(raw, frame, params.k, params.depth, eff, job.plane.is_vertical, pstats,
-                                   timings=timings, thickness=job.thickness)
-    stats["points_outside_frame"] = out_pts
-    stats["nonfinite_dropped"] = int(combined["nonfinite"])
-    stats["occupied_pixels"] = int(len(col))
     src_info = {"path": ";".join(s["path"] for s in sources), "format": ",".join(sorted({s["format"] for s in sources})),
                 "points": int(sum(s["points"] for s in sources)),
                 "shift": sources[0]["shift"] if len(sources) == 1 else None, "batch": True}
-    res = SectionResult(plane=job.plane, frame=frame, params=eff.as_dict(), stages=stages,
-                        slab_points=int(combined["points"]), stats=stats, timings=timings, warnings=warnings,
-                        auto=None, source=src_info)
-    res.params["frame"] = [frame.u0, frame.v1, frame.u1, frame.v0]
-    return res
+    raster = SlabRaster(frame, raw, pstats, job.thickness, params.k, params.depth, int(combined["points"]),
+                        src_info, outside=out_pts, nonfinite=int(combined["nonfinite"]),
+                        stats={"occupied_pixels": int(len(col))}, warnings=warnings, timings=timings)
+    eff = SectionParams(**{**params.as_dict(), "thickness": job.thickness,
+                           "frame": [frame.u0, frame.v1, frame.u1, frame.v0]})
+    return section(SectionRequest(None, job.plane, eff, context_fill=False, raster=raster))
 
 
 # -- the whole batch -----------------------------------------------------------------

@@ -39,8 +39,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -51,10 +49,11 @@ import numpy as np
 
 from ..cloud import BlockSource, CloudSource
 from ..errors import XSectionError
+from ..io.outdir import staged_folder, write_file
 from ..section.plane import Plane
-from ..section.slab import (LocalWindow, Slab, SlabWindow, check_thickness, column_pass,
-                             split_windows, window_slab)
 from ..section.raster import Frame
+from ..section.slab import (LocalWindow, Slab, SlabWindow, check_thickness, column_pass,
+                            split_windows, window_slab)
 
 FORMAT = "xsection-series"
 FORMAT_VERSION = 1
@@ -327,7 +326,8 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
     ``backdrop`` a :class:`Backdrop` or None.  Every section is on the common
     frame unless ``frame_mode="own"``.  ``workers`` sections are processed at a
     time (threads; OpenCV and NumPy release the GIL)."""
-    from ..section.pipeline import DEFAULT_THICKNESS, SectionParams, as_source, frame_for_slab, run_section
+    from ..section.params import DEFAULT_THICKNESS, SectionParams
+    from ..section.pipeline import as_source, frame_for_slab, run_section
     params = params or SectionParams()
     params.validate()
     if frame_mode not in FRAME_MODES:
@@ -538,75 +538,79 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
     t0 = time.perf_counter()
     timings: Dict[str, float] = {}
     out_dir = os.path.abspath(os.fspath(out_dir))
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise XSectionError(f"output path exists and is not a directory: {out_dir}")
     if os.path.isdir(out_dir) and os.listdir(out_dir) and not os.path.exists(os.path.join(out_dir, "index.json")):
         raise XSectionError(f"{out_dir} exists and is not a series folder (no index.json); "
                             f"choose a new --out")
-    parent = os.path.dirname(out_dir)
-    try:
-        os.makedirs(parent, exist_ok=True)
-        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.partial-", dir=parent)
-    except OSError as exc:
-        raise XSectionError(f"cannot write to {parent}: {exc.strerror or exc}")
+    # the section folders of this run and of the earlier one it replaces are the series'
+    owned = [f"{d}/*" for d in _earlier_sections(out_dir)]
     entries: List[dict] = []
     warnings: List[str] = []
     thumbs = []
     frame_info = None
-    try:
+    with staged_folder(out_dir, owned) as tmp:
         for i, name, plane, res, bd in iter_series(cloud, planes, params, frame_mode, backdrop,
                                                    progress, timings):
             entry = {"name": name, "dir": name, "plane": plane.to_dict(),
                      "offset": float(np.dot(plane.origin - planes[0][1].origin, planes[0][1].normal))}
+            entries.append(entry)
             if isinstance(res, SeriesEmpty):
                 entry.update(empty=True, reason=res.reason, files={})
                 warnings.append(f"{name}: {res.reason}")
-                entries.append(entry)
                 thumbs.append((name, None, None))
                 continue
-            extra = {}
-            if bd is not None:
-                extra.update(backdrop_files(bd))
-            files = write_section(res, os.path.join(tmp, name), stages=stages, extra_files=extra)
+            files = write_section(res, os.path.join(tmp, name), stages=stages,
+                                  extra_files=backdrop_files(bd) if bd is not None else {})
             if vectors and (vectors.get("svg") or vectors.get("dxf")):
                 files.update(_write_vectors(res, os.path.join(tmp, name), bd is not None, vectors))
+            owned.append(f"{name}/*")
             frame_info = frame_info or {"geotransform": res.frame.geotransform, **res.frame.to_dict()}
-            entry.update(empty=False, files={k: os.path.join(name, os.path.basename(v)) for k, v in files.items()},
-                         points_in_slab=int(res.slab_points), frame=res.frame.to_dict(),
-                         stats={k: res.stats.get(k) for k in ("section_area_m2", "section_pixels",
-                                                              "points_outside_frame", "nonfinite_dropped")},
-                         k=res.params["k"], depth=res.params["depth"], thickness=res.params["thickness"],
-                         warnings=list(res.warnings))
-            entries.append(entry)
+            entry.update(_section_entry(res, name, files))
             thumbs.append((name, res.mask, bd.image if bd is not None else None))
         if not any(not e["empty"] for e in entries):
             raise XSectionError(f"every slab of the series is empty ({len(entries)} planes)")
         t1 = time.perf_counter()
-        contact = contact_sheet(thumbs, common=frame_mode == "common")
-        ok, png = cv2.imencode(".png", contact)
-        with open(os.path.join(tmp, "contact.png"), "wb") as fh:
-            fh.write(png.tobytes())
+        ok, png = cv2.imencode(".png", contact_sheet(thumbs, common=frame_mode == "common"))
+        write_file(os.path.join(tmp, "contact.png"), png.tobytes())
         timings["contact"] = round(time.perf_counter() - t1, 4)
         timings["total"] = round(time.perf_counter() - t0, 4)
-        from ... import __version__
-        import datetime as _dt
-        index = {"format": FORMAT, "format_version": FORMAT_VERSION, "xsection_version": __version__,
-                 "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                 "source": _source_info(cloud), "frame_mode": frame_mode,
-                 "common_frame": frame_info if frame_mode == "common" else None,
-                 "series": describe or {}, "count": len(entries),
-                 "empty": sum(1 for e in entries if e["empty"]),
-                 "backdrop": vars(backdrop) if backdrop is not None else None,
-                 "contact_sheet": "contact.png", "sections": entries, "warnings": warnings,
-                 "timings_s": {k: v for k, v in timings.items() if not k.startswith("section_")},
-                 "section_seconds": [timings.get(f"section_{i}") for i in range(len(entries))]}
-        with open(os.path.join(tmp, "index.json"), "w") as fh:
-            json.dump(index, fh, indent=1)
-        _move_into_place(tmp, out_dir, [e["dir"] for e in entries if not e["empty"]])
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        index = _series_index(cloud, entries, warnings, timings, frame_mode, frame_info, backdrop, describe)
+        write_file(os.path.join(tmp, "index.json"), index)
     return SeriesResult(out_dir, index, entries, warnings, timings)
+
+
+def _earlier_sections(out_dir: str) -> List[str]:
+    """The section folders an earlier series in ``out_dir`` wrote (that hold a section)."""
+    try:
+        with open(os.path.join(out_dir, "index.json")) as fh:
+            dirs = [e["dir"] for e in json.load(fh).get("sections", []) if e.get("dir")]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [d for d in dirs if os.path.exists(os.path.join(out_dir, d, "section.json"))]
+
+
+def _section_entry(res, name: str, files: dict) -> dict:
+    """index.json's record of one written section."""
+    return dict(empty=False, files={k: os.path.join(name, os.path.basename(v)) for k, v in files.items()},
+                points_in_slab=int(res.slab_points), frame=res.frame.to_dict(),
+                stats={k: res.stats.get(k) for k in ("section_area_m2", "section_pixels",
+                                                     "points_outside_frame", "nonfinite_dropped")},
+                k=res.params["k"], depth=res.params["depth"], thickness=res.params["thickness"],
+                warnings=list(res.warnings))
+
+
+def _series_index(cloud, entries, warnings, timings, frame_mode, frame_info, backdrop, describe) -> dict:
+    import datetime as _dt
+    from ... import __version__
+    return {"format": FORMAT, "format_version": FORMAT_VERSION, "xsection_version": __version__,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "source": _source_info(cloud), "frame_mode": frame_mode,
+            "common_frame": frame_info if frame_mode == "common" else None,
+            "series": describe or {}, "count": len(entries),
+            "empty": sum(1 for e in entries if e["empty"]),
+            "backdrop": vars(backdrop) if backdrop is not None else None,
+            "contact_sheet": "contact.png", "sections": entries, "warnings": warnings,
+            "timings_s": {k: v for k, v in timings.items() if not k.startswith("section_")},
+            "section_seconds": [timings.get(f"section_{i}") for i in range(len(entries))]}
 
 
 def _source_info(cloud) -> dict:
@@ -633,32 +637,6 @@ def _write_vectors(res, sdir, has_bd, vec) -> dict:
         out["outline.dxf"] = write_dxf(outline, os.path.join(sdir, "outline.dxf"), scale=scale,
                                        coords=vec.get("dxf_coords", "both"), backdrop_path=bdp, fill=fill)
     return out
-
-
-def _move_into_place(tmp, out_dir, names):
-    if not os.path.exists(out_dir):
-        os.rename(tmp, out_dir)
-        return
-    old = set()
-    ip = os.path.join(out_dir, "index.json")
-    if os.path.exists(ip):
-        try:
-            with open(ip) as fh:
-                old = {e["dir"] for e in json.load(fh).get("sections", []) if e.get("dir")}
-        except (OSError, ValueError, KeyError, TypeError):
-            old = set()
-    for name in names:
-        dst = os.path.join(out_dir, name)
-        if os.path.isdir(dst):
-            shutil.rmtree(dst)
-        os.rename(os.path.join(tmp, name), dst)
-    for stale in old - set(names):
-        p = os.path.join(out_dir, stale)
-        if os.path.isdir(p) and os.path.exists(os.path.join(p, "section.json")):
-            shutil.rmtree(p)
-    for f in ("contact.png", "index.json"):
-        os.replace(os.path.join(tmp, f), os.path.join(out_dir, f))
-    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def contact_sheet(thumbs, width: int = 1800, columns: Optional[int] = None, common: bool = True) -> np.ndarray:

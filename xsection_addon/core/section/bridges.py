@@ -22,7 +22,8 @@ bridged.  Extensions only help find holes:
 the pipeline runs :func:`xsection_addon.core.section.fill.find_holes` on the extended
 outline and keeps just the extensions that border a filled cavity, so one
 that crosses, say, a doorway of a wall scanned from one side only (which
-encloses a room, not a cavity) is dropped again.
+encloses a room, not a cavity) is dropped again, and a hole enclosed mostly by
+guessed extensions is not filled (:func:`drop_invented_holes`).
 """
 from __future__ import annotations
 
@@ -284,3 +285,45 @@ def supported(segments, holes: np.ndarray, share: float = 0.5) -> np.ndarray:
         if len(x) and np.count_nonzero(near[y, x]) >= share * len(x):
             keep.append((a, b))
     return draw(keep, holes.shape)
+
+
+def drop_invented_holes(holes: np.ndarray, closed: np.ndarray, extensions: np.ndarray,
+                        reach: int, share: float = 0.5) -> tuple:
+    """Holes more than ``share`` of whose rim is guessed extension, not scanned outline.
+
+    Completion may only *close* a cavity the scan outlined; a region enclosed
+    mostly by corner or side-on extensions (two of them meeting off a
+    buttress, say) was invented by them.  Returns the holes without those, and
+    how many were dropped."""
+    n, lab = cv2.connectedComponents(holes, connectivity=4, ltype=cv2.CV_32S)
+    if n <= 1:
+        return holes, 0
+    # the hole label beside each pixel (its 4 neighbours; 0 = none)
+    pad = np.pad(lab, 1)
+    beside = np.maximum.reduce([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
+    rim = (holes == 0) & (beside > 0)
+    ext = rim & (extensions > 0)
+    scanned = rim & (closed > 0) & ~ext
+    n_ext = np.bincount(beside[ext], minlength=n)
+    n_scan = np.bincount(beside[scanned], minlength=n)
+    suspect = n_ext > share * (n_ext + n_scan)
+    suspect[0] = False
+    if not suspect.any():
+        return holes, 0
+    # a bite out of the scanned solid (an occlusion in a thick band) lies inside the solid's
+    # closing by the extensions' reach (pixels); a region off a convex corner does not
+    reach = max(3, int(reach))
+    h, w = holes.shape
+    out = holes.copy()
+    dropped = 0
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    for lb in np.flatnonzero(suspect):
+        ys, xs = np.nonzero(lab == lb)
+        y0, y1 = max(0, ys.min() - 2 * reach), min(h, ys.max() + 2 * reach + 1)
+        x0, x1 = max(0, xs.min() - 2 * reach), min(w, xs.max() + 2 * reach + 1)
+        solid = cv2.morphologyEx(closed[y0:y1, x0:x1], cv2.MORPH_CLOSE, ker)
+        inside = np.count_nonzero(solid[ys - y0, xs - x0])
+        if inside < 0.5 * len(ys):
+            out[ys, xs] = 0
+            dropped += 1
+    return out, dropped

@@ -19,10 +19,13 @@ pixel: a one-pixel hole has diameter one pixel.
 
 ``leak_gap`` (metres, 0 = off) extends the ``inscribed`` rule to cavities whose
 outline is broken by occlusion gaps up to that width: see :func:`leaky_cavities`.
+:func:`context_fill` (``--context``) fills what the slabs in front of and behind
+the cut agree on next to broken outlines.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -175,3 +178,38 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
 def fill_holes(closed: np.ndarray, holes: np.ndarray) -> np.ndarray:
     """The closed section with its cavity holes filled."""
     return np.maximum(closed, holes)
+
+
+def context_fill(filled: np.ndarray, neighbours: Sequence[np.ndarray], loose: np.ndarray,
+                 reach: int = 3) -> np.ndarray:
+    """Cavity pixels that the slabs in front of and behind the cut agree on.
+
+    An occlusion can take a whole stretch of a wall's face out of the slab,
+    too long to bridge; the same face is usually there a little above and
+    below (or in front and behind).  A background pixel of the cut that both
+    neighbouring sections fill is taken as solid — but only in connected
+    pieces touched by two free ends of broken outlines (within ``reach``
+    pixels: the two ends of the broken face), so an opening whose reveals were
+    scanned (a window narrower than the slab offset, say) stays open.
+    """
+    if len(neighbours) < 2 or not len(loose):
+        return np.zeros_like(filled)
+    both = neighbours[0].copy()
+    for other in neighbours[1:]:
+        both = cv2.bitwise_and(both, other)
+    cand = cv2.bitwise_and(both, cv2.compare(filled, 0, cv2.CMP_EQ))
+    n, lab = cv2.connectedComponents(cand, connectivity=8, ltype=cv2.CV_32S)
+    if n <= 1:
+        return np.zeros_like(filled)
+    h, w = filled.shape
+    xy = np.round(loose).astype(np.int64)
+    xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
+    # which pieces each free end touches (its (2·reach+1)² neighbourhood)
+    touched = np.zeros(n, np.int64)
+    for x, y in zip(xs, ys):
+        win = lab[max(0, y - reach):y + reach + 1, max(0, x - reach):x + reach + 1]
+        ids = np.unique(win)
+        touched[ids[ids > 0]] += 1
+    # a face broken by an occlusion leaves two free ends on the piece behind it
+    hit = touched >= 2
+    return np.where(hit, 255, 0).astype(np.uint8)[lab]

@@ -1,5 +1,9 @@
 """Post-processing of the filled section: denoise, ground line, ground base,
 and the sub-pixel boundary correction of the one-pixel splat.
+
+The boundary correction (:func:`subpixel_trim`) works from :class:`PixelStats`
+(per-pixel sums of the points), so it costs O(pixels) whatever the number of
+points; :func:`restore_enclosed` keeps it from opening holes in the solid.
 """
 from __future__ import annotations
 
@@ -172,7 +176,7 @@ class PixelStats:
 
 def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: float = None,
                   band: np.ndarray = None) -> tuple:
-    """Move the boundary to where the surfaces cross the plane itself.
+    """Move the boundary to where the surfaces cross the plane: ``(image, cleared)``.
 
     *Splat bias.*  A point on a surface marks its whole pixel, so a boundary
     pixel is on even when the surface passes between its centre and the
@@ -196,9 +200,6 @@ def subpixel_trim(img: np.ndarray, frame: Frame, stats: PixelStats, thickness: f
     line fits it (R² ≥ 0.8), the line gives k*, the distance at which d = 0
     (smoothed over 5 × 5 neighbouring boundary pixels), and every pixel of
     the band closer than k* to that boundary pixel is cleared.
-
-    Works from :class:`PixelStats` (per-pixel sums), so it costs O(pixels)
-    whatever the number of points.  Returns ``(image, pixels_cleared)``.
     """
     fg = cv2.compare(img, 0, cv2.CMP_GT)
     interior = cv2.erode(fg, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
@@ -302,3 +303,23 @@ def _band_crossing(cnt, sumd, by, bx, nx, ny, h, w, pixel, thickness, band=None)
     tot = _pool(np.where(good, kstar, 0.0), by, bx, h, w)
     num = _pool(good.astype(np.float64), by, bx, h, w)
     return np.where(good & (num > 0), tot / np.maximum(num, 1.0), np.nan)
+
+
+def restore_enclosed(final: np.ndarray, before: np.ndarray) -> tuple:
+    """Refill enclosed holes of ``final`` that were solid in ``before`` throughout.
+    Returns ``(image, pixels_restored)``."""
+    bg = cv2.compare(final, 0, cv2.CMP_EQ)
+    n, lab = cv2.connectedComponents(bg, connectivity=4, ltype=cv2.CV_32S)
+    if n <= 2:
+        return final, 0
+    was_bg = np.bincount(lab[before == 0], minlength=n)[:n] > 0
+    edge = np.concatenate([lab[0, :], lab[-1, :], lab[:, 0], lab[:, -1]])
+    touches = np.bincount(edge, minlength=n)[:n] > 0
+    fix = ~was_bg & ~touches
+    fix[0] = False
+    if not fix.any():
+        return final, 0
+    out = final.copy()
+    sel = fix[lab]
+    out[sel] = 255
+    return out, int(np.count_nonzero(sel))
