@@ -3,23 +3,21 @@
 ``Object.xsection`` (:class:`XSECTION_PG_object`) holds the role of an
 object (cloud, section plane, section) and, by role, the cloud's display
 settings (:class:`XSECTION_PG_cloud`) or the section plane's section
-settings (:class:`XSECTION_PG_section`, one field per
-:class:`~xsection_addon.core.section.pipeline.SectionParams` parameter).
+settings (:class:`XSECTION_PG_section`: one property per
+:class:`~xsection_addon.core.section.params.SectionParams` parameter, made from
+its field metadata by :func:`section_properties`, plus the panel's own).
 ``Scene.xsection`` (:class:`XSECTION_PG_scene`) holds the render settings.
 """
-
-import dataclasses
 
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)
 from bpy.types import PropertyGroup
 
-from ..core.section.params import SectionParams
+from ..core.section.params import DEFAULT_THICKNESS, SectionParams, section_fields, spec_of
+from ..core.section.params import kind as kind_of
 from . import nodes
 from .util import clean_float, hex_color
-
-_D = SectionParams()
 
 ROLES = (('NONE', "None", ""), ('CLOUD', "Cloud", "a point cloud"),
          ('PLANE', "Section Plane", "a section plane (local +Z is the normal)"),
@@ -114,50 +112,114 @@ class XSECTION_PG_cloud(PropertyGroup):
                                description="Which maximum the sparse threshold is a share of")
 
 
+# -- the section parameters: made from SectionParams' field metadata ------------------------------
+UNITS = {"m": 'LENGTH', "m²": 'AREA'}
+
+
+def _label(f) -> str:
+    return spec_of(f).label or f.name.replace("_", " ").title()
+
+
+def _description(f) -> str:
+    spec = spec_of(f)
+    text = spec.help[:1].upper() + spec.help[1:]
+    return text + (" (0 = off)" if spec.zero_off else "")
+
+
+def _rgb(hex_text: str) -> tuple:
+    c = hex_text.lstrip("#")
+    return tuple(int(c[i:i + 2], 16) / 255 for i in (0, 2, 4))
+
+
+def param_property(f, update=None):
+    """The Blender property of one :class:`SectionParams` field (see core.section.params)."""
+    spec, kind = spec_of(f), kind_of(f)
+    common = dict(name=_label(f), description=_description(f))
+    if update is not None:
+        common["update"] = update
+    if kind == "switch":
+        return BoolProperty(default=f.default, **common)
+    if kind in ("choice", "tristate"):
+        items = tuple((v.upper(), label, desc) for v, label, desc in spec.choices)
+        default = 'AUTO' if kind == "tristate" else f.default.upper()
+        return EnumProperty(items=items, default=default, **common)
+    if kind == "color":
+        return FloatVectorProperty(subtype='COLOR_GAMMA', size=3, min=0.0, max=1.0, default=_rgb(f.default),
+                                   **common)
+    rng = {k: v for k, v in (("min", spec.min), ("soft_max", spec.soft_max)) if v is not None}
+    if kind == "integer":
+        return IntProperty(default=f.default, **rng, **common)
+    if spec.precision is not None:
+        rng["precision"] = spec.precision
+    if spec.unit in UNITS:
+        rng["unit"] = UNITS[spec.unit]
+    # an automatic value (None) is 0 on the panel; the thickness has its own Auto switch
+    default = DEFAULT_THICKNESS if f.name == "thickness" else float(f.default or 0.0)
+    return FloatProperty(default=default, **rng, **common)
+
+
+def panel_fields(params_cls=None):
+    return [f for f in section_fields(params_cls) if spec_of(f).panel]
+
+
+def section_properties(params_cls=None, updates=None) -> dict:
+    """name -> property of every panel field of ``params_cls`` (default SectionParams)."""
+    updates = updates or {}
+    return {f.name: param_property(f, updates.get(f.name)) for f in panel_fields(params_cls)}
+
+
+def params_of(group, params_cls=None) -> SectionParams:
+    """The core parameters of a property group made by :func:`section_properties`
+    (floats cleaned of their float32 noise; fields without a panel property keep
+    their defaults)."""
+    kw = {}
+    for f in panel_fields(params_cls):
+        val, kind = getattr(group, f.name), kind_of(f)
+        if f.name == "thickness":
+            val = None if (group.auto and group.auto_thickness) else clean_float(val)
+        elif kind == "switch":
+            val = bool(val)
+        elif kind == "integer":
+            val = int(val)
+        elif kind == "choice":
+            val = val.lower()
+        elif kind == "tristate":
+            val = {'AUTO': None, 'ON': True, 'OFF': False}[val]
+        elif kind == "color":
+            val = hex_color(val)
+        else:
+            val = clean_float(val)
+            val = None if (f.default is None and val == 0.0) else val
+        kw[f.name] = val
+    return (params_cls or SectionParams)(**kw)
+
+
+def set_params(group, p, params_cls=None) -> None:
+    """Set a property group made by :func:`section_properties` from core parameters ``p``."""
+    for f in panel_fields(params_cls):
+        val, kind = getattr(p, f.name), kind_of(f)
+        if f.name == "thickness":
+            group.auto_thickness = val is None
+            if val is None:
+                continue
+        elif kind == "choice":
+            val = val.upper()
+        elif kind == "tristate":
+            val = {None: 'AUTO', True: 'ON', False: 'OFF'}[val]
+        elif kind == "color":
+            val = _rgb(val)
+        elif val is None:
+            val = 0.0
+        setattr(group, f.name, val)
+
+
 class XSECTION_PG_section(PropertyGroup):
-    thickness: FloatProperty(name="Thickness t", description="Slab thickness t",
-                             default=0.5, min=0.001, soft_max=2.0, precision=3, unit='LENGTH',
-                             update=_thickness_update)
+    """A section plane's settings: one property per :class:`SectionParams` parameter
+    (added below, from its metadata) and the panel's own."""
+
     auto_thickness: BoolProperty(
         name="Auto Thickness", default=True,
         description="With Auto, let the point spacing choose t (otherwise t is kept)")
-    pixel: FloatProperty(name="Pixel Size", description="Metres per raster pixel",
-                         default=_D.pixel, min=0.0005, soft_max=0.2, precision=4, unit='LENGTH')
-    k: IntProperty(name="K", description="Structuring element half-size: a (2K+1)² square",
-                   default=_D.k, min=0, soft_max=10)
-    depth: IntProperty(name="n", description="n dilations, then n erosions",
-                       default=_D.depth, min=0, soft_max=20)
-    extra_closing: BoolProperty(name="Extra Closing", default=_D.extra_closing,
-                                description="One more closing of depth 1 (the thesis's Shift+C)")
-    auto: BoolProperty(name="Auto", default=_D.auto,
-                       description="Choose K and n (and t) from the slab's point spacing")
-    fill_rule: EnumProperty(name="Fill Rule", default='INSCRIBED', items=(
-        ('INSCRIBED', "Inscribed", "fill cavities narrower than the maximum wall thickness"),
-        ('AREA', "Area", "the thesis's rule: fill holes below an area"),
-        ('NONE', "None", "no hole filling")))
-    max_wall: FloatProperty(name="Max Wall Thickness", default=_D.max_wall, min=0.0, unit='LENGTH',
-                            description="Widest wall cavity filled (inscribed rule)")
-    max_hole_area: FloatProperty(name="Max Hole Area", default=_D.max_hole_area, min=0.0,
-                                 unit='AREA', description="Largest hole filled (area rule)")
-    leak_gap: FloatProperty(name="Leak Gap", default=_D.leak_gap, min=0.0, unit='LENGTH',
-                            description="Fill cavities whose outline has gaps up to this width")
-    denoise_area: FloatProperty(name="Denoise Area", default=_D.denoise_area, min=0.0, unit='AREA',
-                                precision=4, description="Specks below this area are removed (0 = off)")
-    thesis_erosion: BoolProperty(name="Thesis Erosion", default=_D.thesis_erosion,
-                                 description="The thesis's denoise: one erosion of depth 1")
-    ground: EnumProperty(name="Ground", default='AUTO', items=(
-        ('AUTO', "Auto", "ground line and base for vertical planes only"),
-        ('ON', "On", "always bridge ground gaps and form the base"),
-        ('OFF', "Off", "never")))
-    ground_gap: FloatProperty(name="Ground Gap", default=_D.ground_gap, min=0.0, unit='LENGTH',
-                              description="Widest ground gap bridged")
-    subpixel: BoolProperty(name="Sub-pixel", default=_D.subpixel,
-                           description="Remove the half-pixel outward bias of the point splat")
-    margin: FloatProperty(name="Margin", default=_D.margin, min=0.0, unit='LENGTH',
-                          description="Frame margin around the slab")
-    color: FloatVectorProperty(name="Colour", subtype='COLOR_GAMMA', size=3, min=0.0, max=1.0,
-                               default=tuple(int(_D.color[i:i + 2], 16) / 255 for i in (1, 3, 5)),
-                               description="Fill colour of the section (poché)")
     step: FloatProperty(name="Step", default=0.1, min=0.0001, unit='LENGTH',
                         description="Distance moved by Step Forward / Step Back")
     method: EnumProperty(name="Raster", items=METHODS, default='CORE')
@@ -177,80 +239,13 @@ class XSECTION_PG_section(PropertyGroup):
 
     def to_params(self) -> SectionParams:
         """The core parameters (floats cleaned of their float32 noise)."""
-        thickness = None if (self.auto and self.auto_thickness) else clean_float(self.thickness)
-        ground = {'AUTO': None, 'ON': True, 'OFF': False}[self.ground]
-        extra = {}
-        for name, default in EXTRA_PARAMS.items():
-            val = getattr(self, name)
-            if isinstance(default, bool):
-                extra[name] = bool(val)
-            elif isinstance(default, int):
-                extra[name] = int(val)
-            else:
-                val = clean_float(val)
-                extra[name] = None if (default is None and val == 0.0) else val
-        return SectionParams(**extra,
-            thickness=thickness, pixel=clean_float(self.pixel), k=int(self.k), depth=int(self.depth),
-            extra_closing=bool(self.extra_closing), fill_rule=self.fill_rule.lower(),
-            max_wall=clean_float(self.max_wall), max_hole_area=clean_float(self.max_hole_area),
-            leak_gap=clean_float(self.leak_gap), denoise_area=clean_float(self.denoise_area),
-            thesis_erosion=bool(self.thesis_erosion), ground=ground,
-            ground_gap=clean_float(self.ground_gap), subpixel=bool(self.subpixel),
-            margin=clean_float(self.margin), auto=bool(self.auto), color=hex_color(self.color))
+        return params_of(self)
 
     def from_params(self, p: SectionParams) -> None:
-        if p.thickness is not None:
-            self.thickness = p.thickness
-        self.auto_thickness = p.thickness is None
-        self.pixel, self.k, self.depth = p.pixel, p.k, p.depth
-        self.extra_closing, self.fill_rule = p.extra_closing, p.fill_rule.upper()
-        self.max_wall, self.max_hole_area, self.leak_gap = p.max_wall, p.max_hole_area, p.leak_gap
-        self.denoise_area, self.thesis_erosion = p.denoise_area, p.thesis_erosion
-        self.ground = {None: 'AUTO', True: 'ON', False: 'OFF'}[p.ground]
-        self.ground_gap, self.subpixel, self.margin, self.auto = p.ground_gap, p.subpixel, p.margin, p.auto
-        c = p.color.lstrip("#")
-        self.color = tuple(int(c[i:i + 2], 16) / 255 for i in (0, 2, 4))
-        for name in EXTRA_PARAMS:
-            val = getattr(p, name)
-            setattr(self, name, 0.0 if val is None else val)
+        set_params(self, p)
 
 
-#: SectionParams fields with a hand-made property above, and those without a panel field
-_PANEL_PARAMS = {"thickness", "pixel", "k", "depth", "extra_closing", "fill_rule", "max_wall",
-                 "max_hole_area", "leak_gap", "denoise_area", "thesis_erosion", "ground",
-                 "ground_gap", "subpixel", "margin", "auto", "color"}
-_HEADLESS_PARAMS = {"frame", "pixel_budget", "force"}
-
-
-def _extra_params() -> dict:
-    """Core parameters added since this panel was written: name -> default.
-
-    Each gets a generated property (bool, int or float; a ``None`` default
-    becomes a float where 0 means None), so a new core parameter is on the
-    panel and in scripts without a change here.
-    """
-    out = {}
-    for f in dataclasses.fields(SectionParams):
-        if f.name in _PANEL_PARAMS or f.name in _HEADLESS_PARAMS:
-            continue
-        default = getattr(_D, f.name)
-        if default is None or isinstance(default, (bool, int, float)):
-            out[f.name] = default
-    return out
-
-
-EXTRA_PARAMS = _extra_params()
-for _name, _default in EXTRA_PARAMS.items():
-    _label = _name.replace("_", " ").title()
-    if isinstance(_default, bool):
-        _prop = BoolProperty(name=_label, default=_default)
-    elif isinstance(_default, int):
-        _prop = IntProperty(name=_label, default=_default)
-    elif _default is None:
-        _prop = FloatProperty(name=_label, default=0.0, min=0.0, description="0: automatic")
-    else:
-        _prop = FloatProperty(name=_label, default=float(_default), min=0.0 if _default >= 0 else -1e9)
-    XSECTION_PG_section.__annotations__[_name] = _prop
+XSECTION_PG_section.__annotations__.update(section_properties(updates={"thickness": _thickness_update}))
 
 
 class XSECTION_PG_drawing(PropertyGroup):

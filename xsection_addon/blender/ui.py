@@ -70,6 +70,17 @@ class XSECTION_PT_cloud(_SectionTab, Panel):
         layout.operator("xsection.add_section_plane", icon='MESH_PLANE')
 
 
+#: section parameters the plane panel lays out itself; every other one follows them
+LAID_OUT = ("thickness", "pixel", "k", "depth", "extra_closing", "auto", "fill_rule", "max_wall", "leak_gap",
+            "max_hole_area", "denoise_area", "thesis_erosion", "ground", "ground_gap", "subpixel", "margin",
+            "color")
+
+
+def more_params(params_cls=None):
+    """The panel's section parameters that :data:`LAID_OUT` does not place, in field order."""
+    return [f.name for f in props.panel_fields(params_cls) if f.name not in LAID_OUT]
+
+
 class XSECTION_PT_plane(_SectionTab, Panel):
     bl_label = "Section Plane"
     bl_idname = "XSECTION_PT_plane"
@@ -114,9 +125,10 @@ class XSECTION_PT_plane(_SectionTab, Panel):
         col.prop(s, "ground_gap")
         col.prop(s, "subpixel")
         col.prop(s, "margin")
-        if props.EXTRA_PARAMS:
+        more = more_params()
+        if more:
             col = layout.column(align=True)
-            for name in props.EXTRA_PARAMS:
+            for name in more:
                 col.prop(s, name)
         layout.prop(s, "color")
         layout.prop(s, "method")

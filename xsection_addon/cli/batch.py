@@ -29,7 +29,7 @@ def cmd_batch(a) -> int:
     from .options import Progress, params_from_args
     t0 = time.perf_counter()
     params = params_from_args(a)
-    jobs = batch.load_planes(a.planes, params.thickness if params.thickness is not None else 0.5)
+    jobs = batch.load_planes(a.planes, params.slab_thickness)
     if a.workers < 0:
         raise XSectionError("--workers must be >= 0")
     bar = Progress(False if a.quiet else None)

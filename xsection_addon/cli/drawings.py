@@ -308,10 +308,10 @@ def _frame_with_backdrop(src, plane, params, depth_limit):
     """Params whose explicit frame covers the slab AND what is seen behind it (the
     section's own margin rule and robust extent), so the elevation is not cut off at
     the edge of the slab's extent."""
-    from ..core.section.params import DEFAULT_THICKNESS, SectionParams
+    from ..core.section.params import SectionParams
     from ..core.section.pipeline import frame_for_slab
     from ..core.section.slab import select_points
-    t = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
+    t = params.slab_thickness
     sl = select_points(src, plane, -float(depth_limit), t / 2.0)
     if len(sl) == 0 or not np.any(np.abs(sl.d) <= t / 2.0):
         return params                      # let run_section report the empty slab

@@ -28,65 +28,74 @@ def add_plane_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--up", metavar="UX,UY,UZ", help="arbitrary plane: image up direction (default +Z, or +Y for horizontal planes)")
 
 
-def add_section_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("slab and raster")
-    g.add_argument("--thickness", "-t", type=float, default=None,
-                   help="slab thickness t in metres (default 0.5; with --auto, chosen from the spacing)")
-    g.add_argument("--pixel", "-p", type=float, default=0.02, help="pixel size in metres (default 0.02)")
-    g.add_argument("--margin", type=float, default=0.5, help="frame margin around the slab in metres (default 0.5)")
-    g.add_argument("--frame", metavar="UMIN,VMIN,UMAX,VMAX",
-                   help="explicit frame in plane metres instead of the slab's extent")
-    g.add_argument("--pixel-budget", type=float, default=None,
-                   help="largest raster in megapixels (default 50)")
-    g.add_argument("--force", action="store_true", help="allow a raster over the pixel budget")
-    g = p.add_argument_group("closing")
-    g.add_argument("--k", "-k", type=int, default=1, help="element half-size K: a (2K+1)x(2K+1) square (default 1)")
-    g.add_argument("--depth", "-n", type=int, default=3, help="n dilations then n erosions (default 3)")
-    g.add_argument("--extra-closing", action="store_true", help="one more closing of depth 1 (the thesis's Shift+C)")
-    g.add_argument("--auto", action="store_true",
-                   help="choose K and n (and t, unless given) from the slab's point spacing")
-    g = p.add_argument_group("hole fill")
-    g.add_argument("--fill-rule", choices=("inscribed", "area", "none"), default="inscribed",
-                   help="inscribed: fill holes narrower than --max-wall (default); area: the thesis's area threshold")
-    g.add_argument("--max-wall", type=float, default=1.2, help="widest wall cavity filled, metres (default 1.2)")
-    g.add_argument("--max-hole-area", type=float, default=2.0, help="area rule: largest hole filled, m² (default 2)")
-    g.add_argument("--leak-gap", type=float, default=None,
-                   help="also fill cavities whose outline has gaps up to this width, metres (default 0.8; 0 = off)")
-    g.add_argument("--bridge-gap", type=float, default=2.5,
-                   help="join facing free ends of broken outlines up to this gap, metres (default 2.5; 0 = off)")
-    g.add_argument("--context", action="store_true",
-                   help="also fill cavities that the slabs just in front of and behind agree on, next to "
-                        "broken outlines (for patchy scans; see docs/pipeline.md)")
-    g = p.add_argument_group("post-processing")
-    g.add_argument("--denoise-area", type=float, default=0.01, help="remove specks below this area, m² (default 0.01; 0 = off)")
-    g.add_argument("--thesis-erosion", action="store_true", help="the thesis's denoise: one erosion of depth 1")
-    grp = g.add_mutually_exclusive_group()
-    grp.add_argument("--ground", dest="ground", action="store_true", default=None,
-                     help="bridge ground gaps and form the ground base (default: vertical planes only)")
-    grp.add_argument("--no-ground", dest="ground", action="store_false")
-    g.add_argument("--ground-gap", type=float, default=2.0, help="widest ground gap bridged, metres (default 2)")
-    g.add_argument("--no-subpixel", action="store_true", help="keep the half-pixel outward bias of the splat")
-    g.add_argument("--color", default="#1e1e1e", help="fill colour of section.png (default #1e1e1e)")
+def _flag(f, spec) -> str:
+    return spec.flag or "--" + f.name.replace("_", "-")
 
 
-def params_from_args(a):
+def _help(f, spec, kind: str) -> str:
+    """--help text of a section flag: the help, the unit spelled out, the default."""
+    if kind in ("switch", "floats"):
+        return spec.help
+    if kind == "tristate":
+        return f"{spec.help} (default: {spec.default_text})" if spec.default_text else spec.help
+    default = spec.default_text or (f"{f.default:g}" if isinstance(f.default, float) else str(f.default))
+    if kind == "choice":
+        return f"{spec.help} (default {default}): " + "; ".join(f"{v}: {d}" for v, _, d in spec.choices)
+    unit = {"m": ", metres", "m²": ", m²"}.get(spec.unit, "")
+    return f"{spec.help}{unit} (default {default}{'; 0 = off' if spec.zero_off else ''})"
+
+
+def add_section_args(p: argparse.ArgumentParser, params_cls=None) -> None:
+    """The section flags, one per :class:`~xsection_addon.core.section.params.SectionParams`
+    field (made from its metadata), in option groups."""
+    from ..core.section.params import kind as kind_of
+    from ..core.section.params import section_fields, spec_of
+    groups = {}
+    for f in section_fields(params_cls):
+        spec = spec_of(f)
+        if not spec.cli:
+            continue
+        g = groups.get(spec.group) or groups.setdefault(spec.group, p.add_argument_group(spec.group or None))
+        kind = kind_of(f)
+        names = [_flag(f, spec)] + ([spec.short] if spec.short else [])
+        if kind == "switch" and f.default:
+            g.add_argument(spec.flag or "--no-" + f.name.replace("_", "-"), dest=f.name, action="store_false",
+                           help=spec.off_help or f"do not {spec.help}")
+        elif kind == "switch":
+            g.add_argument(*names, dest=f.name, action="store_true", help=_help(f, spec, kind))
+        elif kind == "tristate":
+            grp = g.add_mutually_exclusive_group()
+            grp.add_argument(*names, dest=f.name, action="store_true", default=None, help=_help(f, spec, kind))
+            grp.add_argument("--no-" + names[0][2:], dest=f.name, action="store_false")
+        else:
+            typ = {"integer": int, "number": float, "optional_number": float}.get(kind, str)
+            if spec.cli_scale != 1.0:
+                typ = float
+            g.add_argument(*names, dest=f.name, type=typ, default=None, metavar=spec.metavar or None,
+                           choices=[c[0] for c in spec.choices] or None, help=_help(f, spec, kind))
+
+
+def params_from_args(a, params_cls=None):
+    """The :class:`~xsection_addon.core.section.params.SectionParams` of parsed section
+    flags (a flag not given keeps the field's default), validated."""
     from ..core.section.params import SectionParams
-    from ..core.section.raster import DEFAULT_PIXEL_BUDGET
-    kw = dict(thickness=a.thickness, pixel=a.pixel, k=a.k, depth=a.depth,
-              extra_closing=a.extra_closing, fill_rule=a.fill_rule, max_wall=a.max_wall,
-              max_hole_area=a.max_hole_area, bridge_gap=a.bridge_gap, context=a.context,
-              denoise_area=a.denoise_area,
-              thesis_erosion=a.thesis_erosion, ground=a.ground, ground_gap=a.ground_gap,
-              subpixel=not a.no_subpixel, margin=a.margin, auto=a.auto, force=a.force,
-              color=a.color,
-              pixel_budget=int(a.pixel_budget * 1e6) if a.pixel_budget else DEFAULT_PIXEL_BUDGET)
-    if a.leak_gap is not None:
-        kw["leak_gap"] = a.leak_gap
-    if a.frame:
-        kw["frame"] = _floats(a.frame, 4, "--frame")
-    p = SectionParams(**kw)
-    p.validate()
-    return p
+    from ..core.section.params import kind as kind_of
+    from ..core.section.params import section_fields, spec_of
+    kw = {}
+    for f in section_fields(params_cls):
+        spec = spec_of(f)
+        val = getattr(a, f.name, None) if spec.cli else None
+        if val is None:
+            continue
+        kind = kind_of(f)
+        if kind == "floats":
+            val = _floats(val, 4, _flag(f, spec))
+        elif spec.cli_scale != 1.0:
+            val = int(val * spec.cli_scale) if kind == "integer" else val * spec.cli_scale
+        kw[f.name] = val
+    params = (params_cls or SectionParams)(**kw)
+    params.validate()
+    return params
 
 
 def plane_from_args(a):

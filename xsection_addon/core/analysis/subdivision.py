@@ -174,7 +174,7 @@ def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: flo
                        max_vertices: int = MAX_VERTICES, keep_meshes: bool = False,
                        progress: Optional[Callable[[float, str], None]] = None) -> DensifyResult:
     """Levels 0..``levels`` of :func:`subdivide`, each evaluated (see module doc)."""
-    from ..section.params import DEFAULT_THICKNESS, SectionParams
+    from ..section.params import SectionParams
     from ..section.pipeline import as_source
     from .density import peak_density
     from .meshsection import evaluate_mesh, mesh_arrays
@@ -212,7 +212,7 @@ def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: flo
             # no vertex near the plane yet: no point section at all, IoU 0
             given = params or SectionParams()
             ev = None
-            row.update(t=float(given.thickness if given.thickness is not None else DEFAULT_THICKNESS),
+            row.update(t=float(given.slab_thickness),
                        k=int(given.k), n=int(given.depth), iou=0.0, intersection=0, fp=0, fn=None,
                        reference_pixels=None, note="empty slab: no vertex within t/2 of the plane")
         else:

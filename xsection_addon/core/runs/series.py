@@ -326,7 +326,7 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
     ``backdrop`` a :class:`Backdrop` or None.  Every section is on the common
     frame unless ``frame_mode="own"``.  ``workers`` sections are processed at a
     time (threads; OpenCV and NumPy release the GIL)."""
-    from ..section.params import DEFAULT_THICKNESS, SectionParams
+    from ..section.params import SectionParams
     from ..section.pipeline import as_source, frame_for_slab, run_section
     params = params or SectionParams()
     params.validate()
@@ -344,7 +344,7 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
     src = as_source(cloud)
     if backdrop is not None and backdrop.shade == "rgb" and "rgb" not in src.attribute_names():
         raise XSectionError("rgb shading needs point colours, and the cloud has none; use --shade depth")
-    t = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
+    t = params.slab_thickness
     check_thickness(t)
     half = t / 2.0
     if params.context:

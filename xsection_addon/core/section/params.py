@@ -1,8 +1,17 @@
-"""Every parameter of a section: :class:`SectionParams`."""
+"""Every parameter of a section, defined once: :class:`SectionParams`.
+
+Each field carries a :class:`Spec` in its metadata (``param(default, help,
+...)``): the help text, unit, range, option group and CLI flag.  The CLI's
+section flags (:func:`xsection_addon.cli.options.add_section_args`) and the
+Blender panel's property group (:mod:`xsection_addon.blender.props`) are made
+from it, so a new parameter is one new field here.  :func:`kind` says how a
+field is presented (a switch, a number, a choice, ...).
+"""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -13,35 +22,130 @@ from .slab import check_thickness
 
 #: slab thickness (m) when none is given (and ``--auto`` does not choose one)
 DEFAULT_THICKNESS = 0.5
+#: the metadata key of a field's :class:`Spec`
+SPEC = "xsection"
+
+
+@dataclass(frozen=True)
+class Spec:
+    """How one section parameter is presented: on the command line and on the panel."""
+
+    help: str                        # what it does, one line, lower case (the panel capitalises)
+    label: str = ""                  # panel name (default: the field name in title case)
+    group: str = ""                  # CLI option group
+    unit: str = ""                   # "m", "m²" or "" (shown by the panel, spelled out by --help)
+    flag: str = ""                   # CLI flag (default --field-name; for a switch on by default, --no-...)
+    short: str = ""                  # short CLI flag, e.g. "-t"
+    metavar: str = ""
+    kind: str = ""                   # see kind(); "" = from the default
+    choices: Tuple[Tuple[str, str, str], ...] = ()   # (value, label, description)
+    min: Optional[float] = None      # panel range
+    soft_max: Optional[float] = None
+    precision: Optional[int] = None
+    zero_off: bool = False           # 0 switches it off
+    default_text: str = ""           # the default as --help says it (default: the value)
+    off_help: str = ""               # --no-... help of a switch that is on by default
+    cli_scale: float = 1.0           # field value = CLI value x cli_scale
+    cli: bool = True                 # a CLI flag
+    panel: bool = True               # a panel property (else scripts and the CLI only)
+
+
+def param(default, help: str, **spec):
+    """A :class:`SectionParams` field: its default and its :class:`Spec`."""
+    return dataclasses.field(default=default, metadata={SPEC: Spec(help=help, **spec)})
+
+
+def spec_of(f: dataclasses.Field) -> Spec:
+    return f.metadata[SPEC]
+
+
+def kind(f: dataclasses.Field) -> str:
+    """``switch`` (bool), ``tristate`` (None/True/False), ``choice``, ``integer``,
+    ``number``, ``optional_number`` (None = automatic), ``floats`` or ``text``."""
+    s = spec_of(f)
+    if s.kind:
+        return s.kind
+    if s.choices:
+        return "choice"
+    d = f.default
+    if isinstance(d, bool):
+        return "switch"
+    if isinstance(d, int):
+        return "integer"
+    if isinstance(d, float):
+        return "number"
+    if d is None:
+        return "optional_number"
+    return "text"
+
+
+def section_fields(params_cls=None):
+    """The fields of ``params_cls`` (default :class:`SectionParams`), in order."""
+    return dataclasses.fields(params_cls or SectionParams)
+
+
+SLAB, CLOSING, HOLES, POST = "slab and raster", "closing", "hole fill", "post-processing"
 
 
 @dataclass
 class SectionParams:
-    """Every parameter of a section (the CLI flags and the Blender panel)."""
+    """Every parameter of a section (the CLI flags and the Blender panel are made from these)."""
 
-    thickness: Optional[float] = None   # metres; None = 0.5, or chosen by auto
-    pixel: float = 0.02                 # metres per pixel
-    k: int = 1                          # element half-size K: (2K+1)² square
-    depth: int = 3                      # n dilations then n erosions
-    extra_closing: bool = False         # the thesis's Shift+C
-    fill_rule: str = "inscribed"        # inscribed | area | none
-    max_wall: float = 1.2               # inscribed rule: widest cavity (m)
-    max_hole_area: float = 2.0          # area rule: largest hole filled (m²)
-    leak_gap: float = 0.8               # inscribed rule: tolerated outline gaps (m); 0 = off
-    bridge_gap: float = 2.5             # join facing free ends of outlines up to this (m); 0 = off
-    context: bool = False               # fill cavities both neighbouring slabs agree on
-    context_offset: Optional[float] = None  # offset of those slabs (m); None = thickness
-    denoise_area: float = 0.01          # specks below this (m²) removed; 0 = off
-    thesis_erosion: bool = False        # the thesis's denoise (erosion of depth 1)
-    ground: Optional[bool] = None       # ground line + base; None = vertical planes only
-    ground_gap: float = 2.0             # widest ground gap bridged (m)
-    subpixel: bool = True               # remove the half-pixel splat bias
-    margin: float = 0.5                 # frame margin around the slab (m)
-    frame: Optional[Sequence[float]] = None  # explicit (u_min, v_min, u_max, v_max)
-    auto: bool = False                  # choose K, n (and t) from the slab
-    pixel_budget: int = DEFAULT_PIXEL_BUDGET
-    force: bool = False                 # allow rasters over the budget
-    color: str = "#1e1e1e"              # fill colour of section.png
+    thickness: Optional[float] = param(
+        None, "slab thickness t", label="Thickness t", group=SLAB, unit="m", short="-t", min=0.001,
+        soft_max=2.0, precision=3, default_text=f"{DEFAULT_THICKNESS:g}; with --auto, chosen from the spacing")
+    pixel: float = param(0.02, "pixel size of the raster", label="Pixel Size", group=SLAB, unit="m", short="-p",
+                         min=0.0005, soft_max=0.2, precision=4)
+    k: int = param(1, "structuring element half-size K: a (2K+1)x(2K+1) square", label="K", group=CLOSING,
+                   flag="--k", short="-k", min=0, soft_max=10)
+    depth: int = param(3, "n dilations, then n erosions", label="n", group=CLOSING, short="-n", min=0, soft_max=20)
+    extra_closing: bool = param(False, "one more closing round of depth 1 after the n dilations and erosions",
+                                group=CLOSING)
+    fill_rule: str = param(
+        "inscribed", "which enclosed holes are wall cavities and get filled", group=HOLES, choices=(
+            ("inscribed", "Inscribed", "fill cavities narrower than the maximum wall thickness"),
+            ("area", "Area", "fill holes smaller than the maximum hole area"),
+            ("none", "None", "no hole filling")))
+    max_wall: float = param(1.2, "widest wall cavity filled (inscribed rule)", label="Max Wall Thickness",
+                            group=HOLES, unit="m", min=0.0)
+    max_hole_area: float = param(2.0, "largest hole filled (area rule)", group=HOLES, unit="m²", min=0.0)
+    leak_gap: float = param(0.8, "also fill cavities whose outline has gaps up to this width", group=HOLES,
+                            unit="m", min=0.0, zero_off=True)
+    bridge_gap: float = param(2.5, "join facing free ends of broken outlines up to this gap", group=HOLES,
+                              unit="m", min=0.0, zero_off=True)
+    context: bool = param(False, "also fill cavities that the slabs just in front of and behind agree on, next "
+                                 "to broken outlines (for patchy scans; see docs/pipeline.md)", group=HOLES)
+    context_offset: Optional[float] = param(
+        None, "offset of the neighbouring slabs of the context fill (0: the thickness)", group=HOLES,
+        unit="m", min=0.0, default_text="the thickness")
+    denoise_area: float = param(0.01, "remove specks below this area", group=POST, unit="m²", min=0.0,
+                                precision=4, zero_off=True)
+    thesis_erosion: bool = param(False, "denoise by one erosion of depth 1 instead of removing specks by area",
+                                 label="Erosion Denoise", group=POST)
+    ground: Optional[bool] = param(
+        None, "bridge ground gaps and form the ground base", group=POST, kind="tristate",
+        default_text="vertical planes only", choices=(
+            ("auto", "Auto", "ground line and base for vertical planes only"),
+            ("on", "On", "always bridge ground gaps and form the base"),
+            ("off", "Off", "never")))
+    ground_gap: float = param(2.0, "widest ground gap bridged", group=POST, unit="m", min=0.0)
+    subpixel: bool = param(True, "remove the half-pixel outward bias of the point splat", label="Sub-pixel",
+                           group=POST, off_help="keep the half-pixel outward bias of the splat")
+    margin: float = param(0.5, "frame margin around the slab", group=SLAB, unit="m", min=0.0)
+    frame: Optional[Sequence[float]] = param(
+        None, "explicit frame in plane metres instead of the slab's extent", group=SLAB, kind="floats",
+        metavar="UMIN,VMIN,UMAX,VMAX", panel=False)
+    auto: bool = param(False, "choose K and n (and t, unless given) from the slab's point spacing", group=CLOSING)
+    pixel_budget: int = param(DEFAULT_PIXEL_BUDGET, "largest raster in megapixels", group=SLAB, cli_scale=1e6,
+                              default_text=f"{DEFAULT_PIXEL_BUDGET / 1e6:g}", panel=False)
+    force: bool = param(False, "allow a raster over the pixel budget", group=SLAB, panel=False)
+    color: str = param("#1e1e1e", "fill colour of the section (poché, section.png)", label="Colour", group=POST,
+                       kind="color")
+
+    @property
+    def slab_thickness(self) -> float:
+        """The thickness the slab is selected with: the given one, else the default."""
+        return self.thickness if self.thickness is not None else DEFAULT_THICKNESS
 
     def validate(self) -> None:
         if self.thickness is not None:

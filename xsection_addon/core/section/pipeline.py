@@ -38,7 +38,7 @@ from .bridges import bridges, drop_invented_holes, supported
 from .bridges import draw as draw_segments
 from .fill import context_fill, fill_holes, find_holes
 from .morphology import dilate, erode, extra_closing
-from .params import DEFAULT_THICKNESS, SectionParams
+from .params import SectionParams
 from .plane import Plane
 from .post import (PixelStats, denoise, fill_pinholes, ground_base, ground_profile,
                    restore_enclosed, subpixel_trim)
@@ -356,7 +356,7 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
     say(0.0, "opening")
     src = as_source(req.cloud)
     clock.lap("open")
-    thickness = params.thickness if params.thickness is not None else DEFAULT_THICKNESS
+    thickness = params.slab_thickness
     slab = select_slab(src, req.plane, thickness, progress=lambda f, m: say(0.05 + 0.45 * f, m))
     slab.index = None           # which points of the file: not needed here (memory on huge slabs)
     clock.lap("slab")
