@@ -49,6 +49,26 @@ def test_names_follow_the_conventions():
         assert cls.__name__.startswith("XSECTION_PG_")
 
 
+def test_every_class_is_registered_in_the_one_loop():
+    """Each module lists its bpy classes in ``classes``; blender/__init__ registers them all."""
+    import importlib
+    import inspect
+    import pkgutil
+    from xsection_addon import blender
+    bases = (bpy.types.Operator, bpy.types.Panel, bpy.types.PropertyGroup, bpy.types.GizmoGroup,
+             bpy.types.FileHandler, bpy.types.Menu)
+    found = []
+    for info in pkgutil.iter_modules(blender.__path__):
+        mod = importlib.import_module(f"{blender.__name__}.{info.name}")
+        for obj in vars(mod).values():
+            if inspect.isclass(obj) and obj.__module__ == mod.__name__ and issubclass(obj, bases):
+                found.append(obj)
+                assert obj in getattr(mod, "classes", ()), f"{obj.__name__} is not in {mod.__name__}.classes"
+    assert sorted(found, key=lambda c: c.__name__) == sorted(blender.classes, key=lambda c: c.__name__)
+    assert len(set(blender.classes)) == len(blender.classes)
+    assert blender.classes.index(props.XSECTION_PG_object) < blender.classes.index(operators.classes[0])
+
+
 def test_every_operator_is_undoable():
     for cls in operators.classes:
         assert {'REGISTER', 'UNDO'} <= set(cls.bl_options), cls.bl_idname

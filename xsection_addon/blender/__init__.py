@@ -1,9 +1,11 @@
 """The Blender layer of xsection: the only package that imports bpy.
 
-Registration follows Blender's bundled add-ons (node_wrangler): a ``classes``
-tuple registered in order and unregistered in reverse, then the import menu,
-the file handler and the keymap items, all removed again by
-:func:`unregister` so register / unregister / register cycles are clean.
+Registration follows Blender's bundled add-ons (node_wrangler): every module
+with bpy classes exports ``classes``; :func:`register` registers them all in
+one loop (property groups first), then adds the properties on Blender's types,
+the import menu and the keymap items; :func:`unregister` removes them and
+unregisters the classes in reverse, so register / unregister / register cycles
+are clean.
 
 Modules:
 
@@ -24,21 +26,24 @@ import bpy
 
 from . import gizmos, keymaps, operators, props, ui
 
-classes = operators.classes + gizmos.classes
+#: every class of the add-on, in registration order (property groups first: the
+#: operators and panels refer to them); each module lists its own in ``classes``
+classes = props.classes + operators.classes + gizmos.classes + ui.classes
 
 
 def register():
-    props.register()
     operators.refresh_formats()
+    ui.refresh_formats()
     for cls in classes:
         bpy.utils.register_class(cls)
-    ui.register()
+    props.add_type_properties()
+    ui.add_menus()
     keymaps.register()
 
 
 def unregister():
     keymaps.unregister()
-    ui.unregister()
+    ui.remove_menus()
+    props.remove_type_properties()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
-    props.unregister()

@@ -324,9 +324,8 @@ classes = (XSECTION_PG_cloud, XSECTION_PG_section, XSECTION_PG_drawing, XSECTION
            XSECTION_PG_scene)
 
 
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
+def add_type_properties():
+    """The add-on's properties on Blender's types (after its classes are registered)."""
     bpy.types.Object.xsection = PointerProperty(type=XSECTION_PG_object)
     bpy.types.Scene.xsection = PointerProperty(type=XSECTION_PG_scene)
     bpy.types.WindowManager.xsection_thesis_keys = BoolProperty(
@@ -335,9 +334,7 @@ def register():
                     "slab / behind / sparse display in the 3D view (they override Undo, Redo and Delete there)")
 
 
-def unregister():
+def remove_type_properties():
     del bpy.types.WindowManager.xsection_thesis_keys
     del bpy.types.Scene.xsection
     del bpy.types.Object.xsection
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)

@@ -302,17 +302,18 @@ class XSECTION_FH_import_cloud(FileHandler):
 
 panels = (XSECTION_PT_cloud, XSECTION_PT_plane, XSECTION_PT_density, XSECTION_PT_drawings,
           XSECTION_PT_evaluation, XSECTION_PT_render)
+classes = panels + (XSECTION_FH_import_cloud,)
 
 
-def register():
-    # formats come from the core readers at registration, so later readers plug in
+def refresh_formats() -> None:
+    """The file handler's formats from the core readers as they are at registration
+    (so later readers plug in)."""
     XSECTION_FH_import_cloud.bl_file_extensions = ";".join("." + e for e in supported_extensions())
-    for cls in panels + (XSECTION_FH_import_cloud,):
-        bpy.utils.register_class(cls)
+
+
+def add_menus():
     bpy.types.TOPBAR_MT_file_import.append(menu_import)
 
 
-def unregister():
+def remove_menus():
     bpy.types.TOPBAR_MT_file_import.remove(menu_import)
-    for cls in reversed(panels + (XSECTION_FH_import_cloud,)):
-        bpy.utils.unregister_class(cls)
