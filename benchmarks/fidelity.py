@@ -32,7 +32,7 @@ from xsection_addon.core.analysis.evaluate import compare_masks, overlay
 from xsection_addon.core.section.params import SectionParams
 from xsection_addon.core.section.pipeline import run_section
 from xsection_synth import ruins
-from xsection_synth.demo import contact_sheet
+from xsection_synth.demo import write_contact_sheet
 
 CONFIGS = {
     "thesis": dict(k=1, depth=3, thickness=0.5, fill_rule="area", leak_gap=0.0, bridge_gap=0.0,
@@ -81,7 +81,7 @@ def run(variants, size, seed, pixel, out_dir, write_doc):
     print_summary(rows)
     if write_doc:
         sheet_path = os.path.join(ROOT, "docs", "img", "fidelity_overlays.png")
-        contact_sheet(sheet, sheet_path, cell=360, cols=7)
+        write_contact_sheet(sheet, sheet_path, columns=7, cell=360)
         replace_block("fidelity", doc_block(rows, variants, size, seed, pixel, elapsed))
         print(f"\nwrote docs/benchmarks.md (fidelity) and {os.path.relpath(sheet_path, ROOT)}")
     return rows

@@ -19,8 +19,10 @@ import cv2
 import numpy as np
 
 from xsection_addon.core.analysis.evaluate import compare_masks, overlay
+from xsection_addon.core.drawings.contact import GAP, contact_sheet
 from xsection_addon.core.io.export import write_section
-from xsection_addon.core.section.pipeline import SectionParams, run_section
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
 from xsection_synth import ruins
 
 
@@ -29,23 +31,13 @@ def _say(quiet, *msg):
         print(*msg, flush=True)
 
 
-def contact_sheet(items, path, cell=420, cols=4):
-    """items: (label, RGB image); a grid of thumbnails with labels, ``cols`` wide."""
-    tiles = []
-    for label, img in items:
-        h, w = img.shape[:2]
-        s = cell / max(h, w)
-        small = cv2.resize(img, (max(1, int(w * s)), max(1, int(h * s))), interpolation=cv2.INTER_AREA)
-        tile = np.full((cell + 28, cell, 3), 255, np.uint8)
-        tile[28:28 + small.shape[0], :small.shape[1]] = small
-        cv2.putText(tile, label, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
-        tiles.append(tile)
-    cols = min(cols, len(tiles))
-    while len(tiles) % cols:
-        tiles.append(np.full_like(tiles[0], 255))
-    grid = np.vstack([np.hstack(tiles[i:i + cols]) for i in range(0, len(tiles), cols)])
+def write_contact_sheet(items, path, columns=4, cell=420):
+    """items: (label, RGB image); the core's contact sheet, ``columns`` cells of ``cell``
+    pixels wide, as a PNG at ``path``."""
+    columns = max(1, min(columns, len(items)))
+    img = contact_sheet(items, width=GAP + columns * (cell + GAP), columns=columns)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    cv2.imwrite(path, grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    cv2.imwrite(path, img[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def run_demo(out_dir: str = "out", render: bool = True, quiet: bool = False,
@@ -74,7 +66,7 @@ def run_demo(out_dir: str = "out", render: bool = True, quiet: bool = False,
         _say(quiet, f"  {name:22s} {res.frame.width}x{res.frame.height} px  IoU vs exact solid "
                     f"{m['iou']:.4f}  (K={res.params['k']} n={res.params['depth']} "
                     f"t={res.params['thickness']:.2f})  -> {sec_dir}")
-    contact_sheet(sheet, os.path.join(out_dir, "sections.png"))
+    write_contact_sheet(sheet, os.path.join(out_dir, "sections.png"))
     _say(quiet, f"sections: mean IoU {np.mean(ious):.4f} over {len(ious)} -> "
                 f"{os.path.join(out_dir, 'sections.png')}")
 

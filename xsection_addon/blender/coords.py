@@ -111,7 +111,7 @@ def _frame_axes(rot3: np.ndarray):
 def plane_from_object(plane_obj, cloud_obj=None) -> Plane:
     """The core plane (file coordinates) of a section plane object.
 
-    Axis-aligned planes that match the thesis conventions come back as
+    Axis-aligned planes that match the axis-plane conventions of the core come back as
     :meth:`Plane.axis` (origin on the axis), so a plan's geotransform is a
     GIS geotransform, exactly as the CLI's ``--plane z=...`` gives it.
     """

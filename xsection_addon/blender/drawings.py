@@ -9,8 +9,9 @@ Everything here reads it back through the core, exactly as the CLI's
   curve object with fill (holes as holes), at the cut: its local X/Y are the
   plane's U/V, placed in the cloud's local frame (file − shift), parented to
   the plane like the textured section;
-* :func:`export_svg`, :func:`export_dxf`, :func:`export_sheet` — the core
-  writers (``svg.write_svg``, ``dxf.write_dxf``, ``sheet.render_sheet``);
+* :func:`export_svg`, :func:`export_dxf`, :func:`export_sheet` — the core's
+  drawing writers (``drawings.writers.write_outline``, ``sheet.render_sheet``),
+  as the CLI's ``vector`` and ``sheet`` use them;
   sheets use the matplotlib the extension bundles, with the Agg backend and
   its config/cache folder in the extension's user folder (a one-line error
   says what to do where it cannot be loaded);
@@ -34,7 +35,7 @@ from typing import List, Optional
 import bpy
 import numpy as np
 
-from ..core.drawings import conventions as dw
+from ..core.drawings.writers import check_sheet, pick_scale, write_outline
 from ..core.errors import XSectionError
 from ..core.io.export import read_section
 from ..core.section.plane import AXIS_NAMES, Plane
@@ -80,11 +81,8 @@ class Current:
         return read_backdrop(self.dir) if self._backdrop_current() else None
 
     def backdrop_info(self) -> Optional[dict]:
-        p = os.path.join(self.dir, "backdrop.json")
-        if not os.path.isfile(p):
-            return None
-        with open(p) as fh:
-            return json.load(fh)
+        from ..core.drawings.backdrop import read_backdrop_info
+        return read_backdrop_info(self.dir)
 
     def _backdrop_current(self, spec: Optional[dict] = None) -> bool:
         """backdrop.png exists, lies on this section's grid and (given ``spec``) has its settings."""
@@ -176,49 +174,40 @@ def _out_path(filepath: str, ext: str) -> str:
     return path
 
 
-def _backdrop_for_drawing(cur: Current, use: bool, spec: Optional[dict], log: Log):
-    """The current backdrop image for a drawing (made when missing or stale), or None."""
-    if not use:
-        return None
-    ensure_backdrop(cur, spec, log)
-    return cur.backdrop_image()
+def _drawing_outline(cur: Current, tolerance_px: float, backdrop: bool, spec: Optional[dict], log: Log):
+    """The current outline for a drawing, its backdrop made (or brought up to date) first
+    when the drawing shows one."""
+    if backdrop:
+        ensure_backdrop(cur, spec, log)
+    return cur.outline(tolerance_px)
 
 
 def export_svg(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
                backdrop: bool = True, spec: Optional[dict] = None, log: Optional[Log] = None) -> str:
-    from ..core.drawings.svg import write_svg
     log = log or Log()
     path = _out_path(filepath, ".svg")
     scale = _check_scale(scale)
     cur = Current(plane_obj)
-    outline = cur.outline(tolerance_px)
-    bd = _backdrop_for_drawing(cur, backdrop, spec, log)
-    out = write_svg(outline, path, scale=scale, backdrop=bd, fill=cur.fill)
+    outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
+    out = write_outline(outline, cur.meta, cur.dir, svg=path, scale=scale, use_backdrop=backdrop)[0]
     log.info(f"SVG {plane_obj.name} at 1:{scale:g}: {len(outline)} regions"
-             f"{', with the backdrop' if bd is not None else ''} -> {out}")
+             f"{', with the backdrop' if backdrop else ''} -> {out}")
     return out
 
 
 def export_dxf(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
                dxf_coords: str = 'BOTH', backdrop: bool = True, spec: Optional[dict] = None,
                log: Optional[Log] = None) -> str:
-    from ..core.drawings.dxf import write_dxf
     log = log or Log()
     path = _out_path(filepath, ".dxf")
     scale = _check_scale(scale)
     coords_mode = DXF_COORDS.get(dxf_coords, str(dxf_coords).lower())
     cur = Current(plane_obj)
-    outline = cur.outline(tolerance_px)
-    bd = _backdrop_for_drawing(cur, backdrop, spec, log)
-    fields = dict(dw.title_fields(cur.meta, scale))
-    caption = [f"{fields['site / file']}  -  SECTION {fields['plane']}  {dw.scale_label(scale)}",
-               f"{fields['view']}  -  t {fields['slab t']}  {fields['closing']}  pixel {fields['pixel']}  "
-               f"-  {fields['date']}"]
-    out = write_dxf(outline, path, scale=scale, coords=coords_mode,
-                    backdrop_path=os.path.join(cur.dir, "backdrop.png") if bd is not None else None,
-                    fill=cur.fill, caption=caption)
+    outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
+    out = write_outline(outline, cur.meta, cur.dir, dxf=path, scale=scale, dxf_coords=coords_mode,
+                        use_backdrop=backdrop)[0]
     log.info(f"DXF {plane_obj.name} at 1:{scale:g} ({coords_mode} coordinates): {len(outline)} regions"
-             f"{', backdrop referenced' if bd is not None else ''} -> {out}")
+             f"{', backdrop referenced' if backdrop else ''} -> {out}")
     return out
 
 
@@ -267,22 +256,15 @@ def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_sc
     log = log or Log()
     if not (write_pdf or write_png):
         raise XSectionError("choose PDF and/or PNG for the sheet")
-    dw.paper_size(paper)
-    if dpi < 50 or dpi > 1200:
-        raise XSectionError(f"the sheet DPI must be between 50 and 1200, got {dpi}")
+    check_sheet(paper, dpi)
     path = _out_path(filepath, ".pdf")
     stem = os.path.splitext(path)[0]
     need_matplotlib()
     cur = Current(plane_obj)
-    outline = cur.outline(tolerance_px)
-    bd = _backdrop_for_drawing(cur, backdrop, spec, log)
+    outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
+    bd = cur.backdrop_image() if backdrop else None
     if fit_scale:
-        ext = dw.content_extent(outline.bounds(), outline.frame)
-        _, draw, _, _ = sh.sheet_layout(paper, landscape)
-        s = dw.fitting_scale((ext[2] - ext[0], ext[3] - ext[1]), (draw[2] - 2 * sh.PAD, draw[3] - 2 * sh.PAD))
-        if s is None:
-            raise XSectionError(f"no standard scale up to 1:10000 fits the section on {paper}")
-        scale = float(s)
+        scale = pick_scale("fit", outline, paper, landscape)
     scale = _check_scale(scale)
     res = sh.render_sheet(outline, cur.meta, pdf=stem + ".pdf" if write_pdf else None,
                           png=stem + ".png" if write_png else None, paper=paper, landscape=landscape,

@@ -232,7 +232,7 @@ class XSECTION_OT_auto_orient(_XSOperator, Operator):
 
 
 class XSECTION_OT_view_preset(_XSOperator, Operator):
-    """Put the section plane and its camera on a thesis view (top / front / side)"""
+    """Put the section plane and its camera on an axis view (top / front / side)"""
 
     bl_idname = "xsection.view_preset"
     bl_label = "Section View"
@@ -293,7 +293,7 @@ class XSECTION_OT_fit_camera(_XSOperator, Operator):
         xscene.fit_camera(context, plane_obj, self.set_scene_camera)
 
 
-# -- issue 4: density and evaluation ----------------------------------------------------------
+# -- density and evaluation ---------------------------------------------------------------------
 class XSECTION_OT_density(_XSOperator, Operator):
     """Point spacing statistics and peak density of the cloud; mark the sparse points (spacing above 75 % of the maximum)"""
 
@@ -373,7 +373,7 @@ def _selected_mesh(context):
     return None
 
 
-# -- issue 6: drawings ---------------------------------------------------------------------------
+# -- drawings -----------------------------------------------------------------------------------
 class _DrawingOptions:
     """Settings shared by the drawing operators; unset ones come from the plane's drawing settings."""
 

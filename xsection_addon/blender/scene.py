@@ -40,7 +40,7 @@ from .props import PLANE_CHILD_ROLES
 from .util import Log, collection_of
 
 VIEWS = {"TOP": "z", "FRONT": "y", "SIDE": "x"}
-#: world axes of the thesis views: columns u, v, n
+#: world axes of the axis views (top, front, side): columns u, v, n
 _VIEW_AXES = {
     "TOP": ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
     "FRONT": ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
@@ -384,7 +384,7 @@ def _describe(plane: Plane) -> str:
 
 
 def view_preset(context, view: str, obj=None, log: Optional[Log] = None):
-    """Thesis views: put the plane (and its camera) on the world axis plane for ``view``."""
+    """Axis views: put the plane (and its camera) on the world axis plane for ``view``."""
     view = view.upper()
     if view not in VIEWS:
         raise XSectionError(f"unknown view '{view}' (use TOP, FRONT or SIDE)")

@@ -30,14 +30,33 @@ def _active(context, role):
 
 
 class _SectionTab:
+    """The "Section" tab of the 3D View's sidebar (a panel's bl_idname is its class name)."""
+
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "Section"
+    #: the role of the object the panel is about (shown only when there is one), or None
+    needs = None
+
+    @classmethod
+    def poll(cls, context):
+        return cls.needs is None or _active(context, cls.needs) is not None
+
+
+class _ClosedTab(_SectionTab):
+    bl_options = {'DEFAULT_CLOSED'}
+
+
+class _PlaneTab(_ClosedTab):
+    needs = 'PLANE'
+
+
+class _CloudTab(_ClosedTab):
+    needs = 'CLOUD'
 
 
 class XSECTION_PT_cloud(_SectionTab, Panel):
     bl_label = "Point Cloud"
-    bl_idname = "XSECTION_PT_cloud"
 
     def draw(self, context):
         layout = self.layout
@@ -83,15 +102,10 @@ def more_params(params_cls=None):
 
 class XSECTION_PT_plane(_SectionTab, Panel):
     bl_label = "Section Plane"
-    bl_idname = "XSECTION_PT_plane"
-
-    @classmethod
-    def poll(cls, context):
-        return _active(context, 'PLANE') is not None
+    needs = 'PLANE'
 
     def draw(self, context):
-        layout = self.layout
-        plane = _active(context, 'PLANE')
+        layout, plane = self.layout, _active(context, 'PLANE')
         s = plane.xsection.section
         layout.label(text=plane.name, icon='MESH_PLANE')
         row = layout.row(align=True)
@@ -144,18 +158,11 @@ class XSECTION_PT_plane(_SectionTab, Panel):
             layout.label(text=f"sectioned: {s.last_source}", icon='POINTCLOUD_DATA')
 
 
-class XSECTION_PT_density(_SectionTab, Panel):
+class XSECTION_PT_density(_CloudTab, Panel):
     bl_label = "Density"
-    bl_idname = "XSECTION_PT_density"
-    bl_options = {'DEFAULT_CLOSED'}
-
-    @classmethod
-    def poll(cls, context):
-        return _active(context, 'CLOUD') is not None
 
     def draw(self, context):
-        layout = self.layout
-        cloud = _active(context, 'CLOUD')
+        layout, cloud = self.layout, _active(context, 'CLOUD')
         c = cloud.xsection.cloud
         row = layout.row(align=True)
         row.prop(c, "density_fraction")
@@ -181,18 +188,11 @@ class XSECTION_PT_density(_SectionTab, Panel):
         row.prop(c, "display_mode", expand=True)
 
 
-class XSECTION_PT_drawings(_SectionTab, Panel):
+class XSECTION_PT_drawings(_PlaneTab, Panel):
     bl_label = "Drawings"
-    bl_idname = "XSECTION_PT_drawings"
-    bl_options = {'DEFAULT_CLOSED'}
-
-    @classmethod
-    def poll(cls, context):
-        return _active(context, 'PLANE') is not None
 
     def draw(self, context):
-        layout = self.layout
-        plane = _active(context, 'PLANE')
+        layout, plane = self.layout, _active(context, 'PLANE')
         d = plane.xsection.drawing
         has = bool(plane.xsection.section.last_output)
         col = layout.column(align=True)
@@ -238,18 +238,11 @@ class XSECTION_PT_drawings(_SectionTab, Panel):
         box.operator("xsection.series", icon='MOD_ARRAY').plane = plane.name
 
 
-class XSECTION_PT_evaluation(_SectionTab, Panel):
+class XSECTION_PT_evaluation(_PlaneTab, Panel):
     bl_label = "Mesh Evaluation"
-    bl_idname = "XSECTION_PT_evaluation"
-    bl_options = {'DEFAULT_CLOSED'}
-
-    @classmethod
-    def poll(cls, context):
-        return _active(context, 'PLANE') is not None
 
     def draw(self, context):
-        layout = self.layout
-        plane = _active(context, 'PLANE')
+        layout, plane = self.layout, _active(context, 'PLANE')
         d = plane.xsection.drawing
         layout.prop(d, "eval_mesh")
         row = layout.row(align=True)
@@ -265,10 +258,8 @@ class XSECTION_PT_evaluation(_SectionTab, Panel):
             col.label(text=str(ev["directory"]), icon='FILE_FOLDER')
 
 
-class XSECTION_PT_render(_SectionTab, Panel):
+class XSECTION_PT_render(_ClosedTab, Panel):
     bl_label = "Presentation Render"
-    bl_idname = "XSECTION_PT_render"
-    bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
         layout = self.layout

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import sys
 import time
 
 
@@ -26,18 +25,15 @@ def register(sub) -> None:
 def cmd_batch(a) -> int:
     from ..core.errors import XSectionError
     from ..core.runs import batch
-    from .options import Progress, params_from_args
+    from .options import params_from_args, progress_bar, warn
     t0 = time.perf_counter()
     params = params_from_args(a)
     jobs = batch.load_planes(a.planes, params.slab_thickness)
     if a.workers < 0:
         raise XSectionError("--workers must be >= 0")
-    bar = Progress(False if a.quiet else None)
-    try:
+    with progress_bar(a) as bar:
         res = batch.run_batch(a.clouds, jobs, params, out_dir=None, scheduler=a.scheduler, workers=a.workers,
                               tile_points=a.tile_points or batch.TILE_POINTS, progress=bar)
-    finally:
-        bar.done()
     from ..core.io.export import write_section
     from ..core.io.outdir import write_file
     out = os.path.abspath(a.out)
@@ -48,9 +44,8 @@ def cmd_batch(a) -> int:
         summary["planes"].append({"name": name, "plane": r.plane.to_dict(), "folder": name,
                                   "points_in_slab": int(r.slab_points),
                                   "section_area_m2": r.stats["section_area_m2"], "warnings": r.warnings})
+        warn(a, r.warnings, prefix=f"{name}: ")
         if not a.quiet:
-            for w in r.warnings:
-                print(f"warning: {name}: {w}", file=sys.stderr)
             print(f"{name}: {r.frame.width}x{r.frame.height} px, {r.slab_points} slab points, "
                   f"{r.stats['section_area_m2']:.2f} m² -> {os.path.dirname(files['mask.png'])}")
     summary["seconds"] = round(time.perf_counter() - t0, 3)

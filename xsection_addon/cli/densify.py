@@ -17,7 +17,7 @@ import time
 def cmd_densify(a) -> int:
     from ..core.analysis.subdivision import densify_experiment, write_densify
     from ..core.errors import XSectionError
-    from .options import Progress, params_from_args, plane_from_args
+    from .options import params_from_args, plane_from_args, progress_bar, warn
     t0 = time.perf_counter()
     if a.levels < 0 or a.levels > 8:
         raise XSectionError(f"--levels must be between 0 and 8, got {a.levels}")
@@ -25,31 +25,24 @@ def cmd_densify(a) -> int:
         raise XSectionError(f"--quantile must be in [0, 1), got {a.quantile}")
     plane = plane_from_args(a)
     params = params_from_args(a)
-    bar = Progress(False if a.quiet else None)
-    try:
+    with progress_bar(a) as bar:
         res = densify_experiment(a.mesh, plane, params, levels=a.levels, quantile=a.quantile,
                                  open_mode=a.open, max_vertices=a.max_vertices,
                                  keep_meshes=a.write_meshes, progress=bar)
-    finally:
-        bar.done()
     meta = {"mesh": os.path.abspath(a.mesh), "plane": plane.to_dict(), "levels": a.levels,
             "split_quantile": a.quantile, "open_mode": a.open, "parameters": params.as_dict()}
     out = write_densify(res, a.out, meta, f"IoU against peak density - {os.path.basename(a.mesh)}")
+    warn(a, res.warnings)
     if not a.quiet:
-        import sys
-        for w in res.warnings:
-            print(f"warning: {w}", file=sys.stderr)
         print(res.table())
         print(f"-> {os.path.dirname(out['densify.json'])} ({time.perf_counter() - t0:.2f} s)")
     return 0
 
 
 def register(sub) -> None:
-    from .options import add_plane_args, add_section_args
-    p = sub.add_parser("densify", help="densification experiment: IoU against point density over subdivision levels")
-    p.add_argument("mesh", help="mesh file with faces (.ply, .obj)")
-    add_plane_args(p)
-    add_section_args(p)
+    from .options import add_section_command
+    p = add_section_command(sub, "densify", "densification experiment: IoU against point density over "
+                            "subdivision levels", "mesh", "mesh file with faces (.ply, .obj)")
     g = p.add_argument_group("densification")
     g.add_argument("--levels", type=int, default=4, help="subdivision levels after the original (default 4)")
     g.add_argument("--quantile", type=float, default=0.01,

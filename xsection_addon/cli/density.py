@@ -16,7 +16,7 @@ import time
 def cmd_density(a) -> int:
     from ..core.analysis import density as dn
     from ..core.errors import XSectionError
-    from .options import Progress, params_from_args, plane_from_args
+    from .options import params_from_args, plane_from_args, progress_bar
     t0 = time.perf_counter()
     if a.fraction <= 0 or a.fraction > 1:
         raise XSectionError(f"--fraction must be in (0, 1], got {a.fraction}")
@@ -24,12 +24,9 @@ def cmd_density(a) -> int:
         raise XSectionError(f"--sample must be at least 2 points, got {a.sample}")
     plane = plane_from_args(a) if (a.plane or a.origin or a.normal) else None
     params = params_from_args(a)
-    bar = Progress(False if a.quiet else None)
-    try:
+    with progress_bar(a) as bar:
         rep = dn.analyse(a.cloud, plane, params, sample=a.sample, seed=a.seed, fraction=a.fraction,
                          progress=bar)
-    finally:
-        bar.done()
     out = dn.write_density(rep, a.out, a.fraction, a.rule, a.write_spacing)
     info = rep.info
     n_sparse = int(dn.sparse_points(rep.spacing, a.fraction, a.rule).sum())
@@ -49,11 +46,9 @@ def cmd_density(a) -> int:
 
 
 def register(sub) -> None:
-    from .options import add_plane_args, add_section_args
-    p = sub.add_parser("density", help="peak density, point spacing (thesis Table 2) and a slice's spacing map")
-    p.add_argument("cloud", help="point file")
-    add_plane_args(p)
-    add_section_args(p)
+    from .options import add_section_command
+    p = add_section_command(sub, "density", "peak density, point spacing (the thesis's Table 2) and a "
+                            "slice's spacing map")
     g = p.add_argument_group("density")
     g.add_argument("--sample", type=int, default=None,
                    help="measure the spacing of a random sample of this many points (each against all "

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 
 import numpy as np
 
 from ..core.errors import XSectionError
+from .options import add_section_command, params_from_args, plane_from_args, progress_bar, warn
 
 FORMATS = ("svg", "dxf", "pdf", "png")
 
@@ -74,100 +74,14 @@ def _resolve_scale(text, allow_fit=False):
     return dw.parse_scale(text)
 
 
-def _check_sheet_args(a):
-    from ..core.drawings import conventions as dw
-    dw.paper_size(a.paper)
-    if a.dpi < 50 or a.dpi > 1200:
-        raise XSectionError(f"--dpi must be between 50 and 1200, got {a.dpi}")
-
-
-def _pick_scale(scale, outline, meta, paper, landscape, backdrop=None):
-    """'fit' → the largest standard scale at which the drawing fits the paper."""
-    from ..core.drawings import conventions as dw
-    from ..core.drawings import sheet as sh
-    if scale != "fit":
-        return scale
-    ext = dw.content_extent(outline.bounds(), outline.frame)
-    _, draw, _, _ = sh.sheet_layout(paper, landscape)
-    s = dw.fitting_scale((ext[2] - ext[0], ext[3] - ext[1]), (draw[2] - 2 * sh.PAD, draw[3] - 2 * sh.PAD))
-    if s is None:
-        raise XSectionError(f"no standard scale up to 1:10000 fits the section on {paper}")
-    return float(s)
-
-
 def _say(a, msg):
     if not getattr(a, "quiet", False):
         print(msg)
 
 
-def _warn(a, msg):
-    if not getattr(a, "quiet", False):
-        print(f"warning: {msg}", file=sys.stderr)
-
-
-# -- vector --------------------------------------------------------------------------
-def write_vectors(outline, meta, section_dir, svg=None, dxf=None, geojson=None, json_path=None,
-                  scale=100.0, dxf_coords="both", use_backdrop=True):
-    """Write the requested vector files of an outline; returns the paths."""
-    from ..core.drawings import conventions as dw
-    from ..core.drawings.backdrop import read_backdrop
-    out = []
-    bd_path = os.path.join(section_dir, "backdrop.png") if section_dir else None
-    has_bd = use_backdrop and bd_path is not None and os.path.exists(bd_path)
-    fill = meta.get("parameters", {}).get("color", "#1e1e1e")
-    if svg:
-        from ..core.drawings.svg import write_svg
-        bd = read_backdrop(section_dir) if has_bd else None
-        out.append(write_svg(outline, svg, scale=scale, backdrop=bd, fill=fill))
-    if dxf:
-        from ..core.drawings.dxf import write_dxf
-        fields = dict(dw.title_fields(meta, scale))
-        caption = [f"{fields['site / file']}  -  SECTION {fields['plane']}  {dw.scale_label(scale)}",
-                   f"{fields['view']}  -  t {fields['slab t']}  {fields['closing']}  pixel {fields['pixel']}  "
-                   f"-  {fields['date']}"]
-        out.append(write_dxf(outline, dxf, scale=scale, coords=dxf_coords,
-                             backdrop_path=bd_path if has_bd else None, fill=fill, caption=caption))
-    if geojson:
-        out.append(_write_json(geojson, outline_geojson(outline)))
-    if json_path:
-        out.append(_write_json(json_path, outline.to_dict()))
-    return out
-
-
-def outline_geojson(outline) -> dict:
-    """GeoJSON FeatureCollection of a plan's regions in world x, y (file coordinates)."""
-    from ..core.io import georef
-    plane = outline.plane
-    if abs(float(plane.normal[2])) < georef.HORIZONTAL:
-        raise XSectionError("GeoJSON is for plans (horizontal planes); use --dxf or --json for this section")
-    feats = []
-    for i, (outer, holes) in enumerate(outline.world()):
-        rings = [outer] + holes
-        coords = []
-        for r in rings:
-            xy = r[:, :2]
-            # GeoJSON (RFC 7946): exterior counter-clockwise, holes clockwise, closed
-            x, y = xy[:, 0], xy[:, 1]
-            ccw = (np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) > 0
-            want = r is outer
-            if ccw != want:
-                xy = xy[::-1]
-            coords.append(np.vstack([xy, xy[:1]]).tolist())
-        feats.append({"type": "Feature", "properties": {"region": i, "z": float(outer[0, 2]),
-                                                       "area_m2": round(outline.regions[i].area, 6)},
-                      "geometry": {"type": "Polygon", "coordinates": coords}})
-    return {"type": "FeatureCollection", "features": feats,
-            "xsection": {"plane": plane.to_dict(), "crs": "the point file's own (file coordinates)"}}
-
-
-
-def _write_json(path, obj):
-    from ..core.io.outdir import write_file
-    return write_file(path, obj)
-
-
 def cmd_vector(a) -> int:
     from ..core.drawings.vector import outline_from_section
+    from ..core.drawings.writers import outline_geojson, write_outline
     scale = _resolve_scale(a.scale)
     t0 = time.perf_counter()
     outline, meta = outline_from_section(a.section, a.tolerance, a.min_area)
@@ -176,7 +90,7 @@ def cmd_vector(a) -> int:
     svg, dxf = a.svg, a.dxf
     if not (a.svg or a.dxf or a.geojson or a.json):
         svg, dxf = os.path.join(a.section, "outline.svg"), os.path.join(a.section, "outline.dxf")
-    files = write_vectors(outline, meta, a.section, svg, dxf, a.geojson, a.json, scale, a.dxf_coords,
+    files = write_outline(outline, meta, a.section, svg, dxf, a.geojson, a.json, scale, a.dxf_coords,
                           use_backdrop=not a.no_backdrop)
     _say(a, f"outline: {len(outline)} regions, {outline.hole_count} holes, {outline.vertex_count} vertices, "
             f"{outline.area:.2f} m² (pixels {outline.pixel_area:.2f} m², tolerance {outline.tolerance * 1000:g} mm) "
@@ -205,37 +119,26 @@ def cmd_backdrop(a) -> int:
 
 # -- sheet ---------------------------------------------------------------------------
 def cmd_sheet(a) -> int:
+    from ..core.drawings.backdrop import read_backdrop, read_backdrop_info
     from ..core.drawings.sheet import render_sheet
     from ..core.drawings.vector import outline_from_section
-    _check_sheet_args(a)
+    from ..core.drawings.writers import check_sheet, pick_scale
+    check_sheet(a.paper, a.dpi)
     scale = _resolve_scale(a.scale, allow_fit=True)
     t0 = time.perf_counter()
     outline, meta = outline_from_section(a.section, a.tolerance)
     pdf, png = a.pdf, a.png
     if not (pdf or png):
         pdf, png = os.path.join(a.section, "sheet.pdf"), os.path.join(a.section, "sheet.png")
-    scale = _pick_scale(scale, outline, meta, a.paper, a.landscape)
-    bd, info = _section_backdrop(a.section, not a.no_backdrop)
+    scale = pick_scale(scale, outline, a.paper, a.landscape)
+    bd = read_backdrop(a.section) if not a.no_backdrop else None
     res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=a.landscape, scale=scale,
-                       backdrop=bd, backdrop_info=info, grid=not a.no_grid, title=a.title, dpi=a.dpi,
+                       backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
+                       grid=not a.no_grid, title=a.title, dpi=a.dpi,
                        fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
-    for w in res.warnings:
-        _warn(a, w)
+    warn(a, res.warnings)
     _say(a, f"sheet {res.paper} at 1:{res.scale:g} -> {', '.join(res.files)} ({time.perf_counter() - t0:.2f} s)")
     return 0
-
-
-def _section_backdrop(section_dir, use):
-    from ..core.drawings.backdrop import read_backdrop
-    if not use:
-        return None, None
-    bd = read_backdrop(section_dir)
-    info = None
-    p = os.path.join(section_dir, "backdrop.json")
-    if bd is not None and os.path.exists(p):
-        with open(p) as fh:
-            info = json.load(fh)
-    return bd, info
 
 
 # -- drawing -------------------------------------------------------------------------
@@ -243,9 +146,9 @@ def cmd_drawing(a) -> int:
     from ..core.drawings.backdrop import backdrop_files, check_backdrop_args, make_backdrop
     from ..core.drawings.sheet import render_sheet
     from ..core.drawings.vector import vectorize
+    from ..core.drawings.writers import check_sheet, pick_scale, write_outline
     from ..core.io.export import write_section
-    from ..core.section.pipeline import run_section
-    from .options import Progress, params_from_args, plane_from_args
+    from ..core.section.pipeline import as_source, run_section
     t0 = time.perf_counter()
     plane = plane_from_args(a)
     params = params_from_args(a)
@@ -254,21 +157,17 @@ def cmd_drawing(a) -> int:
     if bad:
         raise XSectionError(f"unknown drawing format(s) {', '.join(bad)} (use {', '.join(FORMATS)})")
     scale = _resolve_scale(a.scale, allow_fit=True)
-    _check_sheet_args(a)
+    check_sheet(a.paper, a.dpi)
     use_bd = not a.no_backdrop
     if use_bd:
         check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
     if a.tolerance is not None and a.tolerance < 0:
         raise XSectionError(f"the simplification tolerance must be >= 0 metres, got {a.tolerance}")
-    from ..core.section.pipeline import as_source
     src = as_source(a.cloud)
     if use_bd and params.frame is None:
         params = _frame_with_backdrop(src, plane, params, a.depth_limit)
-    bar = Progress(False if a.quiet else None)
-    try:
+    with progress_bar(a) as bar:
         result = run_section(src, plane, params, progress=bar)
-    finally:
-        bar.done()
     extra = {}
     bd = None
     if use_bd:
@@ -279,12 +178,11 @@ def cmd_drawing(a) -> int:
     with open(files["section.json"]) as fh:
         meta = json.load(fh)
     outline = vectorize(result.mask, result.frame, plane, a.tolerance, a.min_area)
-    scale = _pick_scale(scale, outline, meta, a.paper, a.landscape)
-    written = []
-    written += write_vectors(outline, meta, out_dir,
-                             svg=os.path.join(out_dir, "drawing.svg") if "svg" in formats else None,
-                             dxf=os.path.join(out_dir, "drawing.dxf") if "dxf" in formats else None,
-                             scale=scale, dxf_coords=a.dxf_coords, use_backdrop=use_bd)
+    scale = pick_scale(scale, outline, a.paper, a.landscape)
+    written = write_outline(outline, meta, out_dir,
+                            svg=os.path.join(out_dir, "drawing.svg") if "svg" in formats else None,
+                            dxf=os.path.join(out_dir, "drawing.dxf") if "dxf" in formats else None,
+                            scale=scale, dxf_coords=a.dxf_coords, use_backdrop=use_bd)
     if "pdf" in formats or "png" in formats:
         res = render_sheet(outline, meta,
                            pdf=os.path.join(out_dir, "sheet.pdf") if "pdf" in formats else None,
@@ -294,10 +192,8 @@ def cmd_drawing(a) -> int:
                            backdrop_info=bd.to_dict() if bd is not None else None, grid=not a.no_grid,
                            title=a.title, dpi=a.dpi, fill=params.color)
         written += res.files
-        for w in res.warnings:
-            _warn(a, w)
-    for w in result.warnings:
-        _warn(a, w)
+        warn(a, res.warnings)
+    warn(a, result.warnings)
     _say(a, f"drawing {plane.name} at 1:{scale:g}: {len(outline)} regions, {outline.area:.2f} m² cut"
             f"{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
             f"[{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
@@ -320,8 +216,6 @@ def _frame_with_backdrop(src, plane, params, depth_limit):
 
 
 def register(sub) -> None:
-    from .options import add_plane_args, add_section_args
-
     p = sub.add_parser("vector", help="section outlines as true-scale SVG / DXF / GeoJSON / JSON")
     p.add_argument("section", help="section directory (mask.png + section.json)")
     p.add_argument("--svg", metavar="PATH", help="SVG at true scale (1 unit = 1 mm on paper)")
@@ -352,10 +246,7 @@ def register(sub) -> None:
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=cmd_sheet)
 
-    p = sub.add_parser("drawing", help="section + backdrop + SVG + DXF + PDF/PNG sheet, in one go")
-    p.add_argument("cloud", help="point file (.ply, .obj)")
-    add_plane_args(p)
-    add_section_args(p)
+    p = add_section_command(sub, "drawing", "section + backdrop + SVG + DXF + PDF/PNG sheet, in one go")
     p.add_argument("--out", "-o", required=True, help="output directory (the section files and the drawings)")
     p.add_argument("--no-stages", action="store_true", help="do not write the stage_*.png images")
     p.add_argument("--formats", default="svg,dxf,pdf,png", help="drawings to write (default svg,dxf,pdf,png)")

@@ -16,21 +16,16 @@ import time
 
 def cmd_evaluate(a) -> int:
     from ..core.analysis.meshsection import evaluate_mesh, write_evaluation
-    from .options import Progress, params_from_args, plane_from_args
+    from .options import params_from_args, plane_from_args, progress_bar, warn
     t0 = time.perf_counter()
     plane = plane_from_args(a)
     params = params_from_args(a)
-    bar = Progress(False if a.quiet else None)
-    try:
+    with progress_bar(a) as bar:
         ev = evaluate_mesh(a.mesh, plane, params, open_mode=a.open, rule=a.mesh_rule, progress=bar)
-    finally:
-        bar.done()
     out = write_evaluation(ev, a.out)
     meta = ev.to_dict()
+    warn(a, meta["warnings"])
     if not a.quiet:
-        import sys
-        for w in meta["warnings"]:
-            print(f"warning: {w}", file=sys.stderr)
         p = ev.section.params
         alt = meta.get("alternative")
         print(f"evaluate {plane.name}: IoU {ev.metrics['iou']:.4f} (intersection {ev.metrics['intersection']}, "
@@ -43,11 +38,9 @@ def cmd_evaluate(a) -> int:
 
 
 def register(sub) -> None:
-    from .options import add_plane_args, add_section_args
-    p = sub.add_parser("evaluate", help="IoU of the point section of a mesh's vertices against its exact mesh section")
-    p.add_argument("mesh", help="mesh file with faces (.ply, .obj)")
-    add_plane_args(p)
-    add_section_args(p)
+    from .options import add_section_command
+    p = add_section_command(sub, "evaluate", "IoU of the point section of a mesh's vertices against its exact "
+                            "mesh section", "mesh", "mesh file with faces (.ply, .obj)")
     g = p.add_argument_group("mesh reference")
     g.add_argument("--open", choices=("closed", "join"), default="closed",
                    help="open borders of a non-watertight mesh: closed = fill the closed loops only (default); "

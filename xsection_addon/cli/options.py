@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import List, Optional
+from contextlib import contextmanager
+from typing import Iterable, Iterator, List, Optional
 
 from ..core.errors import XSectionError
 
@@ -17,6 +18,15 @@ def _floats(text: str, n: int, what: str) -> List[float]:
     if len(vals) != n:
         raise XSectionError(f"{what} must be {n} comma-separated numbers, got '{text}'")
     return vals
+
+
+def add_section_command(sub, name: str, help: str, source: str = "cloud", source_help: str = "point file"):
+    """A sub-command that sections a point file: the file, the plane and the section flags."""
+    p = sub.add_parser(name, help=help)
+    p.add_argument(source, help=source_help)
+    add_plane_args(p)
+    add_section_args(p)
+    return p
 
 
 def add_plane_args(p: argparse.ArgumentParser) -> None:
@@ -125,3 +135,20 @@ class Progress:
         if self.enabled and self.last >= 0:
             sys.stderr.write("\r" + " " * 60 + "\r")
             sys.stderr.flush()
+
+
+@contextmanager
+def progress_bar(a) -> Iterator[Progress]:
+    """A :class:`Progress` bar (off with ``--quiet``), cleared when the block ends."""
+    bar = Progress(False if getattr(a, "quiet", False) else None)
+    try:
+        yield bar
+    finally:
+        bar.done()
+
+
+def warn(a, warnings: Iterable[str], prefix: str = "") -> None:
+    """``warning: ...`` lines on stderr (none with ``--quiet``)."""
+    if not getattr(a, "quiet", False):
+        for w in warnings:
+            print(f"warning: {prefix}{w}", file=sys.stderr)

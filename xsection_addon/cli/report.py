@@ -23,7 +23,7 @@ def cmd_report(a) -> int:
     from ..core.errors import XSectionError
     from ..core.io.outdir import write_file
     from ..core.section.plane import parse_plane
-    from .options import Progress, params_from_args
+    from .options import params_from_args, progress_bar
     t0 = time.perf_counter()
     if not a.cloud and (a.plane or a.origin or a.normal or a.density or a.save):
         raise XSectionError("--plane, --origin/--normal, --density and --save need --cloud")
@@ -42,13 +42,10 @@ def cmd_report(a) -> int:
         if not planes:
             raise XSectionError("--cloud needs at least one --plane (e.g. z=1.0) or --origin/--normal")
         params = params_from_args(a)
-        bar = Progress(False if a.quiet else None)
-        try:
+        with progress_bar(a) as bar:
             items += rp.run_items(a.cloud, planes, params, density=a.density,
                                   mesh=False if a.no_mesh else None, open_mode=a.open,
                                   save_dir=a.save, progress=bar)
-        finally:
-            bar.done()
     title = a.title or (os.path.basename(a.cloud) if a.cloud else "Sections")
     page = rp.build_html(items, title=title, note=a.note or "",
                          command="python -m xsection_addon " + " ".join(sys.argv[1:]) if a.show_command else "")

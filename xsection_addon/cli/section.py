@@ -3,11 +3,10 @@ and the cut model rendered with Blender."""
 from __future__ import annotations
 
 import os
-import sys
 import time
 
 from ..core.errors import XSectionError
-from .options import Progress, add_plane_args, add_section_args, params_from_args, plane_from_args
+from .options import add_section_command, params_from_args, plane_from_args, progress_bar, warn
 
 
 def cmd_section(a) -> int:
@@ -16,15 +15,11 @@ def cmd_section(a) -> int:
     t0 = time.perf_counter()
     plane = plane_from_args(a)
     params = params_from_args(a)
-    bar = Progress(False if a.quiet else None)
-    try:
+    with progress_bar(a) as bar:
         result = run_section(a.cloud, plane, params, progress=bar)
-    finally:
-        bar.done()
     files = write_section(result, a.out, stages=not a.no_stages)
+    warn(a, result.warnings)
     if not a.quiet:
-        for w in result.warnings:
-            print(f"warning: {w}", file=sys.stderr)
         f = result.frame
         print(f"section {result.plane.name}: {f.width}x{f.height} px at {f.pixel} m, "
               f"{result.slab_points} slab points, {result.stats['section_area_m2']:.2f} m² filled, "
@@ -84,10 +79,8 @@ def cmd_render(a) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("section", help="cut a filled section through a cloud")
-    p.add_argument("cloud", help="point file (see `info` for the formats)")
-    add_plane_args(p)
-    add_section_args(p)
+    p = add_section_command(sub, "section", "cut a filled section through a cloud",
+                            source_help="point file (see `info` for the formats)")
     p.add_argument("--out", "-o", required=True, help="output directory")
     p.add_argument("--no-stages", action="store_true", help="do not write the stage_*.png images")
     p.add_argument("--quiet", "-q", action="store_true")
@@ -97,10 +90,7 @@ def register(sub) -> None:
     p.add_argument("cloud")
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("render", help="section a cloud and render the cut model with Blender (needs bpy)")
-    p.add_argument("cloud", help="point file (.ply, .obj)")
-    add_plane_args(p)
-    add_section_args(p)
+    p = add_section_command(sub, "render", "section a cloud and render the cut model with Blender (needs bpy)")
     p.add_argument("--out", "-o", required=True, help="PNG to write")
     p.add_argument("--view", choices=("ortho", "perspective"), default="ortho",
                    help="ortho: the drawing, looking at the cut; perspective: the cut model in context")

@@ -8,7 +8,6 @@ Each section is written like ``section`` (``DIR/<nnn>_<axis><value>/``), plus
 """
 from __future__ import annotations
 
-import sys
 import time
 
 from ..core.errors import XSectionError
@@ -18,7 +17,7 @@ def cmd_series(a) -> int:
     from ..core.drawings import conventions as dw
     from ..core.runs.series import BackdropSpec, axis_series, offset_series, run_series
     from ..core.section.plane import parse_vector, Plane
-    from .options import Progress, params_from_args
+    from .options import params_from_args, progress_bar, warn
     t0 = time.perf_counter()
     if a.axis and (a.origin or a.normal):
         raise XSectionError("give either --axis or --origin/--normal, not both")
@@ -43,15 +42,11 @@ def cmd_series(a) -> int:
             raise XSectionError(f"the simplification tolerance must be >= 0 metres, got {a.tolerance}")
         vectors = {"svg": a.svg, "dxf": a.dxf, "scale": dw.parse_scale(a.scale), "tolerance": a.tolerance,
                    "dxf_coords": a.dxf_coords}
-    bar = Progress(False if a.quiet else None)
-    try:
+    with progress_bar(a) as bar:
         res = run_series(a.cloud, planes, a.out, params, frame_mode=a.frame_mode, backdrop=backdrop,
                          stages=not a.no_stages, vectors=vectors, progress=bar, describe=describe)
-    finally:
-        bar.done()
+    warn(a, res.warnings)
     if not a.quiet:
-        for w in res.warnings:
-            print(f"warning: {w}", file=sys.stderr)
         n = len(res.sections)
         empty = sum(1 for s in res.sections if s["empty"])
         tm = res.index["timings_s"]

@@ -115,7 +115,8 @@ class CloudSource:
     #: whether a spatial index may stand in for this file (see core.io.index.auto_index)
     indexable: bool = False
 
-    def __init__(self):
+    def __init__(self, path: str = ""):
+        self.path = path
         self._shift = None
 
     # -- to implement -------------------------------------------------------
@@ -277,9 +278,8 @@ class MemorySource(CloudSource):
     format = "memory"
 
     def __init__(self, cloud: PointCloud):
-        super().__init__()
+        super().__init__(cloud.source)
         self.cloud = cloud
-        self.path = cloud.source
         self._shift = cloud.shift.copy()
         if np.any(self._shift != 0):
             self._cols = tuple(cloud.xyz[:, k].astype(np.float64) + self._shift[k] for k in range(3))

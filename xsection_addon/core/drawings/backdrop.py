@@ -230,3 +230,12 @@ def read_backdrop(section_dir: str) -> Optional[np.ndarray]:
     if img is None:
         raise XSectionError(f"cannot read {path}")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_backdrop_info(section_dir: str) -> Optional[dict]:
+    """backdrop.json of a section directory (its settings and grid), or None when it has none."""
+    path = os.path.join(section_dir, "backdrop.json")
+    if not os.path.isfile(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)

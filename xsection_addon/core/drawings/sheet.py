@@ -404,13 +404,9 @@ def _view_key(ax, cx, cy, r, plane, Polygon, Circle):
 def sheet_from_section(section_dir: str, pdf: Optional[str] = None, png: Optional[str] = None,
                        tolerance: Optional[float] = None, use_backdrop: bool = True, **kw) -> SheetResult:
     """Sheet of a section directory (its ``backdrop.png`` under the poché if present)."""
-    import json
-    from .backdrop import read_backdrop
+    from .backdrop import read_backdrop, read_backdrop_info
     from .vector import outline_from_section
     outline, meta = outline_from_section(section_dir, tolerance)
     bd = read_backdrop(section_dir) if use_backdrop else None
-    info = None
-    if bd is not None and os.path.exists(os.path.join(section_dir, "backdrop.json")):
-        with open(os.path.join(section_dir, "backdrop.json")) as fh:
-            info = json.load(fh)
+    info = read_backdrop_info(section_dir) if bd is not None else None
     return render_sheet(outline, meta, pdf=pdf, png=png, backdrop=bd, backdrop_info=info, **kw)

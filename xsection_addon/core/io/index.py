@@ -301,8 +301,7 @@ class IndexedSource(BlockSource):
     format = "xsidx"
 
     def __init__(self, path: str):
-        super().__init__()
-        self.path = path
+        super().__init__(path)
         self.bytes_read = 0
         self._lock = threading.Lock()
         try:

@@ -48,6 +48,7 @@ import cv2
 import numpy as np
 
 from ..cloud import BlockSource, CloudSource
+from ..drawings.contact import SectionThumbnail, contact_sheet
 from ..errors import XSectionError
 from ..io.outdir import staged_folder, write_file
 from ..section.plane import Plane
@@ -253,12 +254,11 @@ class SeriesSource(CloudSource):
 
     def __init__(self, base: CloudSource, planes: Sequence[Plane], scan: Optional[ScanResult],
                  slabs: Optional[List[Slab]] = None):
-        super().__init__()
+        super().__init__(base.path)
         self.base = base
         self.planes = list(planes)
         self.scan = scan
         self.slabs = slabs
-        self.path = base.path
         self.format = base.format
         self._shift = base.shift
 
@@ -556,7 +556,7 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
             if isinstance(res, SeriesEmpty):
                 entry.update(empty=True, reason=res.reason, files={})
                 warnings.append(f"{name}: {res.reason}")
-                thumbs.append((name, None, None))
+                thumbs.append((name, None))
                 continue
             files = write_section(res, os.path.join(tmp, name), stages=stages,
                                   extra_files=backdrop_files(bd) if bd is not None else {})
@@ -565,11 +565,11 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
             owned.append(f"{name}/*")
             frame_info = frame_info or {"geotransform": res.frame.geotransform, **res.frame.to_dict()}
             entry.update(_section_entry(res, name, files))
-            thumbs.append((name, res.mask, bd.image if bd is not None else None))
+            thumbs.append((name, SectionThumbnail(res.mask, bd.image if bd is not None else None)))
         if not any(not e["empty"] for e in entries):
             raise XSectionError(f"every slab of the series is empty ({len(entries)} planes)")
         t1 = time.perf_counter()
-        ok, png = cv2.imencode(".png", contact_sheet(thumbs, common=frame_mode == "common"))
+        ok, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(thumbs), cv2.COLOR_RGB2BGR))
         write_file(os.path.join(tmp, "contact.png"), png.tobytes())
         timings["contact"] = round(time.perf_counter() - t1, 4)
         timings["total"] = round(time.perf_counter() - t0, 4)
@@ -620,58 +620,14 @@ def _source_info(cloud) -> dict:
 
 
 def _write_vectors(res, sdir, has_bd, vec) -> dict:
+    """outline.svg / outline.dxf of a written section (no DXF caption)."""
     from ..drawings.vector import vectorize
-    out = {}
+    from ..drawings.writers import write_outline
     outline = vectorize(res.mask, res.frame, res.plane, vec.get("tolerance"))
-    scale = float(vec.get("scale", 100.0))
-    fill = res.params.get("color", "#1e1e1e")
-    if vec.get("svg"):
-        from ..drawings.backdrop import read_backdrop
-        from ..drawings.svg import write_svg
-        bd = read_backdrop(sdir) if has_bd else None
-        out["outline.svg"] = write_svg(outline, os.path.join(sdir, "outline.svg"), scale=scale, backdrop=bd,
-                                       fill=fill)
-    if vec.get("dxf"):
-        from ..drawings.dxf import write_dxf
-        bdp = os.path.join(sdir, "backdrop.png") if has_bd else None
-        out["outline.dxf"] = write_dxf(outline, os.path.join(sdir, "outline.dxf"), scale=scale,
-                                       coords=vec.get("dxf_coords", "both"), backdrop_path=bdp, fill=fill)
-    return out
-
-
-def contact_sheet(thumbs, width: int = 1800, columns: Optional[int] = None, common: bool = True) -> np.ndarray:
-    """BGR contact sheet: every section's mask (over its backdrop) with its name."""
-    n = len(thumbs)
-    cols = columns or max(1, min(n, int(math.ceil(math.sqrt(n * 1.6)))))
-    rows = int(math.ceil(n / cols))
-    shapes = [m.shape for _, m, _ in thumbs if m is not None]
-    if not shapes:
-        return np.full((60, 200, 3), 255, np.uint8)
-    h0 = max(s[0] for s in shapes)
-    w0 = max(s[1] for s in shapes)
-    cell_w = max(60, (width - 10) // cols - 10)
-    scale = cell_w / w0
-    cell_h = max(20, int(round(h0 * scale)))
-    lab_h = 22
-    H = 10 + rows * (cell_h + lab_h + 10)
-    W = 10 + cols * (cell_w + 10)
-    out = np.full((H, W, 3), 255, np.uint8)
-    for k, (name, mask, bd) in enumerate(thumbs):
-        r, c = divmod(k, cols)
-        x, y = 10 + c * (cell_w + 10), 10 + r * (cell_h + lab_h + 10)
-        cv2.putText(out, name, (x, y + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (40, 40, 40), 1, cv2.LINE_AA)
-        y += lab_h
-        cv2.rectangle(out, (x - 1, y - 1), (x + cell_w, y + cell_h), (190, 190, 190), 1)
-        if mask is None:
-            cv2.putText(out, "empty", (x + 5, y + cell_h // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                        (60, 60, 200), 1, cv2.LINE_AA)
-            continue
-        s = min(cell_w / mask.shape[1], cell_h / mask.shape[0])
-        tw, th = max(1, int(round(mask.shape[1] * s))), max(1, int(round(mask.shape[0] * s)))
-        base = (cv2.cvtColor(bd, cv2.COLOR_RGB2BGR) if bd is not None
-                else np.full(mask.shape + (3,), 255, np.uint8))
-        comp = base.copy()
-        comp[mask > 0] = (30, 30, 30)
-        small = cv2.resize(comp, (tw, th), interpolation=cv2.INTER_AREA)
-        out[y:y + th, x:x + tw] = small
-    return out
+    names = [n for n in ("outline.svg", "outline.dxf") if vec.get(n[-3:])]
+    paths = write_outline(outline, {"parameters": res.params}, sdir,
+                          svg=os.path.join(sdir, "outline.svg") if vec.get("svg") else None,
+                          dxf=os.path.join(sdir, "outline.dxf") if vec.get("dxf") else None,
+                          scale=float(vec.get("scale", 100.0)), dxf_coords=vec.get("dxf_coords", "both"),
+                          use_backdrop=has_bd, caption=False)
+    return dict(zip(names, paths))

@@ -77,7 +77,7 @@ class Plane:
 
     @classmethod
     def axis(cls, axis: str, value: float) -> "Plane":
-        """Thesis axis plane: ``axis`` in x/y/z or side/front/top."""
+        """The axis plane ``axis`` = ``value``: ``axis`` in x/y/z or side/front/top."""
         a = axis.lower()
         a = _NAME_AXIS.get(a, a)
         if a not in AXIS_NAMES:

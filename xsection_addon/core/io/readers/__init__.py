@@ -6,6 +6,7 @@ New formats register a reader class in :data:`READERS`.
 """
 from __future__ import annotations
 
+import importlib
 import os
 from typing import Callable, Dict
 
@@ -19,46 +20,20 @@ def register_reader(ext: str, factory: Callable[[str], CloudSource]) -> None:
     READERS[ext.lower().lstrip(".")] = factory
 
 
-def _ply(path):
-    from .ply import PlySource
-    return PlySource(path)
+def _lazy(module: str, name: str) -> Callable[[str], CloudSource]:
+    """A factory that imports ``module`` (of this package) only when a file is opened."""
+    def open_path(path):
+        return getattr(importlib.import_module(module, __package__), name)(path)
+    return open_path
 
 
-def _obj(path):
-    from .obj import ObjSource
-    return ObjSource(path)
-
-
-register_reader("ply", _ply)
-register_reader("obj", _obj)
-
-
-def _las(path):
-    from .las import CopcSource, LasSource, is_copc
-    return CopcSource(path) if is_copc(path) else LasSource(path)
-
-
-def _e57(path):
-    from .e57 import E57Source
-    return E57Source(path)
-
-
-def _text(path):
-    from .text import TextSource
-    return TextSource(path)
-
-
-def _xsidx(path):
-    from ..index import IndexedSource
-    return IndexedSource(path)
-
-
-register_reader("las", _las)
-register_reader("laz", _las)
-register_reader("e57", _e57)
-for _ext in ("pts", "xyz", "txt", "csv"):
-    register_reader(_ext, _text)
-register_reader("xsidx", _xsidx)
+#: the built-in readers: extension -> (module, factory); a format's libraries load on first use
+BUILT_IN = {"ply": (".ply", "PlySource"), "obj": (".obj", "ObjSource"),
+            "las": (".las", "open_las"), "laz": (".las", "open_las"), "e57": (".e57", "E57Source"),
+            "pts": (".text", "TextSource"), "xyz": (".text", "TextSource"), "txt": (".text", "TextSource"),
+            "csv": (".text", "TextSource"), "xsidx": ("..index", "IndexedSource")}
+for _ext, (_module, _name) in BUILT_IN.items():
+    register_reader(_ext, _lazy(_module, _name))
 
 
 def supported_extensions():

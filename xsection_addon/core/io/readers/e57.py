@@ -49,8 +49,7 @@ class E57Source(StreamSource):
     format = "e57"
 
     def __init__(self, path: str):
-        super().__init__()
-        self.path = path
+        super().__init__(path)
         name = os.path.basename(path)
         if pye57 is None:  # pragma: no cover - platform without a pye57 wheel
             raise XSectionError(f"cannot read {name}: E57 needs the 'pye57' package, which is not installed "

@@ -139,8 +139,7 @@ class LasSource(_LasAttributes, StreamSource):
     """A LAS or LAZ file, read block by block."""
 
     def __init__(self, path: str):
-        super().__init__()
-        self.path = path
+        super().__init__(path)
         name = os.path.basename(path)
         try:
             with laspy.open(path) as r:
@@ -234,8 +233,7 @@ class CopcSource(_LasAttributes, StreamSource):
     indexable = False  # it is an index already
 
     def __init__(self, path: str):
-        super().__init__()
-        self.path = path
+        super().__init__(path)
         self.bytes_read = 0
         name = os.path.basename(path)
         root_off, root_size = copc_hierarchy_root(path)
@@ -382,6 +380,11 @@ class CopcSource(_LasAttributes, StreamSource):
             return gidx[idx], u, v, d, bad
 
         return lw.assemble(scan_blocks(blocks(), part, total, progress), self.count)
+
+
+def open_las(path: str):
+    """A ``.las``/``.laz`` file: a :class:`CopcSource` when it is COPC, else a :class:`LasSource`."""
+    return CopcSource(path) if is_copc(path) else LasSource(path)
 
 
 # -- writers ---------------------------------------------------------------------------

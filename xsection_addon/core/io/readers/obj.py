@@ -20,8 +20,7 @@ class ObjSource(CloudSource):
     format = "obj"
 
     def __init__(self, path: str):
-        super().__init__()
-        self.path = path
+        super().__init__(path)
         with open(path, "rb") as f:
             data = f.read()
         lines = data.splitlines()

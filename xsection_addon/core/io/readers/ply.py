@@ -43,8 +43,7 @@ class PlySource(CloudSource):
     format = "ply"
 
     def __init__(self, path: str):
-        super().__init__()
-        self.path = path
+        super().__init__(path)
         with open(path, "rb") as f:
             try:
                 header = plyfile.PlyData._parse_header(f)

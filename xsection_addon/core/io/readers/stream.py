@@ -45,8 +45,8 @@ class StreamSource(BlockSource):
     #: the spatial index may be used for this source (see core.io.index.auto_index)
     indexable = True
 
-    def __init__(self):
-        super().__init__()
+    def __init__(self, path: str = ""):
+        super().__init__(path)
         self._cols = None
         self._index = None
         self._index_checked = False

@@ -67,8 +67,7 @@ def _split(line: str, delim: Optional[str]) -> List[str]:
 
 class TextSource(StreamSource):
     def __init__(self, path: str):
-        super().__init__()
-        self.path = path
+        super().__init__(path)
         self.format = os.path.splitext(path)[1].lower().lstrip(".") or "txt"
         self._name = os.path.basename(path)
         self._size = os.path.getsize(path)
