@@ -1,0 +1,1 @@
+"""Many sections: parallel series from one pass, batches of planes and tiles."""
