@@ -41,7 +41,7 @@ from ..core.plane import AXIS_NAMES, Plane
 from ..core.raster import Frame
 from . import coords
 from . import section as section_mod
-from .util import Log, collection_of
+from .util import Log, collection_of, node_tree
 
 OUTLINE_PREFIX = "Outline "
 BACKDROP_PREFIX = "Backdrop "
@@ -142,7 +142,8 @@ def section_curve(context, plane_obj, tolerance_px: float = 0.5, log: Optional[L
     from .util import srgb_to_linear
     lin = srgb_to_linear([int(c[i:i + 2], 16) / 255 for i in (0, 2, 4)])
     mat.diffuse_color = (*map(float, lin), 1.0)
-    bsdf = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree else None
+    nt = node_tree(mat)
+    bsdf = nt.nodes.get("Principled BSDF") if nt is not None else None
     if bsdf is not None:
         bsdf.inputs["Base Color"].default_value = (*map(float, lin), 1.0)
     cu.materials.append(mat)

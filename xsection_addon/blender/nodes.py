@@ -31,7 +31,7 @@ from typing import Dict, Optional, Sequence
 import bpy
 
 from .cloud import COLOR_ATTR, PALETTE_ATTR
-from .util import srgb_to_linear
+from .util import node_tree, srgb_to_linear
 
 MODIFIER_NAME = "XSection Points"
 MODES = {"ALL": 0, "SLAB": 1, "BEHIND": 2, "SPARSE": 3}
@@ -60,7 +60,7 @@ INPUTS = (
 # -- materials -------------------------------------------------------------------------
 def _principled_attribute_material(name: str, display_rgb, roughness=0.9):
     mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
+    nt = node_tree(mat)
     bsdf = nt.nodes.get("Principled BSDF")
     attr = nt.nodes.new("ShaderNodeAttribute")
     attr.attribute_type = 'GEOMETRY'
@@ -85,7 +85,7 @@ def slab_material():
     mat = bpy.data.materials.get(SLAB_MATERIAL)
     if mat is None:
         mat = bpy.data.materials.new(SLAB_MATERIAL)
-        nt = mat.node_tree
+        nt = node_tree(mat)
         bsdf = nt.nodes.get("Principled BSDF")
         bsdf.inputs["Base Color"].default_value = (1.0, 0.12, 0.03, 1.0)
         bsdf.inputs["Emission Color"].default_value = (1.0, 0.12, 0.03, 1.0)
@@ -99,7 +99,7 @@ def sparse_material():
     if mat is None:
         mat = bpy.data.materials.new(SPARSE_MATERIAL)
         rgba = (0.9, 0.0, 0.75, 1.0)
-        bsdf = mat.node_tree.nodes.get("Principled BSDF")
+        bsdf = node_tree(mat).nodes.get("Principled BSDF")
         bsdf.inputs["Base Color"].default_value = rgba
         bsdf.inputs["Emission Color"].default_value = rgba
         bsdf.inputs["Emission Strength"].default_value = 1.0

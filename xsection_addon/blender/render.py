@@ -28,7 +28,7 @@ from ..core.errors import XSectionError
 from . import cloud as cloud_mod
 from . import coords, nodes
 from .camera import ensure_camera
-from .util import Log, collection_of
+from .util import Log, collection_of, node_tree
 
 BACKGROUND = (0.93, 0.93, 0.91)     # linear; a warm paper white
 PALETTE_KEY = "xsection_palette"
@@ -77,7 +77,7 @@ def _presentation_world():
     if w is None:
         w = bpy.data.worlds.new("XS Presentation World")
     w.color = BACKGROUND
-    nt = w.node_tree
+    nt = node_tree(w)
     if nt is not None:
         bg = next((n for n in nt.nodes if n.type == 'BACKGROUND'), None)
         if bg is not None:

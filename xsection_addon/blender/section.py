@@ -35,7 +35,7 @@ from ..core.readers import open_cloud
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords
-from .util import Log, collection_of
+from .util import Log, collection_of, node_tree
 
 SECTION_PREFIX = "Section "
 CAMERA_PREFIX = "XS Camera "
@@ -214,7 +214,7 @@ def _section_material(name: str, image, color_hex: str, emit: bool = False):
     mat = bpy.data.materials.get(name)
     if mat is None:
         mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
+    nt = node_tree(mat)
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     out.location = (400, 0)

@@ -120,6 +120,21 @@ def srgb_to_linear(c):
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
+def node_tree(idb):
+    """The shader node tree of a material or world, made on first use.
+
+    Blender 4.x gives a new material or world no node tree until ``use_nodes``
+    is set (then the default Principled BSDF / Background nodes are made);
+    Blender 5.x always has one (``use_nodes`` is deprecated there, so it is only
+    set where the tree is missing).
+    """
+    nt = idb.node_tree
+    if nt is None and hasattr(idb, "use_nodes"):
+        idb.use_nodes = True
+        nt = idb.node_tree
+    return nt
+
+
 def link_to(obj, collection) -> None:
     if obj.name not in collection.objects:
         collection.objects.link(obj)
