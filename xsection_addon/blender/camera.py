@@ -170,8 +170,8 @@ def render_raster(cloud_obj, cam_obj, width: int, height: int, size: float,
         mod = obj.modifiers.new("points", 'NODES')
         mod.node_group = nodes.raster_group()
         ids = nodes._identifiers(mod.node_group)
-        mod[ids["Size"]] = float(size)
-        mod[ids["Camera"]] = cam
+        nodes.set_modifier_input(mod, ids["Size"], float(size))
+        nodes.set_modifier_input(mod, ids["Camera"], cam)
         world = bpy.data.worlds.new("XS Raster World")
         made.append(("worlds", world))
         world.color = (0.0, 0.0, 0.0)

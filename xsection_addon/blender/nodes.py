@@ -124,10 +124,25 @@ def palette_materials(cloud_name: str, centres) -> list:
 
 
 # -- the node group -----------------------------------------------------------------------
+#: identifiers that name a socket's data type up to Blender 5.0 -> the socket's name, which
+#: is its identifier in 5.2 (one socket whose type follows the node's data type)
+_TYPED_IDENTIFIERS = {"A_INT": "A", "B_INT": "B", "Value_003": "Value"}
+
+
 def sock(sockets, identifier: str):
-    """A node socket by identifier (names repeat across data types: A, B, Value...)."""
+    """A node socket by identifier (names repeat across data types: A, B, Value...).
+
+    Up to Blender 5.0 a Compare or Random Value node carries one socket per data
+    type (``A``, ``A_INT``, ...; ``Value`` ... ``Value_003``) and hides the others;
+    5.2 has one socket per name.  An identifier that is not there falls back to the
+    enabled socket of that name.
+    """
     for so in sockets:
         if so.identifier == identifier:
+            return so
+    name = _TYPED_IDENTIFIERS.get(identifier)
+    for so in sockets:
+        if name is not None and so.name == name and so.enabled:
             return so
     raise KeyError(identifier)
 
@@ -296,6 +311,32 @@ def _identifiers(ng) -> Dict[str, str]:
             if getattr(it, "item_type", "SOCKET") == 'SOCKET' and it.in_out == 'INPUT'}
 
 
+def modifier_input(mod, identifier: str):
+    """The value of a Geometry Nodes modifier input (by socket identifier), or None.
+
+    Up to Blender 5.0 the inputs are ID properties of the modifier
+    (``mod["Socket_1"]``); 5.2 has typed RNA instead
+    (``mod.properties.inputs.Socket_1.value``) and no ID properties there.
+    """
+    props = getattr(mod, "properties", None)
+    if props is not None and hasattr(props, "inputs"):
+        item = getattr(props.inputs, identifier, None)
+        return getattr(item, "value", None) if item is not None else None
+    return mod.get(identifier)
+
+
+def set_modifier_input(mod, identifier: str, value) -> None:
+    """Set a Geometry Nodes modifier input by socket identifier (see :func:`modifier_input`)."""
+    props = getattr(mod, "properties", None)
+    if props is not None and hasattr(props, "inputs"):
+        item = getattr(props.inputs, identifier, None)
+        if item is None:
+            raise KeyError(f"modifier '{mod.name}' has no input {identifier}")
+        item.value = value
+    else:
+        mod[identifier] = value
+
+
 def get_modifier(obj):
     mod = obj.modifiers.get(MODIFIER_NAME) if obj is not None else None
     return mod if (mod is not None and mod.type == 'NODES' and mod.node_group is not None) else None
@@ -320,7 +361,7 @@ def upgrade(obj) -> None:
     """Rebuild an outdated points node group, keeping the modifier's input values."""
     mod = get_modifier(obj)
     old = mod.node_group
-    values = {name: mod.get(ident) for name, ident in _identifiers(old).items()}
+    values = {name: modifier_input(mod, ident) for name, ident in _identifiers(old).items()}
     ng = build_group(old.name)
     mod.node_group = ng
     if old.users == 0:
@@ -348,7 +389,7 @@ def set_inputs(obj, **values) -> None:
         key = next((k for k in ids if k.lower() == key.lower()), None)
         if key is None:
             raise KeyError(f"the points modifier has no input '{name}'")
-        mod[ids[key]] = value
+        set_modifier_input(mod, ids[key], value)
     obj.update_tag()
 
 
@@ -357,7 +398,7 @@ def get_input(obj, name: str):
     if mod is None:
         return None
     ids = _identifiers(mod.node_group)
-    return mod.get(ids[name]) if name in ids else None
+    return modifier_input(mod, ids[name]) if name in ids else None
 
 
 def has_palette_branch(obj) -> bool:
