@@ -99,7 +99,9 @@ def test_manifest_fields():
     assert m["version"] == _package_version(), "manifest version must equal xsection_addon.__version__"
     assert 0 < len(m["tagline"]) <= 64 and m["tagline"][-1].isalnum()
     assert m["maintainer"]
-    assert m["blender_version_min"] == "4.2.0"
+    # the range tests/compat runs (bpy 4.2.23 ... 5.2.4); the max is exclusive
+    assert m["blender_version_min"] == "4.2.23"
+    assert m["blender_version_max"] == "5.3.0"
     assert m["license"] == ["SPDX:GPL-3.0-or-later"]
     assert set(m["permissions"]) == {"files"}, "only the files permission; no network"
     assert m["platforms"] == ["linux-x64", "windows-x64", "macos-x64", "macos-arm64"]
@@ -121,8 +123,10 @@ def test_manifest_wheels_match_requirements():
     assert f"plyfile-{pins['plyfile']}-py3-none-any.whl" in names
 
 
-# matplotlib (PDF/PNG sheets) and its runtime dependencies: native ones per platform, cp311.
+# matplotlib (PDF/PNG sheets) and its runtime dependencies: native ones per platform and
+# per Python (cp311 for Blender 4.2 - 5.0, cp313 for 5.1 and later).
 _MPL_NATIVE = ("matplotlib", "contourpy", "kiwisolver", "pillow")
+_PYTHONS = ("cp311", "cp313")
 _MPL_PURE = ("cycler", "packaging", "python-dateutil", "tzdata", "fonttools", "pyparsing")
 
 
@@ -138,21 +142,65 @@ def test_manifest_bundles_matplotlib_for_every_platform():
         by_dist.setdefault(_dist(n.split("-")[0]), []).append(n)
     for dist in _MPL_NATIVE:
         wheels = by_dist.get(dist, [])
-        assert len(wheels) == 4, (dist, wheels)
-        assert all(n.startswith(f"{dist}-{pins[dist]}-cp311-cp311-") for n in wheels), (dist, pins.get(dist), wheels)
-        tags = [n[:-4].split("-")[-1] for n in wheels]
-        assert any("manylinux" in t and t.endswith("x86_64") for t in tags), tags
-        assert "win_amd64" in tags, tags
-        # Blender 4.2 needs macOS 11 on both architectures: no wheel may ask for more.
-        mac = [t for t in tags if t.startswith("macosx")]
-        assert sorted("arm64" if t.endswith("_arm64") else "x86_64" if t.endswith("_x86_64") else t
-                      for t in mac) == ["arm64", "x86_64"], tags
-        assert all(tuple(int(x) for x in t.split("_")[1:3]) <= (11, 0) for t in mac), tags
+        assert len(wheels) == 4 * len(_PYTHONS), (dist, wheels)
+        for cp in _PYTHONS:
+            mine = [n for n in wheels if n.startswith(f"{dist}-{pins[dist]}-{cp}-{cp}-")]
+            assert len(mine) == 4, (dist, cp, pins.get(dist), wheels)
+            tags = [n[:-4].split("-")[-1] for n in mine]
+            assert any("manylinux" in t and t.endswith("x86_64") for t in tags), tags
+            assert "win_amd64" in tags, tags
+            # Blender 4.2 needs macOS 11 on both architectures: no wheel may ask for more.
+            mac = [t for t in tags if t.startswith("macosx")]
+            assert sorted("arm64" if t.endswith("_arm64") else "x86_64" if t.endswith("_x86_64") else t
+                          for t in mac) == ["arm64", "x86_64"], tags
+            assert all(tuple(int(x) for x in t.split("_")[1:3]) <= (11, 0) for t in mac), tags
     for dist in _MPL_PURE:
         wheels = by_dist.get(dist, [])
         assert len(wheels) == 1 and wheels[0].endswith("-none-any.whl"), (dist, wheels)
         assert wheels[0].split("-")[1] == pins[dist], (dist, pins.get(dist), wheels)
     assert "six" not in by_dist and "numpy" not in by_dist
+
+
+def _build_module():
+    spec = importlib.util.spec_from_file_location("xs_build_extension", BUILD)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_manifest_wheels_for_every_blender_python():
+    """Each package compiled per CPython version has a wheel for Python 3.11 and 3.13 on
+    every platform where it has one at all (pye57: no macOS x86_64 wheel on PyPI), and
+    the build refuses a manifest where one is missing."""
+    build = _build_module()
+    m = _read_manifest()
+    names = [w.split("/")[-1] for w in m["wheels"]]
+    per_version = {}
+    for n in names:
+        ver = build.wheel_python_version(n)
+        if ver is None:
+            continue
+        assert ver in ((3, 11), (3, 13)), n
+        for p in build.wheel_platforms(n, m["platforms"]):
+            per_version.setdefault((n.split("-")[0].lower(), p), set()).add(ver)
+    assert {d for d, _ in per_version} == {"lazrs", "pye57", "matplotlib", "contourpy", "kiwisolver", "pillow"}
+    for (dist, platform), vers in per_version.items():
+        assert vers == {(3, 11), (3, 13)}, (dist, platform, vers)
+    assert ("pye57", "macos-x64") not in per_version
+    for dist in ("lazrs", "matplotlib", "contourpy", "kiwisolver", "pillow"):
+        assert {p for d, p in per_version if d == dist} == set(m["platforms"]), dist
+    # abi3 and pure wheels are for every Python; cp311-cp311 only for 3.11
+    assert build.wheel_python_version("opencv_contrib_python_headless-4.11.0.86-cp37-abi3-win_amd64.whl") is None
+    assert build.wheel_python_version("plyfile-1.1.3-py3-none-any.whl") is None
+    assert build.wheel_python_version("lazrs-0.8.2-cp313-cp313-win_amd64.whl") == (3, 13)
+    by_platform = {"linux-x64": [w for w in m["wheels"] if "linux" in w or w.endswith("-any.whl")]}
+    build.check_python_coverage(by_platform)
+    dropped = {"linux-x64": [w for w in by_platform["linux-x64"] if "lazrs-0.8.2-cp313" not in w]}
+    with pytest.raises(build.BuildError, match="lazrs has no wheel for Python 3.13"):
+        build.check_python_coverage(dropped)
+    stray = {"linux-x64": by_platform["linux-x64"] + ["./wheels/lazrs-0.8.2-cp312-cp312-win_amd64.whl"]}
+    with pytest.raises(build.BuildError, match="Python 3.12"):
+        build.check_python_coverage(stray)
 
 
 def test_bundled_wheels_cover_matplotlib_requirements():
@@ -209,6 +257,10 @@ def test_zip_contents(built_zip):
     assert sorted(w[2:] for w in wheels) == sorted(n for n in names if n.endswith(".whl"))
     assert any("manylinux" in w for w in wheels) and any(w.split("/")[-1].startswith("plyfile-") for w in wheels)
     assert not any("numpy" in n.lower() for n in names)
+    # wheels for Blender's Python 3.11 and 3.13 alike, side by side (Blender unpacks its own)
+    for dist in ("lazrs", "pye57", "matplotlib", "contourpy", "kiwisolver", "pillow"):
+        for cp in _PYTHONS:
+            assert any(w.split("/")[-1].startswith(f"{dist}-") and f"-{cp}-{cp}-" in w for w in wheels), (dist, cp)
 
 
 @needs_bpy

@@ -126,6 +126,53 @@ WHEEL_SHA256: Dict[str, str] = {
         "6f38f3f885a09cafc93fd667b1173a92f379e43785d635e7983c893f0da319fb",
     "pillow-13.0.0-cp311-cp311-macosx_11_0_arm64.whl":
         "37290fbef0c73e2d51d594eb78fded7dc7170d1c3ad0a890269e6fd8c8c4e061",
+    # The same, for Blender's Python 3.13 (Blender 5.1 and later).
+    "lazrs-0.8.2-cp313-cp313-manylinux_2_17_x86_64.manylinux2014_x86_64.whl":
+        "4b7b5de291b1c6892bda5a3cec6a06ab582ed5bff513066cc3ba947ae1739a87",
+    "lazrs-0.8.2-cp313-cp313-win_amd64.whl":
+        "f76330be981c0385841e3d11428c7808b3527c0e762b6e664b5c446c3477d6bd",
+    "lazrs-0.8.2-cp313-cp313-macosx_10_12_x86_64.whl":
+        "d9d16f33fefee7642894cf4735e29f0f693f74d26f8c6a822d60982d26900e09",
+    "lazrs-0.8.2-cp313-cp313-macosx_11_0_arm64.whl":
+        "014805e852a1dfd7d53d55561fb6c331ba59aacfc9a4832b4d9f936c8552753a",
+    "pye57-0.4.19-cp313-cp313-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl":
+        "230540b53f04b004025ccc840b42d2813299bc19e00ad9e9e216b394fd9299fd",
+    "pye57-0.4.19-cp313-cp313-win_amd64.whl":
+        "d27332054bf18689acb45470a3bc16d4c21ed7b0b0848c56ef9e42cc8980a3c4",
+    "pye57-0.4.19-cp313-cp313-macosx_11_0_arm64.whl":
+        "290c6c04e12fbc281560c775d5716c3a808e279704518b1987bdc53367d11bdb",
+    "matplotlib-3.10.8-cp313-cp313-manylinux2014_x86_64.manylinux_2_17_x86_64.whl":
+        "a0a7f52498f72f13d4a25ea70f35f4cb60642b466cbb0a9be951b5bc3f45a486",
+    "matplotlib-3.10.8-cp313-cp313-win_amd64.whl":
+        "e8ea3e2d4066083e264e75c829078f9e149fa119d27e19acd503de65e0b13149",
+    "matplotlib-3.10.8-cp313-cp313-macosx_10_13_x86_64.whl":
+        "3f2e409836d7f5ac2f1c013110a4d50b9f7edc26328c108915f9075d7d7a91b6",
+    "matplotlib-3.10.8-cp313-cp313-macosx_11_0_arm64.whl":
+        "56271f3dac49a88d7fca5060f004d9d22b865f743a12a23b1e937a0be4818ee1",
+    "contourpy-1.3.3-cp313-cp313-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl":
+        "4debd64f124ca62069f313a9cb86656ff087786016d76927ae2cf37846b006c9",
+    "contourpy-1.3.3-cp313-cp313-win_amd64.whl":
+        "1cadd8b8969f060ba45ed7c1b714fe69185812ab43bd6b86a9123fe8f99c3263",
+    "contourpy-1.3.3-cp313-cp313-macosx_10_13_x86_64.whl":
+        "177fb367556747a686509d6fef71d221a4b198a3905fe824430e5ea0fda54eb5",
+    "contourpy-1.3.3-cp313-cp313-macosx_11_0_arm64.whl":
+        "d002b6f00d73d69333dac9d0b8d5e84d9724ff9ef044fd63c5986e62b7c9e1b1",
+    "kiwisolver-1.5.1-cp313-cp313-manylinux2014_x86_64.manylinux_2_17_x86_64.whl":
+        "74ad5c3dad54a4641b4c28cd15ded70899d04459c6c7aeacafea716be97cce6d",
+    "kiwisolver-1.5.1-cp313-cp313-win_amd64.whl":
+        "dc23390afe9f4ef9ac3bcc72a03a56eebbde03f4c571a32cb38f859cff9a6524",
+    "kiwisolver-1.5.1-cp313-cp313-macosx_10_13_x86_64.whl":
+        "1ed0f5e49d0ceff8b72190824d9e59c062fbbc02c231b853112c78474b3f5ec2",
+    "kiwisolver-1.5.1-cp313-cp313-macosx_11_0_arm64.whl":
+        "77a4c8187a5948d7f8795adb765a3c7b553d07d86d88e43038fc32fc1fb9a3f3",
+    "pillow-13.0.0-cp313-cp313-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl":
+        "5f56499c1a74d2b862beb0c33b8016f99d095858455df9d21583bbbc1c15b582",
+    "pillow-13.0.0-cp313-cp313-win_amd64.whl":
+        "9dda0788a9932776a75d8bcc020076edc308ce2508b51f6739a45e3158b3fc42",
+    "pillow-13.0.0-cp313-cp313-macosx_10_13_x86_64.whl":
+        "ef5fe6b7db3f501c56000ba8fe7c7e1a35ca1d45824fbeb95a67daa85cff4dbe",
+    "pillow-13.0.0-cp313-cp313-macosx_11_0_arm64.whl":
+        "f11a3c1358bb3c68012a7b1f41b223c3db9f7bfde90b481df028cfe1c3363313",
     "cycler-0.12.1-py3-none-any.whl":
         "85cef7cff222d8644161529808465972e51340599459b8ac3ccbac5a854e0d30",
     "packaging-26.4-py3-none-any.whl":
@@ -268,6 +315,50 @@ def wheel_platforms(filename: str, all_platforms: Sequence[str]) -> List[str]:
     return found
 
 
+def wheel_python_version(filename: str) -> Optional[tuple]:
+    """``(3, 13)`` for a wheel built for one CPython version (``cp313-cp313``), else None
+    (pure ``py3``/``py2.py3`` wheels and the stable ABI, ``abi3``, serve every version)."""
+    parts = filename[:-4].split("-") if filename.endswith(".whl") else filename.split("-")
+    if len(parts) not in (5, 6):
+        raise BuildError(f"not a wheel filename: {filename}", EXIT_SETUP)
+    py_tag, abi_tag = parts[-3], parts[-2]
+    m = re.fullmatch(r"cp(\d)(\d+)", py_tag)
+    if m is None or abi_tag.startswith("abi3") or abi_tag == "none":
+        return None
+    return int(m.group(1)), int(m.group(2))
+
+
+#: The Pythons of the Blender releases the manifest's version range covers:
+#: 3.11 (Blender 4.2 - 5.0) and 3.13 (5.1 and later).
+BLENDER_PYTHONS = ((3, 11), (3, 13))
+
+
+def check_python_coverage(by_platform: Dict[str, List[str]]) -> None:
+    """Every package compiled per CPython version has a wheel for each of
+    :data:`BLENDER_PYTHONS` on each platform where it has one at all, and no wheel is
+    for another Python; else a Blender of the missing Python would enable the
+    extension (its other wheels make it look compatible) and fail on import."""
+    problems = []
+    for platform, wheels in sorted(by_platform.items()):
+        found: Dict[str, set] = {}
+        for w in wheels:
+            name = os.path.basename(w)
+            ver = wheel_python_version(name)
+            if ver is None:
+                continue
+            if ver not in BLENDER_PYTHONS:
+                problems.append(f"{platform}: {name} is for Python {ver[0]}.{ver[1]}, which no supported "
+                                f"Blender runs")
+            found.setdefault(name.split("-")[0].lower(), set()).add(ver)
+        for dist, vers in sorted(found.items()):
+            for want in BLENDER_PYTHONS:
+                if want not in vers:
+                    problems.append(f"{platform}: {dist} has no wheel for Python {want[0]}.{want[1]}")
+    if problems:
+        raise BuildError(f"{MANIFEST}: wheels missing for a Python version:\n  " + "\n  ".join(problems),
+                         EXIT_SETUP)
+
+
 def sha256(path: str) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -291,14 +382,20 @@ def download_wheel(filename: str, wheels_dir: str) -> None:
     """``pip download --no-deps`` exactly ``filename`` into ``wheels_dir``."""
     stem = filename[:-4]
     parts = stem.split("-")
-    dist, version, plat_tag = parts[0], parts[1], parts[-1]
+    dist, version, abi_tag, plat_tag = parts[0], parts[1], parts[-2], parts[-1]
     cmd = [sys.executable, "-m", "pip", "download", "--disable-pip-version-check", "--no-input",
            "--retries", "2", "--timeout", "20", "--no-deps", "--only-binary=:all:",
            f"{dist.replace('_', '-')}=={version}"]
     if plat_tag != "any":
-        # One of the filename's platform tags is enough (pip matches any of them);
-        # the cp37-abi3 cv2 wheels match --python-version 3.11.
-        cmd += ["--platform", plat_tag.split(".")[-1], "--python-version", "3.11"]
+        # One of the filename's platform tags is enough (pip matches any of them).
+        # A per-version wheel (cp313-cp313) is asked for with its own Python and ABI, so
+        # pip cannot hand back the cp311 one; the cp37-abi3 cv2 wheels match 3.11.
+        cmd += ["--platform", plat_tag.split(".")[-1]]
+        per_version = wheel_python_version(filename)
+        if per_version is not None:
+            cmd += ["--python-version", "%d.%d" % per_version, "--implementation", "cp", "--abi", abi_tag]
+        else:
+            cmd += ["--python-version", "3.11"]
     else:
         # a pure wheel: ask for exactly that, or pip picks a compiled wheel of the same
         # version for this machine when the project publishes both (ezdxf does)
@@ -442,6 +539,7 @@ def build(platforms: Sequence[str], output_dir: str, build_dir: str, wheels_dir:
             raise BuildError(f"{w}: serves none of {', '.join(all_platforms)}", EXIT_SETUP)
         if not w.startswith("./wheels/"):
             raise BuildError(f"{w}: wheels must be listed as ./wheels/<file>.whl", EXIT_SETUP)
+    check_python_coverage(by_platform)
     needed = sorted({os.path.basename(w) for p in platforms for w in by_platform[p]})
     ensure_wheels(needed, wheels_dir, allow_download)
 
