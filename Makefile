@@ -5,7 +5,18 @@ VENV   := .venv
 VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench bench-fidelity bench-speed bench-calibration bench-density \
+# -- Compatibility: the installed extension in every supported Blender (docs/blender.md) --
+# One venv per bpy version, .venv-compat/<version>/, pinned by
+# tests/compat/requirements-bpy-<version>.txt and made by tests/compat/venv.sh (bpy 5.2
+# needs Python 3.13: from PYTHON313, PATH, pyenv or /usr/bin).
+COMPAT_ALL := 4.2.23 4.5.18 5.0.1 5.2.4
+COMPAT_CI  := 4.2.23 5.2.4
+COMPAT_DIR := .venv-compat
+COMPAT_CI_STAMPS  := $(foreach v,$(COMPAT_CI),$(COMPAT_DIR)/$(v)/.installed)
+COMPAT_ALL_STAMPS := $(foreach v,$(COMPAT_ALL),$(COMPAT_DIR)/$(v)/.installed)
+EXT_VERSION := $(shell sed -n 's/^__version__ *= *"\(.*\)"/\1/p' xsection_addon/__init__.py)
+
+.PHONY: setup demo test test-compat compat-venvs bench bench-fidelity bench-speed bench-calibration bench-density \
         bench-evaluation bench-series bench-bigdata bench-import bench-splat clean
 
 setup: $(STAMP)
@@ -21,8 +32,10 @@ $(STAMP): requirements.txt
 demo: setup
 	$(VPY) -m xsection_addon demo --out out
 
-test: setup
-	$(VPY) -m pytest -q tests
+# `make test` also runs the compatibility scenario (tests/compat/) in the oldest and the
+# newest supported Blender; `make test-compat` builds dist/ and runs it in all of them.
+test: setup $(COMPAT_CI_STAMPS)
+	XSECTION_COMPAT="$(COMPAT_CI)" $(VPY) -m pytest -q tests
 
 # Benchmarks print their figures and rewrite their block of docs/benchmarks.md.
 # `make bench` runs the ones that fit in minutes; bench-bigdata generates 15 GB and takes hours.
@@ -57,6 +70,16 @@ bench-bigdata: setup
 
 clean:
 	rm -rf out dist build bench_data
+
+# -- Compatibility venvs and scenario (the variables are at the top) --
+$(COMPAT_DIR)/%/.installed: tests/compat/requirements-bpy-%.txt tests/compat/venv.sh
+	@COMPAT_DIR=$(COMPAT_DIR) sh tests/compat/venv.sh $*
+
+compat-venvs: $(COMPAT_ALL_STAMPS)
+
+test-compat: extension $(COMPAT_ALL_STAMPS)
+	XSECTION_COMPAT="$(COMPAT_ALL)" XSECTION_COMPAT_ZIP=dist/xsection-$(EXT_VERSION)-linux_x64.zip \
+	  $(VPY) -m pytest -q -rA tests/compat
 
 # -- Blender extension: dist/xsection-<version>-<platform>.zip (docs/packaging.md) --
 # `make extension EXT_PLATFORMS=linux-x64` builds just that one.
