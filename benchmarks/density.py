@@ -28,7 +28,7 @@ from common import ROOT, git_rev, machine, md_table, replace_block
 
 from xsection_addon.core.analysis import density as dn
 from xsection_addon.core.analysis import report as rp
-from xsection_addon.core.analysis.neighbours import nn_distance
+from xsection_addon.core.neighbours import nn_distance
 from xsection_addon.core.section.params import SectionParams
 from xsection_addon.core.section.pipeline import as_source, run_section
 from xsection_addon.core.section.plane import parse_plane

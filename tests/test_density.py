@@ -8,7 +8,7 @@ import pytest
 from xs_cliutil import cli, one_line_error
 from xs_testutil import room_cloud
 from xsection_addon.core.analysis import density as dn
-from xsection_addon.core.analysis.neighbours import nn_distance
+from xsection_addon.core.neighbours import nn_distance
 from xsection_addon.core.io.readers.ply import write_ply
 from xsection_addon.core.section.params import SectionParams
 from xsection_addon.core.section.plane import Plane

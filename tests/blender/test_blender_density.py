@@ -9,7 +9,7 @@ bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not
 from xsection_addon.blender import cloud as cloud_mod  # noqa: E402
 from xsection_addon.blender import nodes  # noqa: E402
 from xsection_addon.core.analysis import density as dn  # noqa: E402
-from xsection_addon.core.analysis.neighbours import nn_distance  # noqa: E402
+from xsection_addon.core.neighbours import nn_distance  # noqa: E402
 
 
 def _import(path, **kw):

@@ -101,7 +101,7 @@ def density(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str 
         spacing = ps.spacing[index].astype(np.float32)
         todo = ~np.isfinite(spacing)
         if todo.any():       # sampled out of the statistics: measure those against the whole file
-            from ..core.analysis.neighbours import nn_distance
+            from ..core.neighbours import nn_distance
             spacing[todo] = nn_distance(rep.xyz, index[todo])
     with np.errstate(invalid="ignore"):
         sparse = spacing > thr

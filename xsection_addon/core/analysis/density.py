@@ -8,7 +8,7 @@
   through the data up to the first empty gap wider than 5 % of the core span;
   points outside are left out and counted).  On a cloud without outliers both are the same box.
 * :func:`point_spacing` — every point's nearest-neighbour distance (exact,
-  grid hash: :mod:`xsection_addon.core.analysis.neighbours`), and :func:`spacing_stats`, the
+  grid hash: :mod:`xsection_addon.core.neighbours`), and :func:`spacing_stats`, the
   thesis's Table 2 (mode in 1.25 cm bins, median, mean, 75th percentile,
   maximum).
 * :func:`sparse_points` — the thesis's key 4: points whose spacing exceeds
@@ -35,7 +35,7 @@ import numpy as np
 
 from ..section.raster import Frame
 from . import charts
-from .neighbours import nn_distance
+from ..neighbours import nn_distance
 
 #: bins per bounding-box dimension (the thesis)
 BINS = 100

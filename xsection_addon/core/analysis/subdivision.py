@@ -178,7 +178,7 @@ def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: flo
     from ..section.pipeline import as_source
     from .density import peak_density
     from .meshsection import evaluate_mesh, mesh_arrays
-    from .neighbours import nn_distance
+    from ..neighbours import nn_distance
     if int(levels) != levels or levels < 0:
         raise XSectionError(f"levels must be a whole number >= 0, got {levels}")
     say = progress or (lambda f, m: None)

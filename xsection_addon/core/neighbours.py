@@ -58,7 +58,7 @@ def choose_cell(xyz: np.ndarray, target: float = TARGET_OCCUPANCY) -> float:
     Starts from the robust volume per point and corrects twice, assuming the
     points lie on surfaces (occupancy ∝ h²), which is what scans are.
     """
-    from ..section.raster import robust_bounds
+    from .section.raster import robust_bounds
     n, dim = xyz.shape
     span = np.array([np.subtract(*robust_bounds(xyz[:, k])[::-1]) for k in range(dim)])
     span = np.maximum(span, 1e-6 * max(span.max(), 1e-9) + 1e-12)
