@@ -1,4 +1,5 @@
 """Outline completion: broken faces are extended, openings with reveals are not."""
+import cv2
 import numpy as np
 
 from xsection_addon.core.section.bridges import bridges, draw, free_ends, supported
@@ -33,8 +34,8 @@ def cavity_filled(img):
 def test_straight_gap_in_a_face_is_bridged():
     img = wall(gap=(120, 200))                 # 1.6 m of the outer face missing
     assert find_holes(img, 0.02, "inscribed", max_wall=1.2, leak_gap=0.0)[0][55, 250] == 0
-    pos, dirs = free_ends(img, 15)
-    assert len(pos) == 2 and np.allclose(np.abs(dirs[:, 0]), 1, atol=0.05)
+    pos, dirs, straight = free_ends(img, 15, 12)
+    assert len(pos) == 2 and np.allclose(np.abs(dirs[:, 0]), 1, atol=0.05) and straight.all()
     holes, segs = cavity_filled(img)
     assert holes[55, 250] == 255 and holes[55, 160] == 255        # the whole wall core
     assert holes[120, 200] == 0                                    # not the room
@@ -44,6 +45,33 @@ def test_straight_gap_in_a_face_is_bridged():
 def test_corner_gap_is_closed_by_meeting_extensions():
     holes, segs = cavity_filled(wall(corner_gap=True))
     assert holes[55, 250] == 255 and len(segs) == 2
+
+
+def test_extensions_meeting_at_a_sharp_angle_draw_no_wedge():
+    """Two straight faces converging at 40 degrees: extended, they would meet and close a
+    triangle (a wedge) that no wall has; a corner is only completed at 60-120 degrees."""
+    def segments(angle):
+        img = np.zeros((260, 320), np.uint8)
+        m = np.array([200.0, 200.0])                                  # where the extensions meet
+        cv2.line(img, (60, 200), (160, 200), 255, 2)                  # ends 40 px before m
+        d = np.array([np.cos(np.radians(angle)), -np.sin(np.radians(angle))])
+        a, b = m + 40 * d, m + 140 * d                                # ends 40 px before m too
+        cv2.line(img, tuple(int(x) for x in a), tuple(int(x) for x in b), 255, 2)
+        return [s for s in bridges(img, 0.02, 2.5, 0.6, 1.2)[0] if s.kind == "corner"]
+    assert len(segments(90)) == 2                                     # a hidden right corner: closed
+    assert not segments(140)                                          # 40 degrees: no wedge
+
+
+def test_a_spur_is_not_extended_side_on():
+    """A short crooked spur off a wall (a blob's edge, a cable) is no straight face: its
+    extension would meet the next wall side-on and enclose a wedge."""
+    img = np.zeros((200, 300), np.uint8)
+    cv2.line(img, (10, 150), (290, 150), 255, 2)                      # a wall
+    pts = np.array([[150, 148], [153, 140], [149, 133], [154, 127], [150, 120]], np.int32)
+    cv2.polylines(img, [pts], False, 255, 2)                          # a crooked spur up from it
+    cv2.line(img, (10, 100), (290, 100), 255, 2)                      # the next wall, 0.2 m above
+    segs, _ = bridges(img, 0.02, 2.5, 0.6, 1.2)
+    assert not [s for s in segs if s.kind == "side"]
 
 
 def test_doorway_with_reveals_has_no_free_ends():

@@ -33,7 +33,7 @@ def test_section_writes_the_cli_files_and_places_the_textured_cut(room, tmp_path
     cloud, plane = _cloud_and_plane(path, "z=1.0")
     out = tmp_path / "top"
     mask, meta = _section(plane, out)
-    for name in ("mask.png", "section.png", "section.json", "stage_1_raw.png", "stage_8_final.png"):
+    for name in ("mask.png", "section.png", "section.json", "stage_1_raw.png", "stage_9_final.png"):
         assert (out / name).is_file(), name
     assert mask.dtype == np.uint8 and mask.max() == 255
     rgba = cv2.imread(str(out / "section.png"), cv2.IMREAD_UNCHANGED)

@@ -293,7 +293,7 @@ def slice_spacing(cloud, plane, params=None, progress: ProgressFn = None, sectio
     p = frame.pixel
     bridge = (2 * r + 1) * p
     closed = res.stages["closed"]
-    ends, _ = free_ends(closed, max(4, int(round(0.3 / p))))
+    ends, _, _ = free_ends(closed, max(4, int(round(0.3 / p))))
     over = d[fin] > bridge
     gaps = []
     for x, y in ends:

@@ -1,7 +1,8 @@
 """Writing a section to disk: the public output contract.
 
 ``DIR/mask.png``        8-bit, one channel, 255 = section, 0 = not
-``DIR/section.png``     RGBA: the fill colour where the section is, transparent elsewhere
+``DIR/section.png``     RGBA: the fill colour where the section is, the clutter colour where
+                        clutter or what lies beyond the cut is, transparent elsewhere
 ``DIR/section.json``    plane, geotransform, size, parameters, counts, timings
 ``DIR/stage_<i>_<name>.png``  every pipeline stage (see ``pipeline.STAGES``), 1-bit PNG
 ``DIR/mask.pgw``, ``DIR/section.pgw``  world files (plan views only)
@@ -30,7 +31,7 @@ from .georef import frame_world_file, world_file_text
 from .outdir import write_files
 
 FORMAT = "xsection-section"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 #: zlib level for PNGs (see png.py): level 1, filter none
 PNG_LEVEL = 1
 
@@ -39,11 +40,14 @@ def stage_filename(name: str) -> str:
     return f"stage_{STAGES.index(name) + 1}_{name}.png"
 
 
-def section_rgba(mask: np.ndarray, color: str) -> np.ndarray:
-    """RGBA image of the mask in ``color``, transparent elsewhere."""
-    r, g, b = parse_color(color)
+def section_rgba(mask: np.ndarray, color: str, clutter: Optional[np.ndarray] = None,
+                 clutter_color: str = "#b4b4b4") -> np.ndarray:
+    """RGBA image of the mask in ``color``, of ``clutter`` (clutter and what lies beyond the
+    cut) in ``clutter_color``, transparent elsewhere."""
     out = np.zeros(mask.shape + (4,), dtype=np.uint8)
-    out[mask > 0] = (r, g, b, 255)
+    if clutter is not None:
+        out[clutter > 0] = parse_color(clutter_color) + (255,)
+    out[mask > 0] = parse_color(color) + (255,)
     return out
 
 
@@ -91,7 +95,8 @@ def write_section(result: SectionResult, out_dir: str, stages: bool = True,
     """
     t0 = time.perf_counter()
     images = {"mask.png": ("gray", result.mask),
-              "section.png": ("rgba", section_rgba(result.mask, result.params.get("color", "#1e1e1e")))}
+              "section.png": ("rgba", section_rgba(result.mask, result.params.get("color", "#1e1e1e"),
+                                                   result.clutter, result.params.get("clutter_color", "#b4b4b4")))}
     if stages:
         for name, img in result.stages.items():
             images[stage_filename(name)] = ("bilevel", img)

@@ -51,6 +51,7 @@ from ..cloud import BlockSource, CloudSource
 from ..drawings.contact import SectionThumbnail, contact_sheet
 from ..errors import XSectionError
 from ..io.outdir import staged_folder, write_file
+from ..section.evidence import window_margins
 from ..section.plane import Plane
 from ..section.raster import Frame
 from ..section.slab import (LocalWindow, Slab, SlabWindow, check_thickness, column_pass,
@@ -349,6 +350,9 @@ def iter_series(cloud, planes: Sequence[Tuple[str, Plane]], params=None, frame_m
     half = t / 2.0
     if params.context:
         half = (params.context_offset or t) + t / 2.0
+    if params.clutter:
+        # each section reads the points around its slab too (the evidence of clutter)
+        half = max(half, t / 2.0 + max(window_margins(pls[0].is_vertical)))
     timings["open"] = round(time.perf_counter() - t0, 4)
     scan = None
     slabs = None

@@ -33,6 +33,8 @@ import numpy as np
 
 #: share of the fragment merging (up to r_cap) that the chosen reach must reach
 MERGE_SHARE = 0.95
+#: a fragment is counted when it holds this many raw pixels (stray points are not)
+FRAGMENT_MIN = 3
 #: the largest gap (metres) the automatic closing will bridge
 MAX_BRIDGE = 0.30
 #: thickness rule
@@ -60,12 +62,17 @@ class AutoChoice:
 
 
 def fragments_by_reach(raw: np.ndarray, r_cap: int) -> List[int]:
-    """N(r): 8-connected fragments of the raw raster dilated by r = 0..r_cap."""
+    """N(r): 8-connected fragments of the raw raster dilated by r = 0..r_cap that hold at
+    least FRAGMENT_MIN raw pixels.  Stray points (ghosts, mixed pixels at depth edges,
+    dust) are no surface: counted, their merging into walls would go on at every reach
+    and drive the closing to its cap."""
     counts = []
     fg = (raw > 0).astype(np.uint8)
     for r in range(r_cap + 1):
         img = fg if r == 0 else cv2.dilate(fg, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
-        counts.append(cv2.connectedComponents(img, connectivity=8, ltype=cv2.CV_32S)[0] - 1)
+        n, lab = cv2.connectedComponents(img, connectivity=8, ltype=cv2.CV_32S)
+        size = np.bincount(lab[fg > 0], minlength=n)
+        counts.append(int(np.count_nonzero(size[1:] >= FRAGMENT_MIN)))
     return counts
 
 

@@ -37,6 +37,10 @@ PRUNE, TAIL = 3, 10
 THIN_FULL = 3_000_000
 #: two free ends pointing the same way within this angle (degrees) may be capped
 CAP_ANGLE = 20.0
+#: a free end extended side-on or to a corner must end a line straight over this length (m)
+STRAIGHT = 0.25
+#: two extensions meet at a corner only at 60 to 120 degrees (a hidden corner of walls, not a wedge)
+CORNER_SIN = 0.87
 _OFFSETS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -45,9 +49,11 @@ def _neighbours(sk: np.ndarray) -> np.ndarray:
                         borderType=cv2.BORDER_CONSTANT)
 
 
-def free_ends(closed: np.ndarray, min_length: int):
-    """Free ends of the outline skeleton: (x, y) positions and unit directions
-    pointing out of their line, for skeleton parts of ``min_length`` pixels or more.
+def free_ends(closed: np.ndarray, min_length: int, straight_px: int = 0):
+    """Free ends of the outline skeleton: (x, y) positions, unit directions pointing
+    out of their line, and whether the line is straight over its last ``straight_px``
+    pixels (within a pixel of a fitted line), for skeleton parts of ``min_length``
+    pixels or more.
 
     The outline is thinned at full and at half resolution and the ends of both
     are kept (an end found by both, once): the coarse
@@ -55,19 +61,19 @@ def free_ends(closed: np.ndarray, min_length: int):
     directions the fine one misses at broken corners, and vice versa.  Above
     ``THIN_FULL`` pixels only the half-resolution skeleton is made (cost)."""
     if closed.size > THIN_FULL:
-        return _free_ends(closed, min_length, 2)
-    pos, dirs = _free_ends(closed, min_length, 1)
-    p2, d2 = _free_ends(closed, min_length, 2)
+        return _free_ends(closed, min_length, 2, straight_px)
+    pos, dirs, st = _free_ends(closed, min_length, 1, straight_px)
+    p2, d2, s2 = _free_ends(closed, min_length, 2, straight_px)
     if len(pos) and len(p2):
         # the same end seen twice: the coarse one sits up to 2·PRUNE + 2 pixels further back
         dist = np.hypot(*(p2[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
         same = (dist <= 2 * PRUNE + 4) & (d2 @ dirs.T > 0.7)
         keep = ~same.any(axis=1)
-        p2, d2 = p2[keep], d2[keep]
-    return np.concatenate([pos, p2]), np.concatenate([dirs, d2])
+        p2, d2, s2 = p2[keep], d2[keep], s2[keep]
+    return np.concatenate([pos, p2]), np.concatenate([dirs, d2]), np.concatenate([st, s2])
 
 
-def _free_ends(closed: np.ndarray, min_length: int, scale: int):
+def _free_ends(closed: np.ndarray, min_length: int, scale: int, straight_px: int = 0):
     if scale > 1:
         h, w = closed.shape
         small = cv2.resize(closed, ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA)
@@ -80,15 +86,30 @@ def _free_ends(closed: np.ndarray, min_length: int, scale: int):
     big[0] = False
     ey, ex = np.nonzero((sk > 0) & (_neighbours(sk) == 2) & big[lab])
     if len(ey) == 0:
-        return np.zeros((0, 2)), np.zeros((0, 2))
-    path = _trace(sk > 0, ey, ex, max(4, TAIL // scale))   # (E, steps + 1, 2) y, x; NaN after a stop
-    steps = np.sum(np.isfinite(path[:, :, 0]), axis=1)
-    mean = np.nanmean(path, axis=1)
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, bool)
+    tail = max(4, TAIL // scale)
+    long_ = max(tail, straight_px // scale)
+    path = _trace(sk > 0, ey, ex, long_)   # (E, steps + 1, 2) y, x; NaN after a stop
+    near = path[:, :tail + 1]
+    steps = np.sum(np.isfinite(near[:, :, 0]), axis=1)
+    mean = np.nanmean(near, axis=1)
     vec = np.stack([ex - mean[:, 1], ey - mean[:, 0]], axis=1)
     norm = np.hypot(vec[:, 0], vec[:, 1])
     ok = (steps >= 4) & (norm > 1e-6)
     pos = np.stack([ex, ey], axis=1).astype(np.float64) * scale + (scale - 1) / 2.0
-    return pos[ok], vec[ok] / norm[ok, None]
+    return pos[ok], vec[ok] / norm[ok, None], _straight(path, long_, scale)[ok]
+
+
+def _straight(path: np.ndarray, steps: int, scale: int) -> np.ndarray:
+    """Traced paths that run their whole length (80 %) within a pixel of a straight line."""
+    n = np.sum(np.isfinite(path[:, :, 0]), axis=1)
+    with np.errstate(invalid="ignore"):
+        d = path - np.nanmean(path, axis=1)[:, None, :]
+        cyy = np.nanmean(d[..., 0] ** 2, axis=1)
+        cxx = np.nanmean(d[..., 1] ** 2, axis=1)
+        cxy = np.nanmean(d[..., 0] * d[..., 1], axis=1)
+    minor = 0.5 * (cxx + cyy - np.sqrt((cxx - cyy) ** 2 + 4 * cxy ** 2))
+    return (n >= 0.8 * (steps + 1)) & (minor <= (1.0 / scale) ** 2)
 
 
 _OFF = np.array(_OFFSETS)                            # (8, 2) dy, dx
@@ -158,7 +179,8 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     """
     if max_gap <= 0:
         return [], np.zeros((0, 2))
-    pos, dirs = free_ends(closed, max(4, int(round(min_length / pixel))))
+    pos, dirs, straight = free_ends(closed, max(4, int(round(min_length / pixel))),
+                                    int(round(STRAIGHT / pixel)))
     m = len(pos)
     if m == 0:
         return [], pos
@@ -191,16 +213,18 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     np.fill_diagonal(facing, False)
     tol = np.maximum(4.0, 0.08 * first)[:, None]
     meets_end = (facing & (gap_dist <= tol) & ~capped[None, :]).any(axis=1)
-    first = np.where((meets_end | (first <= side)) & ~capped, first, np.inf)
+    # a side-on or corner extension continues a straight face (not a spur, a corner's
+    # rounding or the edge of a blob): otherwise it draws a wedge
+    first = np.where((meets_end | ((first <= side) & straight)) & ~capped, first, np.inf)
     # crossings of two extensions: p_i + s d_i = p_j + t d_j with 0 < s, t
     cross = dirs[:, None, 0] * dirs[None, :, 1] - dirs[:, None, 1] * dirs[None, :, 0]
     rel = pos[None, :, :] - pos[:, None, :]
     with np.errstate(all="ignore"):
         s = (rel[..., 0] * dirs[None, :, 1] - rel[..., 1] * dirs[None, :, 0]) / cross
         t = (rel[..., 0] * dirs[:, None, 1] - rel[..., 1] * dirs[:, None, 0]) / cross
-        meet = (np.abs(cross) > 0.5) & (s > 0) & (t > 0) & (s <= cap_px) & (t <= cap_px) & \
+        meet = (np.abs(cross) > CORNER_SIN) & (s > 0) & (t > 0) & (s <= cap_px) & (t <= cap_px) & \
                (s <= first[:, None]) & (t <= first[None, :])
-    meet &= ~capped[:, None] & ~capped[None, :]
+    meet &= ~capped[:, None] & ~capped[None, :] & straight[:, None] & straight[None, :]
     np.fill_diagonal(meet, False)
     s_meet = np.where(meet, s, np.inf).min(axis=1) if m > 1 else np.full(m, np.inf)
     stop = np.minimum(first, s_meet)

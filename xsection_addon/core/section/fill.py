@@ -21,6 +21,12 @@ pixel: a one-pixel hole has diameter one pixel.
 outline is broken by occlusion gaps up to that width: see :func:`leaky_cavities`.
 :func:`context_fill` (``--context``) fills what the slabs in front of and behind
 the cut agree on next to broken outlines.
+
+Whatever proposes a fill, :func:`veto_free` has the last word: a hole at least
+``FREE_MIN_WIDTH`` wide in which the scan saw open space through the slab (a
+floor, see :mod:`~xsection_addon.core.section.evidence`) over more than
+``FREE_SHARE`` of its area is a room, a courtyard or the space between a wall and
+a cupboard, never a wall's cavity.
 """
 from __future__ import annotations
 
@@ -33,6 +39,9 @@ import numpy as np
 from ..errors import XSectionError
 
 FILL_RULES = ("inscribed", "area", "none")
+#: a hole at least FREE_MIN_WIDTH m wide with free space seen over more than FREE_SHARE of it
+#: is not filled
+FREE_SHARE, FREE_MIN_WIDTH = 0.2, 0.5
 #: ratio between successive levels of the leaky-cavity sweep
 LEVEL_STEP = 2 ** 0.5
 
@@ -213,3 +222,28 @@ def context_fill(filled: np.ndarray, neighbours: Sequence[np.ndarray], loose: np
     # a face broken by an occlusion leaves two free ends on the piece behind it
     hit = touched >= 2
     return np.where(hit, 255, 0).astype(np.uint8)[lab]
+
+
+def veto_free(holes: np.ndarray, free, pixel: float, share: float = FREE_SHARE,
+              min_width: float = FREE_MIN_WIDTH) -> tuple:
+    """``holes`` without the connected holes at least ``min_width`` wide in which free
+    space was seen over more than ``share`` of their area (``free``: bool image or None).
+    Narrower holes are left alone: no room is that narrow, and a cloud without occlusion
+    (mesh vertices, generated solids) shows a wall's underside through its cavity.
+    Returns ``(holes, vetoed)``."""
+    if free is None or not holes.any() or not free.any():
+        return holes, 0
+    h8 = (holes > 0).astype(np.uint8)
+    n, lab = cv2.connectedComponents(h8, connectivity=4, ltype=cv2.CV_32S)
+    if n <= 1:
+        return holes, 0
+    area = np.bincount(lab.ravel(), minlength=n)
+    seen = np.bincount(lab[free & (holes > 0)], minlength=n)
+    dist = cv2.distanceTransform(h8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    half = np.zeros(n, np.float32)
+    np.maximum.at(half, lab[h8 > 0], dist[h8 > 0])
+    bad = (seen > share * area) & (2 * half * pixel >= min_width)
+    bad[0] = False
+    if not bad.any():
+        return holes, 0
+    return np.where(bad[lab], 0, holes).astype(holes.dtype), int(bad.sum())

@@ -118,6 +118,9 @@ class SectionParams:
     context_offset: Optional[float] = param(
         None, "offset of the neighbouring slabs of the context fill (0: the thickness)", group=HOLES,
         unit="m", min=0.0, default_text="the thickness")
+    clutter: bool = param(True, "tell clutter (furniture, foliage, people, cars) from building fabric by the "
+                                "points around the slab; clutter is drawn grey, never as poché", group=HOLES,
+                          off_help="draw everything the slab holds as fabric")
     denoise_area: float = param(0.01, "remove specks below this area", group=POST, unit="m²", min=0.0,
                                 precision=4, zero_off=True)
     thesis_erosion: bool = param(False, "denoise by one erosion of depth 1 instead of removing specks by area",
@@ -141,6 +144,8 @@ class SectionParams:
     force: bool = param(False, "allow a raster over the pixel budget", group=SLAB, panel=False)
     color: str = param("#1e1e1e", "fill colour of the section (poché, section.png)", label="Colour", group=POST,
                        kind="color")
+    clutter_color: str = param("#b4b4b4", "colour of clutter and of what lies beyond the cut (section.png)",
+                               label="Clutter Colour", group=POST, kind="color")
 
     @property
     def slab_thickness(self) -> float:
@@ -161,6 +166,7 @@ class SectionParams:
         if self.margin < 0:
             raise XSectionError(f"margin must be >= 0 metres, got {self.margin}")
         parse_color(self.color)
+        parse_color(self.clutter_color)
 
     def as_dict(self) -> dict:
         d = asdict(self)

@@ -5,12 +5,19 @@ Stages (each a pure function of the previous image, see the modules named):
 1. ``raw``       one point marks its pixel                     (raster)
 2. ``dilated``   n dilations by a (2K+1)² square               (morphology)
 3. ``closed``    then n erosions [+ the extra closing round]   (morphology)
-4. ``holes``     enclosed background holes that are cavities   (bridges, fill)
-5. ``filled``    closed ∪ holes                                (fill)
-6. ``denoised``  specks below the minimum area removed         (post)
-7. ``ground``    vertical sections: ground gaps bridged, base,  (post, fill)
+4. ``fabric``    the closed pixels that are building fabric,    (evidence, classify)
+                 not clutter (furniture, foliage, people)
+5. ``holes``     wall cavities: enclosed or leaky holes of the  (bridges, fill, pairs)
+                 fabric, and gaps between facing-away faces
+6. ``filled``    fabric ∪ holes                                (fill)
+7. ``denoised``  specks below the minimum area removed         (post)
+8. ``ground``    vertical sections: ground gaps bridged, base,  (post, fill)
                  and the cavities the base closes filled
-8. ``final``     splat and slab biases removed, pinholes filled (post)
+9. ``final``     splat and slab biases removed (an edge moves   (post)
+                 one pixel at most; no structure is removed),
+                 pinholes filled
+10. ``clutter``  what is not fabric: clutter, and the bands of  (classify, post)
+                 oblique surfaces projected from beyond the cut
 
 :func:`section` is the one orchestration: a :class:`SectionRequest` (cloud,
 plane, parameters) → slab → frame → raw raster → ``--auto`` → stages 2–8 →
@@ -28,25 +35,31 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence
 
+import cv2
 import numpy as np
 
 from ..cloud import CloudSource, MemorySource, PointCloud
 from ..errors import XSectionError
 from ..io.readers import open_cloud
 from . import auto as auto_mod
+from . import evidence as evidence_mod
 from .bridges import bridges, drop_invented_holes, supported
 from .bridges import draw as draw_segments
-from .fill import context_fill, fill_holes, find_holes
+from .classify import classify
+from .evidence import Evidence
+from .fill import context_fill, fill_holes, find_holes, veto_free
 from .morphology import dilate, erode, extra_closing
 from .params import SectionParams
 from .plane import Plane
-from .post import (PixelStats, denoise, fill_pinholes, ground_base, ground_profile,
+from .pairs import pair_cavities
+from .post import (PixelStats, denoise, fill_pinholes, ground_base, ground_profile, keep_evidence,
                    restore_enclosed, subpixel_trim)
 from .raster import Frame, make_frame, rasterize
-from .slab import Slab, select_points, select_slab
+from .slab import Slab, select_points
 
 #: stage names in order, with their fixed file numbers (stage_<n>_<name>.png)
-STAGES = ("raw", "dilated", "closed", "holes", "filled", "denoised", "ground", "final")
+STAGES = ("raw", "dilated", "closed", "fabric", "holes", "filled", "denoised", "ground", "final",
+          "clutter")
 
 ProgressFn = Optional[Callable[[float, str], None]]
 
@@ -67,6 +80,11 @@ class SectionResult:
     @property
     def mask(self) -> np.ndarray:
         return self.stages["final"]
+
+    @property
+    def clutter(self) -> Optional[np.ndarray]:
+        """Clutter and what lies beyond the cut (0/255), when the section tells them apart."""
+        return self.stages.get("clutter")
 
 
 @dataclass
@@ -117,6 +135,8 @@ class SlabRaster:
     timings: Dict[str, float] = field(default_factory=dict)
     #: filled sections of the slabs in front of and behind (the context fill), or None
     neighbours: Optional[Callable[[], Sequence[np.ndarray]]] = None
+    #: what the points around the slab show (fabric or clutter, free space), or None
+    evidence: Optional[Evidence] = None
 
 
 @dataclass
@@ -167,36 +187,53 @@ class _Stages:
         self.clock.lap("erode")
         return closed
 
-    def fill(self, closed: np.ndarray, context) -> np.ndarray:
-        """Stages 4–5: broken outlines completed, cavities found and filled."""
+    def classify(self, closed: np.ndarray, evidence: Optional[Evidence], vertical: bool) -> np.ndarray:
+        """Stage 4: the closed pixels that are fabric; the rest is clutter (kept for stage 10)."""
+        ev = evidence if self.params.clutter else None
+        fabric, self.clutter = classify(self.images["raw"], closed, ev, self.p, vertical)
+        self.images["fabric"] = fabric
+        self.free = ev.free if ev is not None else None
+        if ev is not None:
+            self.stats["evidence"] = ev.stats()
+        self.clock.lap("classify")
+        return fabric
+
+    def fill(self, fabric: np.ndarray, context) -> np.ndarray:
+        """Stages 5–6: broken outlines completed, cavities found and filled."""
         p, params, stats = self.p, self.params, self.stats
-        outline = closed
+        outline = fabric
         loose = np.zeros((0, 2))
         if params.bridge_gap > 0 and params.fill_rule != "none":
-            segments, loose = bridges(closed, p, params.bridge_gap, min(params.bridge_gap, params.max_wall / 2),
+            segments, loose = bridges(fabric, p, params.bridge_gap, min(params.bridge_gap, params.max_wall / 2),
                                       params.max_wall)
             stats["bridges"] = len(segments)
             stats["free_ends_left"] = int(len(loose))
             if segments:
-                outline = np.maximum(closed, draw_segments(segments, closed.shape))
+                outline = np.maximum(fabric, draw_segments(segments, fabric.shape))
             self.clock.lap("bridges")
         holes, report = find_holes(outline, p, params.fill_rule, params.max_wall,
                                    params.max_hole_area, params.leak_gap)
-        if outline is not closed:
+        if outline is not fabric:
             guessed = [sg for sg in segments if getattr(sg, "kind", "") in ("corner", "side")]
             if guessed:
-                holes, dropped = drop_invented_holes(holes, closed, draw_segments(guessed, closed.shape),
+                holes, dropped = drop_invented_holes(holes, fabric, draw_segments(guessed, fabric.shape),
                                                      reach=params.max_wall / p)
                 stats["holes_dropped_mostly_extensions"] = dropped
+        holes, stats["holes_vetoed_free"] = veto_free(holes, self.free, p)
+        if params.fill_rule == "inscribed":
+            pairs = pair_cavities(fabric, p, params.max_wall, self.free)
+            stats["face_pair_m2"] = round(float(np.count_nonzero(pairs & (holes == 0))) * p * p, 4)
+            holes = np.where(pairs, 255, holes).astype(np.uint8)
         self.images["holes"] = holes
         stats["holes"] = report.to_dict()
         self.clock.lap("holes")
-        filled = fill_holes(closed, holes)
-        if outline is not closed:
+        filled = fill_holes(fabric, holes)
+        if outline is not fabric:
             # keep only the extensions that close a filled cavity
             used = supported(segments, holes)
             stats["bridges_used_px"] = int(np.count_nonzero(used))
             filled = np.maximum(filled, used)
+        filled = self._junctions(filled)
         if context is not None and len(loose):
             self.clock.lap("fill")
             added = context_fill(filled, context(), loose)
@@ -206,6 +243,16 @@ class _Stages:
         self.images["filled"] = filled
         self.clock.lap("fill")
         return filled
+
+    def _junctions(self, filled: np.ndarray) -> np.ndarray:
+        """Holes the filled walls now enclose (the square where walls meet in a T or X,
+        open until both arms were filled), free space vetoed."""
+        params = self.params
+        if params.fill_rule != "inscribed":
+            return filled
+        more, _ = find_holes(filled, self.p, "inscribed", params.max_wall, params.max_hole_area, 0.0)
+        more, _ = veto_free(more, self.free, self.p)
+        return np.maximum(filled, more)
 
     def clean(self, filled: np.ndarray, vertical: bool) -> np.ndarray:
         """Stages 6–7: specks removed; for vertical planes the ground line and base."""
@@ -222,6 +269,7 @@ class _Stages:
             # scanned under them) until the base closes them: fill the cavities that closes
             holes2, report2 = find_holes(img, p, params.fill_rule, params.max_wall,
                                          params.max_hole_area, params.leak_gap)
+            holes2, _ = veto_free(holes2, self.free, p)
             img = fill_holes(img, holes2)
             self.images["ground"] = img
             stats["ground_columns"] = int((rows >= 0).sum())
@@ -232,13 +280,17 @@ class _Stages:
 
     def trim(self, img: np.ndarray, closed: np.ndarray, pixel_stats: Optional[PixelStats],
              thickness: Optional[float]) -> np.ndarray:
-        """Stage 8: the splat and slab biases removed, pinholes filled."""
+        """Stages 9–10: the splat and slab biases removed (bounded), pinholes filled; clutter."""
         p, params, stats = self.p, self.params, self.stats
+        beyond = None
         if params.subpixel and pixel_stats is not None:
             final, cleared = subpixel_trim(img, self.frame, pixel_stats, thickness, band=closed)
             # the correction moves boundaries; it must not open holes inside the solid
             final, restored = restore_enclosed(final, img)
-            stats["subpixel_cleared"] = cleared - restored
+            evidence = np.where(self.images["fabric"] > 0, self.images["raw"], 0)
+            final, beyond = keep_evidence(final, img, evidence)
+            stats["subpixel_cleared"] = int(np.count_nonzero((img > 0) & (final == 0)))
+            stats["beyond_px"] = int(np.count_nonzero(beyond))
         else:
             final = img.copy()
         if params.denoise_area > 0:
@@ -247,17 +299,41 @@ class _Stages:
             final, pinholes = fill_pinholes(final, p, params.denoise_area)
             stats["pinholes_filled"] = pinholes
         self.images["final"] = final
+        clutter = self.clutter > 0 if beyond is None else (self.clutter > 0) | beyond
+        self.images["clutter"] = np.where(clutter & (final == 0), 255, 0).astype(np.uint8)
         self.clock.lap("subpixel")
-        stats["section_pixels"] = int(np.count_nonzero(final))
-        stats["section_area_m2"] = round(stats["section_pixels"] * p * p, 4)
+        self._report(final)
         return final
+
+    def _report(self, final: np.ndarray) -> None:
+        """Areas of the section, of clutter and of walls seen from one side only."""
+        p, stats = self.p, self.stats
+        px2 = p * p
+        stats["section_pixels"] = int(np.count_nonzero(final))
+        stats["section_area_m2"] = round(stats["section_pixels"] * px2, 4)
+        stats["clutter_area_m2"] = round(float(np.count_nonzero(self.images["clutter"])) * px2, 4)
+        one = one_sided(final, self.images["holes"], self.images["raw"], p)
+        evid = np.count_nonzero((self.images["raw"] > 0) & (final > 0))
+        stats["one_sided_area_m2"] = round(float(np.count_nonzero(one)) * px2, 4)
+        stats["one_sided_evidence_share"] = round(float(np.count_nonzero(one & (self.images["raw"] > 0)))
+                                                  / max(evid, 1), 3)
+
+
+def one_sided(final: np.ndarray, holes: np.ndarray, raw: np.ndarray, pixel: float) -> np.ndarray:
+    """Section pixels of structures drawn as the measured line of a face seen from one side:
+    thin (gone after an erosion of 2 pixels) and not next to a filled cavity."""
+    k = np.ones((3, 3), np.uint8)
+    thick = cv2.dilate(cv2.erode(final, k, iterations=2), k, iterations=3) > 0
+    near_cavity = cv2.dilate(holes, k, iterations=2) > 0
+    return (final > 0) & ~thick & ~near_cavity
 
 
 def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: SectionParams,
                    vertical: bool, pixel_stats: Optional[PixelStats] = None,
                    timings: Optional[dict] = None, thickness: Optional[float] = None,
-                   context: Optional[Callable[[], Sequence[np.ndarray]]] = None):
-    """Stages 2–8 on a raw 0/255 raster.  Returns ``(stages, stats)``.
+                   context: Optional[Callable[[], Sequence[np.ndarray]]] = None,
+                   evidence: Optional[Evidence] = None):
+    """Stages 2–10 on a raw 0/255 raster.  Returns ``(stages, stats)``.
 
     ``pixel_stats`` (per-pixel sums of the points behind ``raw``, see
     :class:`~xsection_addon.core.section.post.PixelStats`) enables the boundary
@@ -265,11 +341,14 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
     oblique surfaces.  Without them the final stage equals the ground stage.
     ``context`` returns the filled sections of the slabs just in front of and
     behind this one; it is called only when outlines stay broken (see
-    :func:`~xsection_addon.core.section.fill.context_fill`).
+    :func:`~xsection_addon.core.section.fill.context_fill`).  ``evidence`` (what
+    the points around the slab show) tells fabric from clutter; without it every
+    closed pixel is fabric.
     """
     st = _Stages(raw, frame, params, {} if timings is None else timings)
     closed = st.close(k, n)
-    filled = st.fill(closed, context)
+    fabric = st.classify(closed, evidence, vertical)
+    filled = st.fill(fabric, context)
     img = st.clean(filled, vertical)
     st.trim(img, closed, pixel_stats, thickness)
     return st.images, st.stats
@@ -357,8 +436,15 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
     src = as_source(req.cloud)
     clock.lap("open")
     thickness = params.slab_thickness
-    slab = select_slab(src, req.plane, thickness, progress=lambda f, m: say(0.05 + 0.45 * f, m))
-    slab.index = None           # which points of the file: not needed here (memory on huge slabs)
+    vertical = req.plane.is_vertical
+    # with clutter told apart, the points around the slab too (the window of the evidence)
+    below, above = evidence_mod.window_margins(vertical) if params.clutter else (0.0, 0.0)
+    window = select_points(src, req.plane, -thickness / 2.0 - below, thickness / 2.0 + above,
+                           progress=lambda f, m: say(0.05 + 0.45 * f, m))
+    window.index = None         # which points of the file: not needed here (memory on huge slabs)
+    slab = window
+    if below or above:
+        slab = window.subset(np.abs(window.d) <= thickness / 2.0, -thickness / 2.0, thickness / 2.0)
     clock.lap("slab")
     warnings: List[str] = []
     if slab.nonfinite:
@@ -375,6 +461,12 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
         k, n, auto_info = choice.k, choice.n, choice.to_dict()
         warnings.extend(choice.warnings)
         clock.lap("auto")
+    evidence = None
+    if params.clutter:
+        say(0.55, "reading the points around the slab")
+        evidence = evidence_mod.gather(frame, window.u, window.v, window.d, thickness, proj.raw, vertical)
+        clock.lap("evidence")
+    del window
     say(0.6, "closing")
     # reduce the points to per-pixel sums, then let them go before the image stages
     pixel_stats = PixelStats.from_points(frame, proj.u, proj.v, proj.d, proj.col, proj.row)
@@ -394,7 +486,7 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
     eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
     return SlabRaster(frame, raw, pixel_stats, thickness, k, n, points, source, outside, slab.nonfinite,
                       auto_info, {"raster": label} if label else {}, warnings, timings,
-                      _neighbours(src, req.plane, frame, eff) if req.context_fill else None)
+                      _neighbours(src, req.plane, frame, eff) if req.context_fill else None, evidence)
 
 
 # -- the one orchestration ---------------------------------------------------------------------
@@ -406,7 +498,14 @@ def section(req: SectionRequest) -> SectionResult:
     eff = SectionParams(**{**params.as_dict(), "thickness": r.thickness, "k": r.k, "depth": r.n})
     context = r.neighbours if (eff.context and req.context_fill) else None
     stages, stats = process_raster(r.raw, r.frame, r.k, r.n, eff, req.plane.is_vertical, r.pixel_stats,
-                                   timings=r.timings, thickness=r.thickness, context=context)
+                                   timings=r.timings, thickness=r.thickness, context=context,
+                                   evidence=r.evidence)
+    if eff.clutter and r.evidence is None:
+        r.warnings.append("clutter was not told from fabric: no points around the slab were available")
+    share = stats.get("one_sided_evidence_share", 0.0)
+    if share > 0.5:
+        r.warnings.append(f"{share:.0%} of the section's evidence is walls seen from one side only: they are "
+                          f"drawn as the measured line of their face, their thickness is unknown")
     stats["points_outside_frame"] = r.outside
     stats["nonfinite_dropped"] = r.nonfinite
     stats.update(r.stats)

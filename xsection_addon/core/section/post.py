@@ -323,3 +323,29 @@ def restore_enclosed(final: np.ndarray, before: np.ndarray) -> tuple:
     sel = fix[lab]
     out[sel] = 255
     return out, int(np.count_nonzero(sel))
+
+
+def keep_evidence(trimmed: np.ndarray, before: np.ndarray, evidence: np.ndarray) -> tuple:
+    """The boundary correction bounded: it moves edges, it never removes evidence.
+
+    * A structure (8-connected part of ``before``) that the trim would remove for
+      the most part is no band of projected points but a thin structure (a wall
+      seen from one side): it stays as it was.
+    * What the trim cleared more than one pixel away from what it kept is the band
+      of an oblique surface projected from off the plane: it is returned as
+      *beyond* (drawn grey, like clutter), not dropped.
+    * A pixel of ``evidence`` (the slab's points) with no section within one pixel
+      comes back.
+
+    Returns ``(final, beyond)``: 0/255 and bool images."""
+    n, lab = cv2.connectedComponents((before > 0).astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    total = np.bincount(lab.ravel(), minlength=n)
+    kept = np.bincount(lab[trimmed > 0], minlength=n)
+    gone = kept < 0.5 * total
+    gone[0] = False
+    out = np.where((trimmed > 0) | (gone[lab] & (before > 0)), 255, 0).astype(np.uint8)
+    k3 = np.ones((3, 3), np.uint8)
+    beyond = (before > 0) & (out == 0) & (cv2.dilate(out, k3) == 0)
+    lost = (evidence > 0) & (cv2.dilate(out, k3) == 0) & ~beyond
+    out[lost] = 255
+    return out, beyond

@@ -1,0 +1,164 @@
+"""Building fabric or clutter: which part of the closed raster is poché.
+
+Every pixel of the closed raster is evidence and stays in the output; this stage
+only decides its class (:class:`~xsection_addon.core.section.evidence.Evidence`
+gives the measurements):
+
+* **Through** (plans).  A raw pixel is fabric when its structure runs up through
+  the slab (to the ceiling, indoors).  Closed pixels take the majority class of the
+  raw pixels within ``SMOOTH`` metres.  A *line piece* (a coherent run between
+  corners) is one surface: when most of its raw pixels run through, all of it does
+  (a patch missing above a face); when most do not, it is clutter — unless it joins
+  two fabric pieces, as a face whose upper part was not scanned does (a shelf's
+  side or a box against a wall joins at most one).
+* **Foliage**.  Plans: raw pixels whose slab layers are mostly empty (continuity
+  under 0.5) and whose points are scattered in 3D (at the scale of a few point
+  spacings, finer than a thin wall: its two faces are flat one by one); a
+  connected structure with FOLIAGE_SHARE of such pixels is clutter, unless it
+  holds a straight line FOLIAGE_LINE long: a wall with foliage against it, or with
+  window sills in the slab, stays whole, so its outline stays intact.  Other planes:
+  pixels in an irregular texture (:func:`~xsection_addon.core.section.lines.line_like`)
+  whose points are scattered in 3D.
+* **Beyond the cut**.  Structures in the slab that do not reach the plane (a sill or a
+  wall top below the cut, a wall parallel to a vertical cut beside it) are not fabric:
+  they are drawn with the clutter, as what lies beyond.  They are told by a solid
+  level patch (``BEYOND_PATCH`` across) of pixels whose raw points mostly miss the
+  plane — the surface parallel to the plane — grown over the connected pixels that
+  miss it too; a face merely interrupted at the plane (an occlusion) has no such patch,
+  and the band of an oblique surface is not level.
+* **Corners** (where lines lose their coherence) and wall ends stay with the
+  fabric they join: a closing of the fabric by ``CORNER`` metres, within the closed
+  raster.  Removing clutter never opens a wall's outline.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from .evidence import Evidence
+from .lines import line_like, line_pixels, straight_lines
+
+#: window (m) of the raw pixels' majority vote, and of the foliage vote
+SMOOTH, FOLIAGE_SMOOTH = 0.10, 0.20
+#: foliage: continuity below CONTINUOUS and scatter at least SCATTERED; a structure whose raw
+#: pixels are such over FOLIAGE_SHARE is clutter
+CONTINUOUS, SCATTERED, FOLIAGE_SHARE = 0.5, 0.05, 0.3
+#: ... unless it holds a straight line at least this long (m)
+FOLIAGE_LINE = 1.0
+#: other planes: scatter at least this in an irregular texture is foliage
+SCATTERED_TEXTURE = 0.2
+#: corners and wall ends rejoin the fabric within this closing radius (m)
+CORNER = 0.06
+#: a solid patch (m across) of what does not reach the plane marks a structure beyond the cut
+BEYOND_PATCH = 0.10
+
+
+def _share(mask: np.ndarray, of: np.ndarray, size: float, pixel: float) -> np.ndarray:
+    """Share of the ``of`` pixels that are ``mask`` within a size x size window (-1: none)."""
+    k = max(3, int(round(size / pixel)) | 1)
+    a = cv2.boxFilter((mask & of).astype(np.float32), -1, (k, k), normalize=False)
+    b = cv2.boxFilter(of.astype(np.float32), -1, (k, k), normalize=False)
+    return np.where(b > 0, a / np.maximum(b, 1e-6), -1.0)
+
+
+def _majority(raw: np.ndarray, closed: np.ndarray, through: np.ndarray, pixel: float) -> np.ndarray:
+    """Closed pixels whose nearby raw pixels mostly run through (a wider window where
+    the closing reaches beyond the first one)."""
+    share = _share(through, raw, SMOOTH, pixel)
+    fabric = closed & (share >= 0.5)
+    rest = closed & (share < 0)
+    if rest.any():
+        wide = _share(through, raw, 5 * SMOOTH, pixel)
+        fabric |= rest & (wide >= 0.5)
+    return fabric
+
+
+def _line_pieces(raw, closed, fabric, through, pixel) -> np.ndarray:
+    """The fabric after the line-piece vote (see the module docstring)."""
+    n, lab = cv2.connectedComponents(line_pixels(closed, pixel).astype(np.uint8), connectivity=8,
+                                     ltype=cv2.CV_32S)
+    if n <= 1:
+        return fabric
+    rl = lab[raw]
+    tot = np.bincount(rl, minlength=n)
+    thr = np.bincount(rl, through[raw].astype(np.int64), minlength=n)
+    good = thr >= 0.5 * np.maximum(tot, 1)
+    good[0] = False
+    bad = (tot > 0) & ~good
+    bad[0] = False
+    if bad.any():
+        # count the distinct good pieces within reach of each bad piece
+        r = max(2, int(round(0.04 / pixel)))
+        near_bad = cv2.dilate(np.where(bad[lab], lab, 0).astype(np.float32),
+                              np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(np.int64)
+        sel = good[lab] & (near_bad > 0)
+        pairs = np.unique(near_bad[sel] * (n + 1) + lab[sel])
+        joins = np.bincount(pairs // (n + 1), minlength=n)
+        bad &= joins < 2
+    return (fabric | good[lab]) & ~bad[lab]
+
+
+def _foliage(raw, closed, fabric, ev: Evidence, pixel, vertical) -> np.ndarray:
+    """Fabric pixels that are foliage (or other volumetric clutter)."""
+    scatter = ev.scatter if ev.scatter is not None else np.full(raw.shape, -1.0, np.float32)
+    if vertical or ev.continuity is None:
+        return fabric & ~line_like(fabric, pixel) & (scatter >= SCATTERED_TEXTURE)
+    cont = ev.continuity
+    loose = raw & (cont < CONTINUOUS) & (scatter >= SCATTERED)
+    loose_px = raw & (_share(loose, raw, FOLIAGE_SMOOTH, pixel) > 0.5)
+    n, lab = cv2.connectedComponents(closed.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    rl = lab[raw]
+    tot = np.bincount(rl, minlength=n)
+    fol = np.bincount(rl, loose_px[raw].astype(np.int64), minlength=n)
+    mostly = fol >= FOLIAGE_SHARE * np.maximum(tot, 1)
+    mostly[0] = False
+    # a structure holding a long straight line is built (a wall with a sill or a shrub)
+    built = np.zeros(n, bool)
+    built[np.unique(lab[straight_lines(closed, pixel, FOLIAGE_LINE)])] = True
+    return fabric & (mostly & ~built)[lab]
+
+
+def _beyond(raw, closed, at_plane, level, pixel) -> np.ndarray:
+    """Closed pixels of structures in the slab that do not reach the plane, grown from
+    solid level patches: a surface parallel to the plane lies in the slab as a filled patch
+    (a sill's top, a wall top, a wall parallel to a vertical cut), and the faces under
+    it that stop below the plane go with it.  A face merely interrupted at the plane
+    (an occlusion) holds no such patch, and the band of an oblique surface is not level
+    (the boundary correction moves it to where the surface crosses the plane): both stay."""
+    short = closed & ~_majority(raw, closed, at_plane & raw, pixel)
+    if not short.any():
+        return short
+    r = max(1, int(round(BEYOND_PATCH / pixel / 2)))
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    patch = cv2.morphologyEx((short & level).astype(np.uint8), cv2.MORPH_OPEN, ker) > 0
+    if not patch.any():
+        return patch
+    n, lab = cv2.connectedComponents(short.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    seeded = np.zeros(n, bool)
+    seeded[np.unique(lab[patch])] = True
+    seeded[0] = False
+    return seeded[lab]
+
+
+def classify(raw: np.ndarray, closed: np.ndarray, ev: Optional[Evidence], pixel: float,
+             vertical: bool) -> tuple:
+    """``(fabric, clutter)``: two 0/255 images that split the closed raster."""
+    c = closed > 0
+    if ev is None:
+        return closed.copy(), np.zeros_like(closed)
+    r = raw > 0
+    if ev.through is not None and not vertical:
+        fabric = _majority(r, c, ev.through, pixel)
+        fabric = _line_pieces(r, c, fabric, ev.through, pixel)
+    else:
+        fabric = c.copy()
+    fabric &= ~_foliage(r, c, fabric, ev, pixel, vertical)
+    rad = max(2, int(round(CORNER / pixel)))
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rad + 1, 2 * rad + 1))
+    fabric = c & (cv2.morphologyEx(fabric.astype(np.uint8), cv2.MORPH_CLOSE, ker) > 0)
+    if ev.at_plane is not None:
+        fabric &= ~_beyond(r, c, ev.at_plane, ev.level, pixel)
+    u8 = lambda b: np.where(b, 255, 0).astype(np.uint8)
+    return u8(fabric), u8(c & ~fabric)

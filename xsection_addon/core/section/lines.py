@@ -1,0 +1,82 @@
+"""Line structure of a binary raster: the orientation of its traces and how line-like it is.
+
+A scanned surface crossing the slab leaves a *trace* in the raster: a line a few
+pixels wide.  Its orientation comes from the structure tensor (the smoothed outer
+product of the image gradient): the dominant eigenvector is the trace's normal, and
+the *coherence* ((l1 - l2) / (l1 + l2), 0..1) says how well one direction explains the
+neighbourhood — near 1 along a wall's face, low at corners, in foliage, in blobs.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+#: a pixel is on a line when the coherence at LINE_RADIUS metres reaches this
+LINE_COHERENCE, LINE_RADIUS = 0.6, 0.10
+
+
+def orientation(img: np.ndarray, pixel: float, radius: float = 0.06):
+    """Per pixel: unit normal (nx, ny) of the traces (image axes, x right, y down) and
+    the coherence, from the structure tensor smoothed over ``radius`` metres."""
+    g = cv2.GaussianBlur((img > 0).astype(np.float32), (0, 0), 1.0)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
+    s = max(1.5, radius / pixel)
+    jxx = cv2.GaussianBlur(gx * gx, (0, 0), s)
+    jxy = cv2.GaussianBlur(gx * gy, (0, 0), s)
+    jyy = cv2.GaussianBlur(gy * gy, (0, 0), s)
+    theta = 0.5 * np.arctan2(2 * jxy, jxx - jyy)
+    tr = jxx + jyy
+    coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2) / np.maximum(tr, 1e-6)
+    coh[tr <= 1e-6] = 0.0
+    return np.cos(theta), np.sin(theta), coh
+
+
+def line_pixels(img: np.ndarray, pixel: float) -> np.ndarray:
+    """Pixels of ``img`` on a coherent line (see :data:`LINE_COHERENCE`)."""
+    c = img > 0
+    return c & (orientation(c, pixel, LINE_RADIUS)[2] >= LINE_COHERENCE)
+
+
+def line_like(img: np.ndarray, pixel: float, window: float = 0.5, max_fill: float = 0.4,
+              min_line: float = 0.25) -> np.ndarray:
+    """Pixels of ``img`` that are not in an irregular texture.
+
+    Clutter such as foliage, rubble heaps or bicycles fills its neighbourhood
+    irregularly: over ``max_fill`` of a ``window`` around it is covered and most of
+    the covered pixels are not on a coherent line.  Walls, corners, steps and
+    railings are line-like, and so is any coherent line ``min_line`` metres long."""
+    c = img > 0
+    line = line_pixels(c, pixel).astype(np.uint8)
+    n, lab, st, _ = cv2.connectedComponentsWithStats(line, connectivity=8, ltype=cv2.CV_32S)
+    long_ = np.hypot(st[:, cv2.CC_STAT_WIDTH], st[:, cv2.CC_STAT_HEIGHT]) * pixel >= min_line
+    long_[0] = False
+    k = max(3, int(round(window / pixel))) | 1
+    on_line = cv2.boxFilter(line.astype(np.float32), -1, (k, k))
+    cover = cv2.boxFilter(c.astype(np.float32), -1, (k, k))
+    irregular = (cover >= max_fill) & (on_line < 0.5 * cover)
+    return c & (long_[lab] | ~irregular)
+
+
+def straight_lines(img: np.ndarray, pixel: float, length: float, wobble: float = 0.05) -> np.ndarray:
+    """Pixels of the coherent line pieces of ``img`` at least ``length`` metres long that are
+    straight: their spread across the piece's main axis is within ``wobble`` metres (a wall's
+    face, or a 1 m stretch of an apse of 3 m radius; not the round outline of a shrub)."""
+    n, lab = cv2.connectedComponents(line_pixels(img, pixel).astype(np.uint8), connectivity=8,
+                                     ltype=cv2.CV_32S)
+    if n <= 1:
+        return np.zeros(img.shape, bool)
+    ys, xs = np.nonzero(lab)
+    L = lab[ys, xs]
+    cnt = np.maximum(np.bincount(L, minlength=n).astype(np.float64), 1)
+    mx, my = np.bincount(L, xs, minlength=n) / cnt, np.bincount(L, ys, minlength=n) / cnt
+    dx, dy = xs - mx[L], ys - my[L]
+    cxx = np.bincount(L, dx * dx, minlength=n) / cnt
+    cyy = np.bincount(L, dy * dy, minlength=n) / cnt
+    cxy = np.bincount(L, dx * dy, minlength=n) / cnt
+    root = np.sqrt((cxx - cyy) ** 2 + 4 * cxy ** 2)
+    major, minor = (cxx + cyy + root) / 2, np.maximum((cxx + cyy - root) / 2, 0)
+    # a uniform segment of length l has variance l^2 / 12 along it
+    keep = (np.sqrt(12 * major) * pixel >= length) & (np.sqrt(minor) * pixel <= wobble)
+    keep[0] = False
+    return keep[lab]

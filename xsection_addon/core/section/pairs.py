@@ -1,0 +1,161 @@
+"""Wall cavities from face pairs: fill between two faces that face away from each other.
+
+An enclosed hole is a wall's cavity only when the scan closed its outline; real
+scans leave cavities open at their ends (jambs not scanned, walls running into
+each other).  What marks a cavity is local: two traces, parallel, at most a wall's
+thickness apart, with the space between them narrower than the space beyond each
+(or free space seen beyond each, and none between: :mod:`evidence`).
+
+From every trace pixel with a clear orientation (coherence at least ``MIN_COHERENCE``)
+the raster is walked along its normal, both ways: out of its own trace, across the
+gap, to the first trace met.  The gap is a cavity stroke when
+
+* the trace met is parallel (within ``MAX_ANGLE``) and coherent too;
+* the gap is at most ``max_wall`` and narrower than the gaps beyond both faces;
+* little free space lies in it (a witnessed floor: at most ``WITNESS_SHARE`` of it,
+  for gaps as wide as a room can be: see :func:`~xsection_addon.core.section.fill.veto_free`);
+* the neighbours along the face agree: strokes of about the same length start at
+  ``AGREE`` of the four pixels 2 and 4 steps along the face either way (a pair of
+  faces overlaps over a stretch; a fan of strokes from a post does not).
+
+The strokes are drawn and closed by one pixel; their connected regions are kept
+when they are longer along the faces than across them (``MIN_ELONGATION``): a
+wall's cavity is, a doorway between two wall ends or a window between sill and
+lintel (faces that face *each other*) is not.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from .fill import FREE_MIN_WIDTH
+from .lines import orientation
+
+MIN_COHERENCE, MAX_ANGLE, WITNESS_SHARE, AGREE, MIN_ELONGATION = 0.7, 25.0, 0.25, 3, 1.5
+#: the orientation's smoothing radius (m)
+RADIUS = 0.06
+
+
+def _walk(F, ys, xs, dx, dy, free, smax):
+    """Walk every start (ys, xs) along (dx, dy): first step off the trace (exit), first
+    step back on a trace (hit; -1 none within smax, -2 left the frame), free pixels
+    crossed between."""
+    h, w = F.shape
+    e = len(ys)
+    exit_s = np.full(e, -1, np.int32)
+    hit_s = np.full(e, -1, np.int32)
+    wit = np.zeros(e, np.int32)
+    todo = np.ones(e, bool)
+    for s in range(1, smax + 1):
+        idx = np.flatnonzero(todo)
+        if not len(idx):
+            break
+        px = np.rint(xs[idx] + s * dx[idx]).astype(np.int32)
+        py = np.rint(ys[idx] + s * dy[idx]).astype(np.int32)
+        inb = (px >= 0) & (px < w) & (py >= 0) & (py < h)
+        hit_s[idx[~inb]] = -2
+        todo[idx[~inb]] = False
+        idx, px, py = idx[inb], px[inb], py[inb]
+        on = F[py, px]
+        first_off = (exit_s[idx] < 0) & ~on
+        exit_s[idx[first_off]] = s
+        away = exit_s[idx] >= 0
+        if free is not None:
+            wit[idx[away & ~on]] += free[py[away & ~on], px[away & ~on]]
+        back = away & on
+        hit_s[idx[back]] = s
+        todo[idx[back]] = False
+    return exit_s, hit_s, wit
+
+
+def pair_cavities(fabric: np.ndarray, pixel: float, max_wall: float,
+                  free: Optional[np.ndarray] = None) -> np.ndarray:
+    """Cavity strokes between facing-away face pairs of ``fabric`` (bool image)."""
+    F = fabric > 0
+    h, w = F.shape
+    nx, ny, coh = orientation(F, pixel, RADIUS)
+    ys, xs = np.nonzero(F & (coh >= MIN_COHERENCE))
+    out = np.zeros((h, w), bool)
+    if not len(ys):
+        return out
+    smax = int(np.ceil(max_wall / pixel)) + 3
+    cos_tol = np.cos(np.radians(MAX_ANGLE))
+    fn = [nx[ys, xs], ny[ys, xs]]
+    runs = {}
+    gap_img = {}
+    for sgn in (1, -1):
+        ex, hit, wit = _walk(F, ys, xs, sgn * fn[0], sgn * fn[1], free, smax)
+        hx = np.clip(np.rint(xs + np.maximum(hit, 0) * sgn * fn[0]).astype(np.int32), 0, w - 1)
+        hy = np.clip(np.rint(ys + np.maximum(hit, 0) * sgn * fn[1]).astype(np.int32), 0, h - 1)
+        gap = np.where(hit > 0, hit - ex, 1 << 20)
+        runs[sgn] = (ex, hit, wit, hx, hy, gap)
+        gap_img[sgn] = np.full((h, w), 1 << 20, np.int32)
+        gap_img[sgn][ys, xs] = gap
+    dsum = np.zeros((h, w, 2), np.float32)
+    for sgn in (1, -1):
+        ex, hit, wit, hx, hy, gap = runs[sgn]
+        dot = fn[0] * nx[hy, hx] + fn[1] * ny[hy, hx]
+        ok = (hit > 0) & (np.abs(dot) >= cos_tol) & (coh[hy, hx] >= MIN_COHERENCE)
+        # the gap beyond each face: ours on the other side, the partner's beyond it
+        beyond_q = np.where(dot >= 0, gap_img[sgn][hy, hx], gap_img[-sgn][hy, hx])
+        ok &= (gap <= max_wall / pixel) & (gap < runs[-sgn][5]) & (gap < beyond_q)
+        ok &= (wit <= WITNESS_SHARE * np.maximum(gap, 1)) | (gap * pixel < FREE_MIN_WIDTH)
+        ok &= _agree(ys, xs, fn, ok, gap, h, w)
+        _draw(dsum, ys[ok], xs[ok], sgn * fn[0][ok], sgn * fn[1][ok], ex[ok], hit[ok])
+    strokes = (dsum[..., 0] != 0) | (dsum[..., 1] != 0)
+    strokes = cv2.morphologyEx(strokes.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+    return _elongated(strokes & ~F, dsum)
+
+
+def _agree(ys, xs, fn, ok, gap, h, w):
+    """Strokes whose neighbours along the face hold strokes of about the same length."""
+    G = np.zeros((h, w), np.int32)
+    G[ys[ok], xs[ok]] = gap[ok]
+    tx, ty = -fn[1], fn[0]
+    agree = np.zeros(len(ys), np.int32)
+    tol = np.maximum(2, 0.2 * gap)
+    for t in (-4, -2, 2, 4):
+        qx = np.rint(xs + t * tx).astype(np.int32)
+        qy = np.rint(ys + t * ty).astype(np.int32)
+        best = np.zeros(len(ys), bool)
+        for ox, oy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)):
+            gq = G[np.clip(qy + oy, 0, h - 1), np.clip(qx + ox, 0, w - 1)]
+            best |= (gq > 0) & (np.abs(gq - gap) <= tol)
+        agree += best
+    return agree >= AGREE
+
+
+def _draw(dsum, ys, xs, dx, dy, ex, hit):
+    """Mark the strokes' pixels with the doubled angle of their direction."""
+    h, w = dsum.shape[:2]
+    c2, s2 = dx * dx - dy * dy, 2 * dx * dy
+    steps = hit - ex
+    for t in range(int(steps.max()) if len(steps) else 0):
+        sel = np.flatnonzero(t < steps)
+        st = ex[sel] + t
+        px = np.clip(np.rint(xs[sel] + st * dx[sel]).astype(np.int32), 0, w - 1)
+        py = np.clip(np.rint(ys[sel] + st * dy[sel]).astype(np.int32), 0, h - 1)
+        dsum[py, px, 0] = c2[sel] + 1e-3 * (c2[sel] == 0)
+        dsum[py, px, 1] = s2[sel]
+
+
+def _elongated(strokes, dsum):
+    """Stroke regions longer along the faces than across them."""
+    n, lab = cv2.connectedComponents(strokes.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    if n <= 1:
+        return strokes
+    ys, xs = np.nonzero(lab)
+    L = lab[ys, xs]
+    cnt = np.maximum(np.bincount(L, minlength=n).astype(np.float64), 1)
+    ang = 0.5 * np.arctan2(np.bincount(L, dsum[ys, xs, 1], minlength=n),
+                           np.bincount(L, dsum[ys, xs, 0], minlength=n))
+    dx = xs - (np.bincount(L, xs, minlength=n) / cnt)[L]
+    dy = ys - (np.bincount(L, ys, minlength=n) / cnt)[L]
+    cn, sn = np.cos(ang)[L], np.sin(ang)[L]
+    across = np.bincount(L, (dx * cn + dy * sn) ** 2, minlength=n) / cnt
+    along = np.bincount(L, (-dx * sn + dy * cn) ** 2, minlength=n) / cnt
+    keep = along >= MIN_ELONGATION ** 2 * np.maximum(across, 0.25)
+    keep[0] = False
+    return keep[lab]
