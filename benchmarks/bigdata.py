@@ -42,6 +42,12 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import BENCH_DATA, ROOT, machine, md_table, replace_block  # noqa: E402
 
+ARLES = os.path.join(os.path.dirname(ROOT), "shared", "data", "arles_saint_blaise_5cm.ply")
+ARLES_18M_PLY = os.path.join(BENCH_DATA, "arles_18m.ply")
+ARLES_18M_LAZ = os.path.join(BENCH_DATA, "arles_18m.laz")
+ARLES_110M_LAS = os.path.join(BENCH_DATA, "arles_110m.las")
+#: the Arles plan: z = -1.5, t = 0.5 m, 2 cm pixels (a 2998 x 3216 px frame)
+ARLES_PLANE, ARLES_T, ARLES_PIXEL = "z=-1.5", 0.5, 0.02
 RUIN = os.path.join(BENCH_DATA, "ruin_18m.ply")
 RUIN_LAZ = os.path.join(BENCH_DATA, "ruin_18m.laz")
 LAS_100M = os.path.join(BENCH_DATA, "site_100m.las")
@@ -67,6 +73,86 @@ def ruin_cloud():
 
 
 # -- preparation -----------------------------------------------------------------
+def arles_copies(copies: int, block: int = 4_000_000, seed: int = 10):
+    """``(xyz float64, rgb uint8)`` blocks of ``copies`` copies of the shared Arles 5 cm
+    cloud, in its own point order, copy after copy: copy 0 as it is, every other copy
+    with its own Gaussian jitter of 1 cm on each coordinate."""
+    from xsection_addon.core.io.readers import open_cloud
+    if not os.path.exists(ARLES):
+        raise SystemExit(f"missing {ARLES} (the shared data folder beside the repository)")
+    cloud = open_cloud(ARLES).load()
+    base = cloud.file_xyz
+    rgb = cloud.attributes["rgb"]
+    for c in range(copies):
+        rng = np.random.default_rng(seed + c)
+        for a in range(0, len(base), block):
+            xyz = base[a:a + block]
+            if c:
+                xyz = xyz + rng.normal(0.0, 0.01, xyz.shape)
+            yield xyz, rgb[a:a + block]
+
+
+def write_las_fast(path: str, blocks, count: int, scale: float = 0.001) -> None:
+    """An uncompressed LAS 1.2, point format 2, written with NumPy (a laspy header, the
+    records straight from structured arrays): minutes faster than laspy for 100M points."""
+    import laspy
+    h = laspy.LasHeader(point_format=2, version="1.2")
+    h.scales = np.full(3, scale)
+    h.offsets = np.zeros(3)
+    h.point_count = count
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    dt = h.point_format.dtype()
+    tmp = path + ".partial"
+    with open(tmp, "wb") as f:
+        h.write_to(f)
+        start = f.tell()
+        n = 0
+        for xyz, rgb in blocks:
+            rec = np.zeros(len(xyz), dtype=dt)
+            q = np.round(xyz / scale).astype(np.int32)
+            rec["X"], rec["Y"], rec["Z"] = q[:, 0], q[:, 1], q[:, 2]
+            rec["red"], rec["green"], rec["blue"] = (rgb.astype(np.uint16) * 257).T
+            lo, hi = np.minimum(lo, q.min(axis=0) * scale), np.maximum(hi, q.max(axis=0) * scale)
+            rec.tofile(f)
+            n += len(xyz)
+        assert n == count, (n, count)
+        h.mins, h.maxs = lo, hi
+        f.seek(0)
+        h.write_to(f, ensure_same_size=True)
+        assert f.tell() <= start
+    os.replace(tmp, path)
+
+
+def prepare_arles():
+    """The Arles cloud replicated: 18.4M points (13 copies) as PLY and LAZ, 110.5M (78 copies)
+    as LAS; each copy but the first jittered by 1 cm."""
+    from xsection_addon.core.io.readers.las import write_las
+    from xsection_addon.core.io.readers.ply import write_ply
+    os.makedirs(BENCH_DATA, exist_ok=True)
+    n0 = 1_417_080
+    if not os.path.exists(ARLES_18M_PLY):
+        t0 = time.perf_counter()
+        parts = list(arles_copies(13))
+        xyz = np.concatenate([p[0] for p in parts])
+        rgb = np.concatenate([p[1] for p in parts])
+        del parts
+        write_ply(ARLES_18M_PLY + ".partial", xyz, rgb=rgb)
+        os.replace(ARLES_18M_PLY + ".partial", ARLES_18M_PLY)
+        del xyz, rgb
+        log(f"wrote {ARLES_18M_PLY} in {time.perf_counter() - t0:.0f} s")
+    if not os.path.exists(ARLES_18M_LAZ):
+        t0 = time.perf_counter()
+        write_las(ARLES_18M_LAZ, ((x, {"rgb": c}) for x, c in arles_copies(13)), scale=0.001,
+                  offset=(0, 0, 0), rgb=True)
+        log(f"wrote {ARLES_18M_LAZ} ({os.path.getsize(ARLES_18M_LAZ) / 1e6:.0f} MB) in "
+            f"{time.perf_counter() - t0:.0f} s")
+    if not os.path.exists(ARLES_110M_LAS):
+        t0 = time.perf_counter()
+        write_las_fast(ARLES_110M_LAS, arles_copies(78), 78 * n0)
+        log(f"wrote {ARLES_110M_LAS} ({os.path.getsize(ARLES_110M_LAS) / 1e9:.2f} GB) in "
+            f"{time.perf_counter() - t0:.0f} s")
+
+
 def prepare_18m():
     from xsection_addon.core.io.readers.las import write_las
     if os.path.exists(RUIN_LAZ):
@@ -303,7 +389,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("prepare")
-    p.add_argument("--only", choices=("18m", "100m", "1b"), action="append")
+    p.add_argument("--only", choices=("18m", "100m", "1b", "arles"), action="append")
     p = sub.add_parser("run")
     p.add_argument("--only", choices=("18m", "100m", "1b"), action="append")
     p.add_argument("--no-doc", action="store_true")
@@ -322,7 +408,7 @@ def main(argv=None):
     only = a.only or ["18m", "100m", "1b"]
     if a.cmd == "prepare":
         for k in only:
-            {"18m": prepare_18m, "100m": prepare_100m, "1b": prepare_1b}[k]()
+            {"18m": prepare_18m, "100m": prepare_100m, "1b": prepare_1b, "arles": prepare_arles}[k]()
         return 0
     head = f"Machine: {machine()}; commit {__import__('common').git_rev()}."
     if "18m" in only:

@@ -110,9 +110,10 @@ def test_cache_reused_and_invalidated(tmp_path, monkeypatch):
     s3 = select_points(open_cloud(las), plane, -0.25, 0.25)
     assert sum(reads) >= len(xyz) // 2 and np.all(s3.index < len(xyz) // 2)
     monkeypatch.setenv("XSECTION_INDEX", "never")
-    reads.clear()
-    select_points(open_cloud(las), plane, -0.25, 0.25)
-    assert sum(reads) == len(xyz) // 2                           # streamed
+    src = open_cloud(las)
+    select_points(src, plane, -0.25, 0.25)
+    assert src.spatial_index() is None                           # scanned: every LAZ chunk decoded
+    assert src.chunks_scanned == len(src.laz_chunks) == src._decoder.chunks_decoded > 0
 
 
 def test_proxy_points(cloud, tmp_path):

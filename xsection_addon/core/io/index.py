@@ -527,8 +527,112 @@ def cache_dir(explicit: Optional[str] = None) -> str:
 
 def index_path_for(path: str, cache: Optional[str] = None) -> str:
     ap = os.path.abspath(path)
-    h = hashlib.sha1(ap.encode("utf-8")).hexdigest()[:12]
+    h = hashlib.sha1(os.fsencode(ap)).hexdigest()[:12]     # any file name, UTF-8 or not
     return os.path.join(cache_dir(cache), f"{os.path.basename(ap)}-{h}.{EXT}")
+
+
+# -- chunk bounds: the index of LAS/LAZ files, built in the same pass as a section ------------
+CHUNKS_EXT = "xschunks"
+CHUNKS_MAGIC = b"XSCHUNK1"
+
+
+class ChunkBounds:
+    """Bounds of the stored integer coordinates of each chunk of a LAS/LAZ file (LAZ: its
+    compression chunks; LAS: runs of points in file order), per coordinate, learnt by the
+    scans that read them: a later slab query reads or decodes only the chunks whose bounds
+    meet its window.  ``lo``/``hi`` (n, 3) int64; ``known`` (n, 3) bool."""
+
+    def __init__(self, n: int):
+        self.lo = np.zeros((n, 3), np.int64)
+        self.hi = np.zeros((n, 3), np.int64)
+        self.known = np.zeros((n, 3), bool)
+        self.dirty = False
+
+    def __len__(self):
+        return len(self.lo)
+
+    def learn(self, ids, k: int, lo, hi) -> None:
+        """Bounds of column ``k`` of the chunks ``ids``."""
+        ids = np.asarray(ids, np.int64)
+        self.lo[ids, k], self.hi[ids, k] = lo, hi
+        if not self.known[ids, k].all():
+            self.dirty = True
+        self.known[ids, k] = True
+
+    def candidates(self, iw) -> np.ndarray:
+        """Ids of the chunks that can hold points of ``iw`` (a slab.IntWindow): every chunk
+        whose bounds are unknown in a coordinate the window tests, and those that meet it."""
+        if iw.empty:
+            return np.zeros(0, np.int64)
+        cols = iw.columns
+        full = self.known[:, cols].all(axis=1)
+        keep = ~full
+        if full.any():
+            lo, hi = iw.local_bounds(self.lo[full], self.hi[full])
+            big = 1e300                                # unknown columns: no limit (times n_k = 0)
+            for k in range(3):
+                if k not in cols:
+                    lo[:, k], hi[:, k] = -big, big
+            keep[np.flatnonzero(full)] = iw.lw.touches(lo, hi)
+        return np.flatnonzero(keep)
+
+    # -- in the cache ---------------------------------------------------------------------
+    @staticmethod
+    def path_for(path: str, cache: Optional[str] = None) -> str:
+        return index_path_for(path, cache)[:-len(EXT)] + CHUNKS_EXT
+
+    @classmethod
+    def load(cls, path: str, sig: dict, cache: Optional[str] = None) -> Optional["ChunkBounds"]:
+        """The stored bounds of the file ``path`` when they match ``sig`` (its size, mtime,
+        count, chunking), else None; anything damaged is None (the next scan learns again)."""
+        p = cls.path_for(path, cache)
+        try:
+            with open(p, "rb") as f:
+                data = f.read(64 << 20)
+        except OSError:
+            return None
+        try:
+            if data[:8] != CHUNKS_MAGIC or len(data) < 16:
+                return None
+            mlen = struct.unpack_from("<Q", data, 8)[0]
+            if mlen > len(data) - 16:
+                return None
+            meta = json.loads(data[16:16 + mlen].decode("utf-8"))
+            if not isinstance(meta, dict) or meta.get("signature") != sig:
+                return None
+            n = meta.get("chunks")
+            if not isinstance(n, int) or n < 0 or len(data) != 16 + mlen + n * 51:
+                return None
+            out = cls(n)
+            o = 16 + mlen
+            out.lo[:] = np.frombuffer(data, "<i8", n * 3, o).reshape(n, 3)
+            out.hi[:] = np.frombuffer(data, "<i8", n * 3, o + 24 * n).reshape(n, 3)
+            out.known[:] = np.frombuffer(data, "u1", n * 3, o + 48 * n).reshape(n, 3) == 1
+            if np.any(out.known & (out.lo > out.hi)):
+                return None
+            return out
+        except (ValueError, UnicodeDecodeError, struct.error):
+            return None
+
+    def save(self, path: str, sig: dict, cache: Optional[str] = None) -> None:
+        """Write (atomically) into the cache; a cache that cannot be written is left alone."""
+        p = self.path_for(path, cache)
+        meta = json.dumps({"format": "xsection-chunk-bounds", "signature": sig,
+                           "chunks": len(self)}).encode("utf-8")
+        try:
+            os.makedirs(os.path.dirname(p), exist_ok=True)
+            tmp = f"{p}.{os.getpid()}.partial"
+            with open(tmp, "wb") as f:
+                f.write(CHUNKS_MAGIC + struct.pack("<Q", len(meta)) + meta)
+                f.write(self.lo.astype("<i8").tobytes() + self.hi.astype("<i8").tobytes())
+                f.write(self.known.astype("u1").tobytes())
+            os.replace(tmp, p)
+            self.dirty = False
+        except OSError:
+            try:
+                os.remove(tmp)
+            except (OSError, UnboundLocalError):
+                pass
 
 
 def _valid_for(idx_path: str, sig: dict) -> Optional[IndexedSource]:
@@ -563,16 +667,29 @@ def cached_index(src: CloudSource, cache: Optional[str] = None, build: bool = Tr
     return IndexedSource(target)
 
 
-def auto_index(src: CloudSource) -> Optional[IndexedSource]:
-    """Policy for streamed sources: the index to use for slab queries, or None."""
+def index_mode() -> str:
+    """``$XSECTION_INDEX``: ``auto`` (default), ``always`` or ``never``."""
     mode = os.environ.get("XSECTION_INDEX", "auto").strip().lower()
     if mode in ("never", "off", "0", "no"):
+        return "never"
+    return "always" if mode == "always" else "auto"
+
+
+def auto_index(src: CloudSource) -> Optional[IndexedSource]:
+    """Policy for streamed sources: the index to use for slab queries, or None.
+
+    ``auto`` builds an index on the first slab query of a file of at least
+    ``$XSECTION_INDEX_MIN_POINTS`` points whose source allows it (``src.auto_build``:
+    E57, text; not LAS/LAZ, whose chunk bounds are learnt in the same pass as a section);
+    otherwise an index built already is used."""
+    mode = index_mode()
+    if mode == "never":
         return None
     try:
         min_pts = int(float(os.environ.get("XSECTION_INDEX_MIN_POINTS", AUTO_MIN_POINTS)))
     except ValueError:
         min_pts = AUTO_MIN_POINTS
-    if mode != "always" and src.count < min_pts:
+    if mode != "always" and (src.count < min_pts or not getattr(src, "auto_build", True)):
         # still use an index someone built already
         try:
             return cached_index(src, build=False)

@@ -217,6 +217,40 @@ class LocalWindow:
         del loc
         return Slab(self.plane, self.dmin, self.dmax, u, v, d, index, int(total), int(nonfinite))
 
+    # -- stored integers (LAS/LAZ) ---------------------------------------------------------------
+    def int_window(self, scale: float, offset: float):
+        """For an axis plane over stored integers q (file value q × scale + offset in float64, as
+        the LAS specification says, then − shift): the integers ``(a, b)`` whose value passes
+        the test, or None when none does.  The value is a monotone function of q, so the test
+        on the raw integers (a <= q <= b) keeps exactly the points the float64 test keeps."""
+        k = self.axis
+        s, o, sh = np.float64(scale), np.float64(offset), np.float64(self.shift[k])
+        lo, hi = np.float64(self.lo), np.float64(self.hi)
+
+        def f(q):
+            return (np.float64(q) * s + o) - sh
+
+        def first(pred):   # the smallest int32 q with pred(q), pred monotone; 2**31 if none
+            a, b = -(1 << 31), 1 << 31
+            while a < b:
+                m = (a + b) // 2
+                if pred(m):
+                    b = m
+                else:
+                    a = m + 1
+            return a
+        if s > 0:
+            qa, qb = first(lambda q: f(q) >= lo), first(lambda q: f(q) > hi) - 1
+        else:
+            qa, qb = first(lambda q: f(q) <= hi), first(lambda q: f(q) < lo) - 1
+        return (qa, qb) if qa <= qb else None
+
+    def slab_of_local(self, index: np.ndarray, local: np.ndarray, total: int, nonfinite: int = 0) -> Slab:
+        """The :class:`Slab` of the points ``index`` with (n, 3) local coordinates ``local``
+        (they passed the test)."""
+        u, v, d = self.coords(local)
+        return Slab(self.plane, self.dmin, self.dmax, u, v, d, index, int(total), int(nonfinite))
+
     # -- block by block ------------------------------------------------------------------------
     def _block_dtype(self, local):
         return np.float32 if (local.dtype == np.float32 and not np.any(self.shift)) else np.float64
@@ -267,6 +301,58 @@ class LocalWindow:
             pos += m
             del p
         return Slab(self.plane, self.dmin, self.dmax, u, v, d, index, int(total), int(bad + extra_nonfinite))
+
+
+# -- stored integers ------------------------------------------------------------------------
+def scaled_local(q: np.ndarray, scale: float, offset: float, shift: float) -> np.ndarray:
+    """Local float64 values of stored integers: q × scale + offset in float64 (the LAS rule,
+    the same operations as a reader's file coordinates), then − shift."""
+    out = np.multiply(q, scale, dtype=np.float64)
+    out += offset
+    if shift != 0.0:
+        out -= shift
+    return out
+
+
+class IntWindow:
+    """A :class:`LocalWindow` over stored integer coordinates (LAS/LAZ records): which
+    points of a chunk of records pass, tested on the raw integers for axis planes
+    (:meth:`LocalWindow.int_window`) and on the float64 values otherwise."""
+
+    def __init__(self, lw: LocalWindow, scales, offsets):
+        self.lw = lw
+        self.scales = [float(x) for x in scales]
+        self.offsets = [float(x) for x in offsets]
+        self.columns = lw.columns
+        self.qwin = lw.int_window(self.scales[lw.axis], self.offsets[lw.axis]) if lw.axis is not None else None
+        #: an axis plane whose window no stored integer can meet
+        self.empty = lw.axis is not None and self.qwin is None
+
+    def match(self, cols: dict) -> np.ndarray:
+        """Positions (in the chunk) of the points whose integer columns ``cols`` (k -> array) pass."""
+        lw = self.lw
+        if lw.axis is not None:
+            if self.qwin is None:
+                return np.zeros(0, np.int64)
+            v = cols[lw.axis]
+            m = v >= self.qwin[0]
+            m &= v <= self.qwin[1]
+            return np.flatnonzero(m)
+        vals = {k: scaled_local(cols[k], self.scales[k], self.offsets[k], lw.shift[k]) for k in self.columns}
+        return np.flatnonzero(lw.inside(lw.raw_values(vals)))
+
+    def local(self, q: np.ndarray) -> np.ndarray:
+        """(n, 3) float64 local coordinates of (n, 3) stored integers."""
+        out = np.empty(q.shape, dtype=np.float64)
+        for k in range(3):
+            out[:, k] = scaled_local(q[:, k], self.scales[k], self.offsets[k], self.lw.shift[k])
+        return out
+
+    def local_bounds(self, lo: np.ndarray, hi: np.ndarray):
+        """Exact local bounds of chunks from the (…, 3) bounds of their stored integers."""
+        a = self.local(np.asarray(lo, dtype=np.int64).reshape(-1, 3))
+        b = self.local(np.asarray(hi, dtype=np.int64).reshape(-1, 3))
+        return np.minimum(a, b), np.maximum(a, b)
 
 
 # -- reading points ------------------------------------------------------------------------

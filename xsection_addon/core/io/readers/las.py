@@ -23,14 +23,18 @@ one LAZ chunk per node (point format 6/7, LAS 1.4).
 from __future__ import annotations
 
 import io
+import mmap
 import os
 import struct
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Dict, Iterable, Optional, Sequence, Tuple
 
 import numpy as np
 
 from ...errors import XSectionError
-from ...section.slab import Slab, SlabWindow, scan_blocks
+from ...section.slab import SCAN_CHUNK, SCAN_WORKERS, IntWindow, Slab, SlabWindow, scan_blocks
 from .stream import BLOCK, StreamSource
 
 try:
@@ -135,41 +139,371 @@ class _LasAttributes:
         return xyz
 
 
-class LasSource(_LasAttributes, StreamSource):
-    """A LAS or LAZ file, read block by block."""
+# -- the header, validated before anything is allocated or decoded ----------------------
+#: (major, minor) -> the smallest public header of that version
+_MIN_HEADER = {0: 227, 1: 227, 2: 227, 3: 235, 4: 375}
+#: point format -> the size of its standard fields (a record may add extra bytes)
+_POINT_SIZES = {0: 20, 1: 28, 2: 26, 3: 34, 4: 57, 5: 63, 6: 30, 7: 36, 8: 38, 9: 59, 10: 67}
+#: more points than this in a header is damage, not data (a 13 TB LAS)
+MAX_POINTS = 1 << 39
+_PUBLIC = struct.Struct("<4sHH16sBB32s32sHHHIIBHI5I3d3d6d")   # LAS 1.0-1.2: 227 bytes
+_VLR = struct.Struct("<H16sHH32s")                              # 54 bytes
+_LASZIP = struct.Struct("<HHBBHIIqqH")                         # 34 bytes, then 6 per item
+_LASZIP_USER, _LASZIP_RECORD = b"laszip encoded", 22204
+#: LAZ item types of the layered (LAS 1.4) compressor -> layers per chunk (Byte14: one per byte)
+_LAYERS = {10: 9, 11: 1, 12: 2, 13: 1}
+_ITEMS = {0, 6, 7, 8, 9, 10, 11, 12, 13, 14}
 
-    def __init__(self, path: str):
+
+@dataclass
+class LasLayout:
+    """What the public header, the VLRs and (LAZ) the LASzip VLR say, checked against the
+    file's size and the format's limits (:func:`read_layout`)."""
+
+    path: str
+    size: int
+    version: Tuple[int, int]
+    header_size: int
+    offset: int               # of the point data
+    point_format: int
+    compressed: bool
+    record: int               # bytes per point record
+    count: int
+    scales: np.ndarray
+    offsets: np.ndarray
+    mins: np.ndarray
+    maxs: np.ndarray
+    laszip: Optional[bytes] = None
+    #: (compressor, chunk size, [(item type, size)]) of the LASzip VLR
+    laz: Optional[tuple] = None
+
+
+def _bad(name: str, what: str) -> XSectionError:
+    return XSectionError(f"malformed LAS header in {name}: {what}")
+
+
+def read_layout(path: str) -> LasLayout:
+    """The header of a LAS/LAZ file, validated: every count, offset and length is checked
+    against the file's size (and LAZ's LASzip VLR against the point format) before
+    laspy or lazrs are given the file, so a damaged header is a one-line error, not a
+    loop over 4 billion VLRs or an allocation of gigabytes."""
+    name = os.path.basename(path)
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        head = f.read(375)
+        if len(head) < _PUBLIC.size or head[:4] != b"LASF":
+            raise _bad(name, "not a LAS file (no LASF signature)" if head[:4] != b"LASF"
+                       else f"the file ends inside the header ({len(head)} bytes)")
+        h = _PUBLIC.unpack_from(head)
+        major, minor, hsize, offset, nvlr, pf_raw, rec_len, legacy = h[4], h[5], *h[10:16]
+        scales, offsets = np.array(h[21:24]), np.array(h[24:27])
+        mx = np.array(h[27:33])
+        maxs, mins = mx[0::2], mx[1::2]
+        if major != 1 or minor not in _MIN_HEADER:
+            raise _bad(name, f"unsupported LAS version {major}.{minor}")
+        if hsize < _MIN_HEADER[minor] or hsize > size:
+            raise _bad(name, f"header size {hsize} (LAS {major}.{minor} needs {_MIN_HEADER[minor]}, "
+                             f"the file has {size} bytes)")
+        if offset < hsize or offset > size:
+            raise _bad(name, f"offset to the point data {offset} lies outside the file ({size} bytes) "
+                             f"or inside the header ({hsize} bytes)")
+        if nvlr > (offset - hsize) // _VLR.size:
+            raise _bad(name, f"{nvlr} VLRs cannot fit in the {offset - hsize} bytes before the point data")
+        pf = pf_raw & 0x3F
+        compressed = bool(pf_raw & 0xC0)
+        if pf not in _POINT_SIZES:
+            raise _bad(name, f"unknown point format {pf}")
+        if rec_len < _POINT_SIZES[pf]:
+            raise _bad(name, f"point records of {rec_len} bytes are shorter than point format {pf} "
+                             f"({_POINT_SIZES[pf]} bytes)")
+        count = legacy
+        if minor >= 4:
+            evlr_start, nevlr, count14 = struct.unpack_from("<QIQ", head, 235)
+            count = count14 or legacy
+            if evlr_start and (evlr_start < offset or evlr_start > size or nevlr > (size - evlr_start) // 60):
+                raise _bad(name, f"{nevlr} extended VLRs at byte {evlr_start} do not fit in the file "
+                                 f"({size} bytes)")
+            if not evlr_start and nevlr:
+                raise _bad(name, f"{nevlr} extended VLRs but no offset to them")
+        if count > MAX_POINTS:
+            raise _bad(name, f"a point count of {count}")
+        if not (np.all(np.isfinite(scales)) and np.all(scales != 0) and np.all(np.isfinite(offsets))):
+            raise _bad(name, f"scale factors {scales.tolist()}, offsets {offsets.tolist()}")
+        laszip = None
+        pos = hsize
+        for i in range(nvlr):
+            f.seek(pos)
+            raw = f.read(_VLR.size)
+            if len(raw) < _VLR.size:
+                raise _bad(name, f"VLR {i + 1} of {nvlr} runs past the end of the file")
+            _, user, rid, length, _ = _VLR.unpack(raw)
+            if pos + _VLR.size + length > offset:
+                raise _bad(name, f"VLR {i + 1} of {nvlr} ({length} bytes) runs into the point data")
+            if user.rstrip(b"\0") == _LASZIP_USER and rid == _LASZIP_RECORD:
+                laszip = f.read(length)
+            pos += _VLR.size + length
+    if not compressed:
+        need = offset + count * rec_len
+        if need > size:
+            found = max(0, (size - offset) // rec_len)
+            raise XSectionError(f"truncated LAS: the header declares {count} points but the data "
+                                f"ends after {found}")
+    layout = LasLayout(path, size, (major, minor), hsize, offset, pf, compressed, rec_len, int(count),
+                       scales, offsets, mins, maxs, laszip)
+    if compressed:
+        layout.laz = _check_laszip(name, layout)
+    return layout
+
+
+def _check_laszip(name: str, L: LasLayout) -> tuple:
+    """The LASzip VLR, checked against the point format (what lazrs sizes its buffers by)."""
+    v = L.laszip
+    if v is None:
+        raise XSectionError(f"malformed LAZ file {name}: no LASzip VLR (compressed points, but no "
+                            f"description of their compression)")
+    if len(v) < _LASZIP.size:
+        raise XSectionError(f"malformed LAZ file {name}: a LASzip VLR of {len(v)} bytes")
+    compressor, _, _, _, _, _, chunk, _, _, nitems = _LASZIP.unpack_from(v)
+    if len(v) != _LASZIP.size + 6 * nitems or not 1 <= nitems <= 16:
+        raise XSectionError(f"malformed LAZ file {name}: a LASzip VLR of {len(v)} bytes for {nitems} items")
+    items = [struct.unpack_from("<HHH", v, _LASZIP.size + 6 * i)[:2] for i in range(nitems)]
+    if any(t not in _ITEMS for t, _ in items) or sum(s for _, s in items) != L.record:
+        raise XSectionError(f"malformed LAZ file {name}: LASzip items {items} do not make the "
+                            f"{L.record}-byte point records")
+    layered = L.point_format >= 6
+    if compressor != (3 if layered else 2):
+        raise XSectionError(f"unsupported LAZ compressor {compressor} in {name} (point format "
+                            f"{L.point_format} needs the {'layered' if layered else 'pointwise'} chunked one)")
+    if chunk == 0:
+        raise XSectionError(f"malformed LAZ file {name}: a chunk size of 0 points")
+    return compressor, chunk, items
+
+
+@dataclass
+class LazChunks:
+    """The chunk table of a LAZ file: byte offset and point count of every chunk, checked
+    against the file's size and the header's point count."""
+
+    offsets: np.ndarray       # int64, n + 1 (the last is the end of the last chunk)
+    counts: np.ndarray        # int64, n
+    starts: np.ndarray        # int64, n + 1 (first point of each chunk)
+
+    def __len__(self):
+        return len(self.counts)
+
+
+def read_chunk_table(f, L: LasLayout) -> LazChunks:
+    """Read and check the chunk table of ``L``'s LAZ file (open as ``f``)."""
+    name = os.path.basename(L.path)
+    data0 = L.offset + 8
+
+    def damaged(what):
+        return XSectionError(f"corrupt LAZ data in {name}: {what} (a damaged chunk table)")
+    f.seek(L.offset)
+    raw = f.read(8)
+    if len(raw) < 8:
+        raise damaged("the file ends before its chunk table offset")
+    table = struct.unpack("<q", raw)[0]
+    if table == -1 and L.size >= data0 + 8:           # a writer that put the offset at the end
+        f.seek(L.size - 8)
+        table = struct.unpack("<q", f.read(8))[0]
+    if not data0 <= table <= L.size - 8:
+        raise damaged(f"the chunk table offset {table} lies outside the point data "
+                      f"(bytes {data0}..{L.size})")
+    f.seek(table)
+    version, n = struct.unpack("<II", f.read(8))
+    _, chunk, _ = L.laz
+    variable = chunk == 0xFFFFFFFF
+    want = None if variable else -(-L.count // chunk)
+    if version != 0 or n > table - data0 or (want is not None and n != want) or (L.count and not n):
+        raise damaged(f"{n} chunks (version {version}) for {L.count} points in {table - data0} bytes")
+    if n == 0:
+        return LazChunks(np.full(1, data0, np.int64), np.zeros(0, np.int64), np.zeros(1, np.int64))
+    f.seek(L.offset)
+    try:
+        entries = lazrs.read_chunk_table(f, lazrs.LazVlr(L.laszip))
+    except Exception as exc:
+        raise damaged(_first_line(exc))
+    except BaseException as exc:                 # a Rust panic (pyo3 PanicException)
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise
+        raise damaged(_first_line(exc))
+    if len(entries) != n:
+        raise damaged(f"{len(entries)} of {n} chunk entries")
+    arr = np.array(entries, dtype=np.int64).reshape(-1, 2)
+    counts, nbytes = arr[:, 0], arr[:, 1]
+    if not variable:
+        counts = np.full(n, chunk, np.int64)
+        counts[-1] = L.count - chunk * (n - 1)
+    if np.any(nbytes <= 0) or int(nbytes.sum()) != table - data0:
+        raise damaged(f"chunk sizes that add up to {int(nbytes.sum())} bytes, not {table - data0}")
+    if np.any(counts <= 0) or int(counts.sum()) != L.count:
+        raise damaged(f"chunks that hold {int(counts.sum())} points, not {L.count}")
+    offsets = np.concatenate([[data0], data0 + np.cumsum(nbytes)]).astype(np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return LazChunks(offsets, counts, starts)
+
+
+def _check_layers(name: str, buf, parts, L: LasLayout) -> None:
+    """Layered (LAS 1.4) chunks start with the first point, their point count and the byte
+    size of every layer; lazrs allocates those sizes as they are, so they are checked
+    against the chunk's bytes first."""
+    _, _, items = L.laz
+    nlayers = sum(_LAYERS.get(t, s) if t != 0 else 0 for t, s in items)
+    head = L.record + 4 + 4 * nlayers
+    pos = 0
+    for nbytes, npts in parts:
+        if nbytes < head:
+            raise XSectionError(f"corrupt LAZ data in {name}: a chunk of {nbytes} bytes")
+        cnt = struct.unpack_from("<I", buf, pos + L.record)[0]
+        sizes = struct.unpack_from(f"<{nlayers}I", buf, pos + L.record + 4)
+        if cnt != npts or sum(sizes) > nbytes - head:
+            raise XSectionError(f"corrupt LAZ data in {name}: a chunk says {cnt} points and "
+                                f"{sum(sizes)} bytes of layers, its table entry {npts} points and {nbytes} bytes")
+        pos += nbytes
+
+
+class LazDecoder:
+    """Decodes runs of LAZ chunks (or COPC nodes) with lazrs, in parallel, bounded: only
+    chunks whose table entries and (layered) chunk headers were checked; any decoder
+    exception or panic becomes a one-line error."""
+
+    def __init__(self, L: LasLayout, point_format):
+        self.L = L
+        self.dtype = point_format.dtype()
+        self._f = open(L.path, "rb")
+        self._lock = threading.Lock()
+        self.bytes_read = 0
+        self.chunks_decoded = 0
+
+    def close(self):
+        self._f.close()
+
+    def read(self, offset: int, nbytes: int) -> bytearray:
+        buf = bytearray(nbytes)
+        with self._lock:
+            self._f.seek(offset)
+            got = self._f.readinto(buf)
+            self.bytes_read += nbytes
+        if got != nbytes:
+            raise XSectionError(f"truncated LAZ: {os.path.basename(self.L.path)} ends inside its point data")
+        return buf
+
+    def decode(self, offset: int, parts: Sequence[Tuple[int, int]]) -> np.ndarray:
+        """The records of consecutive chunks starting at byte ``offset``: ``parts`` = their
+        (bytes, points)."""
+        name = os.path.basename(self.L.path)
+        total = int(sum(p for _, p in parts))
+        data = self.read(offset, int(sum(b for b, _ in parts)))
+        if self.L.point_format >= 6:
+            _check_layers(name, data, parts, self.L)
+        try:
+            out = np.empty(total * self.L.record, np.uint8)
+        except MemoryError:
+            raise XSectionError(f"corrupt LAZ data in {name}: chunks of {total} points do not fit in memory")
+        try:
+            lazrs.decompress_points_with_chunk_table(bytes(data), self.L.laszip, out,
+                                                     [(int(p), int(b)) for b, p in parts])
+        except Exception as exc:
+            raise XSectionError(f"corrupt LAZ data in {name}: {_first_line(exc)}")
+        except BaseException as exc:             # a Rust panic (pyo3 PanicException)
+            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                raise
+            raise XSectionError(f"corrupt LAZ data in {name}: {_first_line(exc)}")
+        self.chunks_decoded += len(parts)
+        return out.view(self.dtype)
+
+
+class LasSource(_LasAttributes, StreamSource):
+    """A LAS or LAZ file (see the module docstring): LAS memory-mapped, LAZ decoded chunk by chunk."""
+
+    #: the automatic policy builds no .xsidx for it: its chunk bounds, learnt in the same pass
+    #: as a section, are its index (an .xsidx is used when one was built)
+    auto_build = False
+
+    def __init__(self, path: str, layout: Optional[LasLayout] = None):
         super().__init__(path)
         name = os.path.basename(path)
+        self.layout = L = layout or read_layout(path)
         try:
             with laspy.open(path) as r:
                 self.header = r.header
         except _LAS_ERRORS as exc:
             raise XSectionError(f"malformed LAS/LAZ header in {name}: {_first_line(exc)}")
         h = self.header
-        self.format = "laz" if h.are_points_compressed else "las"
-        if h.point_count < 0:  # pragma: no cover - laspy validates
-            raise XSectionError(f"malformed LAS header in {name}: negative point count")
-        if not np.all(np.isfinite(h.scales)) or np.any(np.asarray(h.scales) == 0):
-            raise XSectionError(f"malformed LAS header in {name}: scale factors {list(h.scales)}")
-        if not h.are_points_compressed:
-            need = h.offset_to_point_data + h.point_count * h.point_format.size
-            have = os.path.getsize(path)
-            if have < need:
-                found = max(0, (have - h.offset_to_point_data) // h.point_format.size)
-                raise XSectionError(f"truncated LAS: the header declares {h.point_count} points "
-                                    f"but the data ends after {found}")
+        self.format = "laz" if L.compressed else "las"
+        if h.point_format.size != L.record:
+            raise _bad(name, f"point records of {L.record} bytes, point format {L.point_format} "
+                             f"with its extra bytes makes {h.point_format.size}")
         self._init_attributes(h.point_format)
+        self._rec = None
+        self._mm = None
+        self._decoder = None
+        self._chunk_points = SCAN_CHUNK
+        if L.compressed:
+            with open(path, "rb") as f:
+                self.laz_chunks = read_chunk_table(f, L)
+            self._decoder = LazDecoder(L, h.point_format)
+        else:
+            self.laz_chunks = None
+        self._bounds_cache = None
+        self._bounds_sig = None
+        #: chunks read (LAS) or decoded (LAZ) by slab queries, for the tests and benchmarks
+        self.chunks_scanned = 0
+
+    def __del__(self):
+        try:
+            if self._decoder is not None:
+                self._decoder.close()
+        except Exception:
+            pass
 
     def _count(self):
-        return int(self.header.point_count)
+        return int(self.layout.count)
 
     def _bounds(self):
-        h = self.header
-        lo, hi = np.asarray(h.mins, float), np.asarray(h.maxs, float)
+        L = self.layout
+        lo, hi = np.asarray(L.mins, float), np.asarray(L.maxs, float)
         if self.count and np.all(lo == 0) and np.all(hi == 0):
             return None  # writers that leave the bounds empty
+        # a box no stored integer can reach (or upside down) is damage: not trusted
+        reach = np.abs(L.scales) * 2.0 ** 31 + np.abs(L.offsets) + 1.0
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)
+                and np.all(np.abs(lo) <= reach) and np.all(np.abs(hi) <= reach)):
+            return None
         return lo, hi
+
+    # -- LAS: the point records as a memory map ------------------------------------------
+    def records(self) -> np.ndarray:
+        """The point records of an uncompressed LAS, a read-only memory-mapped structured array."""
+        if self._rec is None:
+            L = self.layout
+            if L.count == 0:
+                self._rec = np.zeros(0, dtype=self.header.point_format.dtype())
+            else:
+                with open(self.path, "rb") as f:
+                    self._mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+                self._rec = np.ndarray((L.count,), dtype=self.header.point_format.dtype(), buffer=self._mm,
+                                       offset=L.offset)
+        return self._rec
+
+    def _release(self, start: int, stop: int) -> None:
+        """Let the pages of records ``start .. stop`` go from this process (they stay in the
+        page cache): a scan of a file bigger than memory keeps its memory bounded."""
+        mm = self._mm
+        if mm is None or not hasattr(mm, "madvise"):
+            return
+        ps = mmap.PAGESIZE
+        a = -(-(self.layout.offset + start * self.layout.record) // ps) * ps
+        b = (self.layout.offset + stop * self.layout.record) // ps * ps
+        if b > a:
+            try:
+                mm.madvise(mmap.MADV_DONTNEED, a, b - a)
+            except (OSError, ValueError):
+                pass
+
+    def _packed(self, rec) -> "laspy.PackedPointRecord":
+        return laspy.PackedPointRecord(rec, self.header.point_format)
 
     def _blocks(self, start=0, stop=None, attrs=()):
         n = self.count
@@ -177,39 +511,70 @@ class LasSource(_LasAttributes, StreamSource):
         pos = int(start)
         if pos >= stop:
             return
-        name = os.path.basename(self.path)
-        # LAZ decodes damaged chunks into garbage without complaint: points outside the
-        # header's bounding box are the tell-tale (not checked for LAS, whose data is raw)
-        check = self._bounds() if self.format == "laz" else None
-        try:
-            with laspy.open(self.path) as r:
-                if pos:
-                    r.seek(pos)
-                while pos < stop:
-                    want = min(BLOCK, stop - pos)
-                    try:
-                        rec = r.read_points(want)
-                    except _LAS_ERRORS as exc:
-                        raise XSectionError(f"corrupt {self.format.upper()} data in {name} in the block "
-                                            f"of points {pos}..{pos + want}: {_first_line(exc)}")
-                    if len(rec) == 0:
-                        raise XSectionError(f"truncated {self.format.upper()}: the header declares {n} "
-                                            f"points but the data ends after {pos}")
-                    xyz = self._xyz_of(rec)
-                    if check is not None:
-                        self._check_bounds(xyz, pos, check)
-                    yield pos, xyz, self._attrs_of(rec, attrs)
-                    pos += len(rec)
-        except _LAS_ERRORS as exc:
-            raise XSectionError(f"corrupt {self.format.upper()} data in {name}: {_first_line(exc)}")
+        if not self.layout.compressed:
+            rec = self.records()
+            while pos < stop:
+                e = min(stop, pos + BLOCK)
+                sub = self._packed(np.array(rec[pos:e]))
+                self._release(pos, e)
+                yield pos, self._xyz_of(sub), self._attrs_of(sub, attrs)
+                pos = e
+            return
+        ch = self.laz_chunks
+        first = int(np.searchsorted(ch.starts, pos, side="right") - 1)
+        last = int(np.searchsorted(ch.starts, stop, side="left"))
+        check = self._bounds()
+        for a, b in self._groups(range(first, last)):
+            rec = self._decode(a, b)
+            c0 = int(ch.starts[a])
+            lo, hi = max(pos, c0) - c0, min(stop, int(ch.starts[b])) - c0
+            sub = self._packed(rec[lo:hi])
+            xyz = self._xyz_of(sub)
+            if check is not None:
+                self._check_bounds(xyz, c0 + lo, check)
+            yield c0 + lo, xyz, self._attrs_of(sub, attrs)
+
+    # -- LAZ: chunks ---------------------------------------------------------------------
+    def _groups(self, ids, max_points: int = None):
+        """Runs ``(a, b)`` of consecutive chunk ids (of ``ids``, sorted) of at most
+        ``max_points`` points (:data:`BLOCK`), or one chunk when it is bigger."""
+        max_points = BLOCK if max_points is None else max_points
+        counts = self.laz_chunks.counts
+        a = b = None
+        n = 0
+        for i in ids:
+            i = int(i)
+            if a is not None and (i != b or n + counts[i] > max_points):
+                yield a, b
+                a = None
+            if a is None:
+                a, b, n = i, i, 0
+            b += 1
+            n += int(counts[i])
+        if a is not None:
+            yield a, b
+
+    def _decode(self, a: int, b: int) -> np.ndarray:
+        ch = self.laz_chunks
+        parts = [(int(ch.offsets[i + 1] - ch.offsets[i]), int(ch.counts[i])) for i in range(a, b)]
+        return self._decoder.decode(int(ch.offsets[a]), parts)
 
     def _check_bounds(self, xyz, pos, bounds):
         lo, hi = bounds
-        tol = 1.5 * np.abs(np.asarray(self.header.scales, float)) + 1e-9 * np.maximum(np.abs(lo), np.abs(hi))
+        tol = 1.5 * np.abs(np.asarray(self.layout.scales, float)) + 1e-9 * np.maximum(np.abs(lo), np.abs(hi))
         if len(xyz) and (np.any(xyz.min(axis=0) < lo - tol) or np.any(xyz.max(axis=0) > hi + tol)):
             raise XSectionError(f"corrupt LAZ data in {os.path.basename(self.path)}: points "
                                 f"{pos}..{pos + len(xyz)} decode outside the header's bounding box "
                                 f"(a damaged chunk)")
+
+    def _gather(self, index, attrs=()):
+        if self.layout.compressed:
+            return super()._gather(index, attrs)
+        index = np.asarray(index, dtype=np.int64).reshape(-1)
+        if len(index) and (index.min() < 0 or index.max() >= self.count):
+            raise IndexError("point index out of range")
+        sub = self._packed(self.records()[index])
+        return self._xyz_of(sub), self._attrs_of(sub, attrs)
 
     def sample_local(self, n: int) -> np.ndarray:
         """About ``n`` local points from 64 windows spread over the file."""
@@ -224,6 +589,127 @@ class LasSource(_LasAttributes, StreamSource):
                 parts.append(loc)
         return np.concatenate(parts)
 
+    # -- slab queries ------------------------------------------------------------------
+    def _signature(self) -> dict:
+        from .. import index as index_mod
+        sig = index_mod.file_signature(self.path)
+        sig.update(format=self.format, count=self.count,
+                   chunks=len(self.laz_chunks) if self.laz_chunks is not None else -(-self.count // self._chunk_points),
+                   chunk_points=0 if self.laz_chunks is not None else self._chunk_points)
+        return sig
+
+    def chunk_bounds(self):
+        """The bounds of every chunk (:class:`~xsection_addon.core.io.index.ChunkBounds`): kept
+        with the open source, loaded from the cache, learnt by the scans."""
+        if self._bounds_cache is None:
+            from .. import index as index_mod
+            sig = self._signature()
+            got = None
+            if index_mod.index_mode() != "never":
+                got = index_mod.ChunkBounds.load(self.path, sig)
+            self._bounds_sig = sig
+            self._bounds_cache = got or index_mod.ChunkBounds(sig["chunks"])
+        return self._bounds_cache
+
+    def _keep_bounds(self) -> None:
+        b = self._bounds_cache
+        if b is not None and b.dirty:
+            from .. import index as index_mod
+            if index_mod.index_mode() != "never":
+                b.save(self.path, self._bounds_sig)
+
+    def select(self, window: SlabWindow, progress=None) -> Slab:
+        """The slab query: the cached ``.xsidx`` when there is one, else a parallel scan of the
+        chunks that can hold the slab — LAS: the memory-mapped column along the normal; LAZ:
+        the chunks decoded by lazrs — learning every chunk's bounds on the way."""
+        idx = self.spatial_index()
+        if idx is not None:
+            return idx.select(window, progress=progress, source_order=True)
+        lw = window.in_local(self.shift)
+        iw = IntWindow(lw, self.layout.scales, self.layout.offsets)
+        bounds = self.chunk_bounds()
+        ids = bounds.candidates(iw)
+        if self.layout.compressed:
+            parts = self._scan_laz(iw, ids, bounds, progress)
+        else:
+            parts = self._scan_las(iw, ids, bounds, progress)
+        self._keep_bounds()
+        self.chunks_scanned += len(ids)
+        parts = [p for p in parts if len(p[0])]
+        index = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
+        q = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, 3), np.int32)
+        del parts
+        return lw.slab_of_local(index, iw.local(q), self.count)
+
+    def _scan_las(self, iw, ids, bounds, progress):
+        """Threads over the memory-mapped records: per chunk the column(s) the window tests,
+        copied to a small buffer, tested; the other columns of the points that pass gathered
+        while their pages are in memory; the pages let go."""
+        rec = self.records()
+        cols = [rec["X"], rec["Y"], rec["Z"]]
+        n, size = self.count, self._chunk_points
+        tested = iw.columns
+
+        def run(chunk_ids):
+            bufs = {k: np.empty(size, np.int32) for k in tested}
+            out = []
+            for c in chunk_ids.tolist():
+                s0, e = c * size, min(n, (c + 1) * size)
+                vals = {}
+                for k in tested:
+                    v = bufs[k][:e - s0]
+                    np.copyto(v, cols[k][s0:e])
+                    vals[k] = v
+                    bounds.learn([c], k, v.min(), v.max())
+                idx = iw.match(vals)
+                q = np.empty((len(idx), 3), np.int32)
+                for k in range(3):
+                    q[:, k] = vals[k][idx] if k in vals else cols[k][s0:e][idx]
+                self._release(s0, e)
+                out.append((idx + s0, q))
+            return out
+        return _threaded(ids, run, progress)
+
+    def _scan_laz(self, iw, ids, bounds, progress):
+        """The chunks ``ids`` decoded in runs (lazrs, parallel over chunks), each run tested
+        while the next is decoded; every chunk's bounds learnt, the damage check applied."""
+        ch = self.laz_chunks
+        check = self._bounds()
+        total = int(ch.counts[ids].sum()) if len(ids) else 0
+
+        def blocks():
+            for a, b in self._groups(ids):
+                yield (a, b), self._decode(a, b)
+
+        def part(key, rec):
+            a, b = key
+            q3 = [rec["X"], rec["Y"], rec["Z"]]
+            cuts = (ch.starts[a:b] - ch.starts[a]).astype(np.int64)
+            for k in range(3):
+                bounds.learn(np.arange(a, b), k, np.minimum.reduceat(q3[k], cuts), np.maximum.reduceat(q3[k], cuts))
+            if check is not None:
+                lo = iw.local(bounds.lo[a:b]) + self.shift
+                hi = iw.local(bounds.hi[a:b]) + self.shift
+                self._check_bounds(np.concatenate([lo, hi]), int(ch.starts[a]), check)
+            idx = iw.match({k: q3[k] for k in iw.columns})
+            q = np.stack([q3[k][idx] for k in range(3)], axis=1)
+            return idx + int(ch.starts[a]), q
+        return scan_blocks(blocks(), part, total, progress)
+
+
+def _threaded(ids: np.ndarray, run, progress, workers: int = SCAN_WORKERS):
+    """``run(chunk ids)`` over contiguous shares of ``ids`` on ``workers`` threads, results in order."""
+    if len(ids) == 0:
+        return []
+    shares = [s for s in np.array_split(ids, min(len(ids), 4 * workers)) if len(s)]
+    out = []
+    with ThreadPoolExecutor(workers) as pool:
+        for k, got in enumerate(pool.map(run, shares)):
+            out.extend(got)
+            if progress is not None:
+                progress((k + 1) / len(shares), "selecting slab")
+    return out
+
 
 # -- COPC ---------------------------------------------------------------------------
 class CopcSource(_LasAttributes, StreamSource):
@@ -232,10 +718,11 @@ class CopcSource(_LasAttributes, StreamSource):
     format = "copc"
     indexable = False  # it is an index already
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, layout: Optional[LasLayout] = None):
         super().__init__(path)
         self.bytes_read = 0
         name = os.path.basename(path)
+        self.layout = layout or read_layout(path)
         root_off, root_size = copc_hierarchy_root(path)
         if root_size == 0 or root_off == 0 or root_off + root_size > os.path.getsize(path):
             raise XSectionError(f"COPC file {name} has no octree hierarchy (the COPC info VLR points to "
@@ -259,7 +746,12 @@ class CopcSource(_LasAttributes, StreamSource):
             raise XSectionError(f"COPC file {name} has no octree hierarchy (the hierarchy EVLR is "
                                 f"missing or empty): cannot read it as COPC")
         self._load_hierarchy()
+        if self._count() != self.layout.count:
+            r.source.close()
+            raise XSectionError(f"COPC file {name}: its octree nodes hold {self._count()} points, "
+                                f"its header says {self.layout.count}")
         self._init_attributes(self.header.point_format)
+        self._decoder = LazDecoder(self.layout, self.header.point_format)
 
     def _load_hierarchy(self):
         """Every node (all hierarchy pages), sorted by file offset."""
@@ -314,19 +806,20 @@ class CopcSource(_LasAttributes, StreamSource):
         return np.asarray(h.mins, float), np.asarray(h.maxs, float)
 
     def _decompress(self, ids: Sequence[int]):
-        """Points of the nodes ``ids`` (sorted by offset), in that order."""
-        nodes = []
+        """Points of the nodes ``ids`` (sorted by offset), in that order: runs of nodes adjacent
+        in the file decoded together (checked and bounded, see :class:`LazDecoder`)."""
+        parts = []
         for i in ids:
             e = self._nodes[i]
-            nd = laspy.copc.OctreeNode()
-            nd.key, nd.offset, nd.byte_size, nd.point_count = e.key, e.offset, e.byte_size, e.point_count
-            nodes.append(nd)
             self.bytes_read += e.byte_size
-        try:
-            return self._reader._fetch_and_decompress_points_of_nodes(nodes)
-        except _LAS_ERRORS as exc:
-            raise XSectionError(f"corrupt COPC data in {os.path.basename(self.path)} (octree nodes "
-                                f"{[str(self._nodes[i].key) for i in ids[:3]]}…): {_first_line(exc)}")
+            if parts and parts[-1][0] + parts[-1][1] == e.offset:
+                parts[-1][1] += e.byte_size
+                parts[-1][2].append((e.byte_size, e.point_count))
+            else:
+                parts.append([e.offset, e.byte_size, [(e.byte_size, e.point_count)]])
+        recs = [self._decoder.decode(off, chunks) for off, _, chunks in parts]
+        rec = recs[0] if len(recs) == 1 else np.concatenate(recs)
+        return laspy.PackedPointRecord(rec, self.header.point_format)
 
     def _batches(self, ids: Sequence[int], max_points: int = BLOCK):
         batch, n = [], 0
@@ -383,8 +876,10 @@ class CopcSource(_LasAttributes, StreamSource):
 
 
 def open_las(path: str):
-    """A ``.las``/``.laz`` file: a :class:`CopcSource` when it is COPC, else a :class:`LasSource`."""
-    return CopcSource(path) if is_copc(path) else LasSource(path)
+    """A ``.las``/``.laz`` file: a :class:`CopcSource` when it is COPC, else a :class:`LasSource`
+    (the header validated first, :func:`read_layout`)."""
+    layout = read_layout(path)
+    return CopcSource(path, layout) if is_copc(path) else LasSource(path, layout)
 
 
 # -- writers ---------------------------------------------------------------------------
