@@ -295,6 +295,11 @@ def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Opt
 
 
 # -- reading -----------------------------------------------------------------------
+class DamagedIndex(XSectionError):
+    """An ``.xsidx`` whose structure or data does not add up: never trusted (a cached one is
+    rebuilt from its source, a given one is a one-line error)."""
+
+
 class IndexedSource(BlockSource):
     """A ``.xsidx`` file as a source that answers slab queries from the cells they touch."""
 
@@ -309,31 +314,119 @@ class IndexedSource(BlockSource):
         except OSError as exc:
             raise XSectionError(f"cannot read {os.path.basename(path)}: {exc.strerror}")
         try:
-            head = os.pread(self._fd, HEADER_SIZE, 0)
-            if len(head) < HEADER.size or head[:8] != MAGIC:
-                raise XSectionError(f"{os.path.basename(path)} is not an xsection index (bad magic)")
-            _, toff, tcount, poff, pcount, moff, mlen = HEADER.unpack(head[:HEADER.size])
-            size = os.fstat(self._fd).st_size
-            if toff == 0 or moff + mlen > size or toff + tcount * CELL_DTYPE.itemsize > size:
-                raise XSectionError(f"truncated xsection index {os.path.basename(path)} "
-                                    f"(an interrupted build?): delete it and index again")
-            try:
-                self.meta = json.loads(os.pread(self._fd, mlen, moff).decode("utf-8"))
-            except (UnicodeDecodeError, ValueError) as exc:
-                raise XSectionError(f"corrupt metadata in {os.path.basename(path)}: {exc}")
-            self.cells = np.frombuffer(os.pread(self._fd, tcount * CELL_DTYPE.itemsize, toff),
-                                       dtype=CELL_DTYPE)
-            nb = len(self.meta["blocks"])
-            self.pages = np.frombuffer(os.pread(self._fd, pcount * (2 + nb) * 8, poff),
-                                       dtype="<i8").reshape(pcount, 2 + nb)
+            self._open()
         except Exception:
             os.close(self._fd)
             raise
-        self._shift = np.asarray(self.meta["shift"], dtype=np.float64)
-        self._attrs = {a["name"]: (np.dtype(a["dtype"]), int(a["width"])) for a in self.meta["attributes"]}
-        self._block_col = {b: 2 + i for i, b in enumerate(self.meta["blocks"])}
+
+    def _damaged(self, what: str) -> DamagedIndex:
+        return DamagedIndex(f"damaged xsection index {os.path.basename(self.path)}: {what} "
+                            f"(delete it and index again)")
+
+    def _open(self) -> None:
+        """Read and check the header, the metadata and both tables against the file's size
+        and each other, before anything is trusted (see :class:`DamagedIndex`)."""
+        name = os.path.basename(self.path)
+        size = os.fstat(self._fd).st_size
+        head = os.pread(self._fd, HEADER_SIZE, 0)
+        if len(head) < HEADER.size or head[:8] != MAGIC:
+            raise XSectionError(f"{name} is not an xsection index (bad magic)")
+        _, toff, tcount, poff, pcount, moff, mlen = HEADER.unpack(head[:HEADER.size])
+        if toff == 0 or moff == 0:
+            raise XSectionError(f"truncated xsection index {name} (an interrupted build?): "
+                                f"delete it and index again")
+        for what, off, n in (("cell table", toff, tcount * CELL_DTYPE.itemsize), ("metadata", moff, mlen)):
+            if off < HEADER_SIZE or n > size or off + n > size:
+                raise XSectionError(f"truncated xsection index {name} (its {what} lies past the end "
+                                    f"of the file): delete it and index again")
+        if mlen > (64 << 20):
+            raise self._damaged(f"{mlen} bytes of metadata")
+        try:
+            meta = json.loads(os.pread(self._fd, mlen, moff).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise XSectionError(f"corrupt metadata in {name}: {exc}")
+        self.meta = meta = self._check_meta(meta, tcount, pcount)
+        nb = len(meta["blocks"])
+        if poff < HEADER_SIZE or pcount * (2 + nb) * 8 > size or poff + pcount * (2 + nb) * 8 > size:
+            raise self._damaged("the page table lies past the end of the file")
+        self.cells = np.frombuffer(os.pread(self._fd, tcount * CELL_DTYPE.itemsize, toff), dtype=CELL_DTYPE)
+        self.pages = np.frombuffer(os.pread(self._fd, pcount * (2 + nb) * 8, poff),
+                                   dtype="<i8").reshape(pcount, 2 + nb)
+        self._shift = np.asarray(meta["shift"], dtype=np.float64)
+        self._attrs = {a["name"]: (np.dtype(a["dtype"]), int(a["width"])) for a in meta["attributes"]}
+        self._block_col = {b: 2 + i for i, b in enumerate(meta["blocks"])}
+        self._check_tables(min(toff, poff, moff))
         self._cols = None
-        self._nonfinite = int(self.meta.get("nonfinite_dropped", 0))
+        self._nonfinite = int(meta["nonfinite_dropped"])
+        src = meta.get("source") or {}
+        self._source_count = src.get("count") if isinstance(src.get("count"), int) else None
+
+    def _check_meta(self, meta, tcount: int, pcount: int) -> dict:
+        def num(x):
+            return isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+        if not isinstance(meta, dict):
+            raise self._damaged("its metadata is not an object")
+        want = {"version": int, "count": int, "nonfinite_dropped": int, "shift": list, "attributes": list,
+                "blocks": list, "source_order": bool, "cells": int, "pages": int}
+        for k, t in want.items():
+            if not isinstance(meta.get(k), t) or (t is int and isinstance(meta.get(k), bool)):
+                raise self._damaged(f"metadata '{k}' is {meta.get(k)!r}")
+        if meta["version"] != VERSION:
+            raise XSectionError(f"{os.path.basename(self.path)} is an xsection index of version "
+                                f"{meta['version']}, this xsection reads version {VERSION}: index again")
+        if meta["count"] < 0 or meta["nonfinite_dropped"] < 0 or meta["cells"] != tcount or meta["pages"] != pcount:
+            raise self._damaged(f"counts {meta['count']} points, {meta['cells']} cells, {meta['pages']} pages "
+                                f"(the header says {tcount} cells, {pcount} pages)")
+        if len(meta["shift"]) != 3 or not all(num(x) for x in meta["shift"]):
+            raise self._damaged(f"shift {meta['shift']!r}")
+        names = []
+        for a in meta["attributes"]:
+            if not (isinstance(a, dict) and a.get("name") in ATTRIBUTES
+                    and (a.get("dtype"), a.get("width")) == ATTRIBUTES[a["name"]]):
+                raise self._damaged(f"attribute {a!r}")
+            names.append(a["name"])
+        blocks = ["xyz"] + names + (["orig"] if meta["source_order"] else [])
+        if meta["blocks"] != blocks or len(set(names)) != len(names):
+            raise self._damaged(f"blocks {meta['blocks']!r}")
+        if not isinstance(meta.get("source", {}), dict):
+            raise self._damaged("metadata 'source'")
+        return meta
+
+    def _item(self, name: str) -> int:
+        if name == "xyz":
+            return 12
+        if name == "orig":
+            return 8
+        dt, w = self._attrs[name]
+        return dt.itemsize * w
+
+    def _check_tables(self, data_end: int) -> None:
+        """Cells tile the pages, pages tile the points, every block lies inside the file."""
+        c, pg, n = self.cells, self.pages, self.count
+        npg = len(pg)
+        if npg:
+            st, cnt = pg[:, 0], pg[:, 1]
+            if (st[0] != 0 or np.any(cnt < 0) or np.any(st[1:] != st[:-1] + cnt[:-1])
+                    or int(st[-1] + cnt[-1]) != n):
+                raise self._damaged("its page table does not tile its points")
+            for b, col in self._block_col.items():
+                off = pg[:, col]
+                if np.any(off < HEADER_SIZE) or np.any(off + cnt * self._item(b) > data_end):
+                    raise self._damaged(f"a '{b}' block lies outside the point data")
+        elif n:
+            raise self._damaged(f"{n} points but no pages")
+        if len(c):
+            cs, cc, cp = c["start"], c["count"], c["page"]
+            if (cs[0] != 0 or np.any(cc <= 0) or np.any(cs[1:] != cs[:-1] + cc[:-1]) or int(cs[-1] + cc[-1]) != n
+                    or np.any(cp < 0) or np.any(cp >= npg) or np.any(np.diff(cp) < 0)):
+                raise self._damaged("its cell table does not tile its points")
+            if np.any(cs < pg[cp, 0]) or np.any(cs + cc > pg[cp, 0] + pg[cp, 1]):
+                raise self._damaged("a cell lies outside its page")
+            lo, hi = c["lo"], c["hi"]
+            if not (np.isfinite(lo).all() and np.isfinite(hi).all() and np.all(lo <= hi)):
+                raise self._damaged("a cell has no finite bounds")
+        elif n:
+            raise self._damaged(f"{n} points but no cells")
 
     def __del__(self):
         try:
@@ -355,7 +448,8 @@ class IndexedSource(BlockSource):
         while got < nbytes:
             n = os.preadv(self._fd, [view[got:]], offset + got)
             if n <= 0:
-                raise XSectionError(f"truncated xsection index {os.path.basename(self.path)}")
+                raise XSectionError(f"truncated xsection index {os.path.basename(self.path)}: "
+                                f"delete it and index again")
             got += n
         with self._lock:
             self.bytes_read += nbytes
@@ -363,6 +457,8 @@ class IndexedSource(BlockSource):
 
     def read_block(self, name: str, start: int, count: int) -> np.ndarray:
         """Points ``start .. start+count`` (global order, within one page) of block ``name``."""
+        if name not in self._block_col:
+            raise KeyError(name)
         pg = int(np.searchsorted(self.pages[:, 0], start, side="right") - 1)
         pstart = int(self.pages[pg, 0])
         if name == "xyz":
@@ -374,7 +470,25 @@ class IndexedSource(BlockSource):
         item = dt.itemsize * w
         off = int(self.pages[pg, self._block_col[name]]) + (start - pstart) * item
         arr = np.frombuffer(self._pread(count * item, off), dtype=dt)
+        if name == "xyz" and count:
+            self._check_xyz(start, arr.reshape(count, 3))
+        if name == "orig" and len(arr) and (arr.min() < 0 or (self._source_count is not None
+                                                              and arr.max() >= self._source_count)):
+            raise self._damaged("a point's position in its source lies outside the source")
         return arr.reshape(count, w) if w > 1 else arr
+
+    def _check_xyz(self, start: int, loc: np.ndarray) -> None:
+        """Points ``start ..`` must lie in the bounds of their cells (a damaged block does not)."""
+        c = self.cells
+        first = int(np.searchsorted(c["start"], start, side="right") - 1)
+        last = int(np.searchsorted(c["start"], start + len(loc), side="left"))
+        ids = np.arange(first, last)
+        cuts = np.maximum(c["start"][ids] - start, 0).astype(np.int64)
+        with np.errstate(invalid="ignore"):
+            lo = np.minimum.reduceat(loc, cuts, axis=0)
+            hi = np.maximum.reduceat(loc, cuts, axis=0)
+        if not (np.all(lo >= c["lo"][ids]) and np.all(hi <= c["hi"][ids])):
+            raise self._damaged(f"points of cells {ids[:3].tolist()} lie outside their bounds")
 
     def runs(self, cell_ids: np.ndarray, max_points: int = READ_RUN_POINTS):
         """Group cells (sorted) into runs contiguous in the file, within one page."""
@@ -636,16 +750,30 @@ class ChunkBounds:
 
 
 def _valid_for(idx_path: str, sig: dict) -> Optional[IndexedSource]:
+    """The cached index at ``idx_path`` when it is sound and of the file ``sig``; a damaged one
+    is reported and removed (it is a cache: the caller rebuilds it from the source)."""
     if not os.path.isfile(idx_path):
         return None
     try:
         idx = IndexedSource(idx_path)
-    except XSectionError:
+    except XSectionError as exc:
+        drop_cached(idx_path, str(exc))
         return None
     src = idx.meta.get("source", {})
     if src.get("size") == sig["size"] and src.get("mtime_ns") == sig["mtime_ns"] and idx.meta.get("source_order"):
         return idx
     return None
+
+
+def drop_cached(idx_path: str, why: str) -> None:
+    """Remove a damaged cached index, saying so on stderr (``XSECTION_QUIET=1`` silences it)."""
+    if os.environ.get("XSECTION_QUIET") != "1":
+        print(f"xsection: {why.replace(' (delete it and index again)', '')}: removed from the cache, "
+              f"the file is read instead", file=sys.stderr)
+    try:
+        os.remove(idx_path)
+    except OSError:
+        pass
 
 
 def cached_index(src: CloudSource, cache: Optional[str] = None, build: bool = True,

@@ -227,7 +227,9 @@ def read_layout(path: str) -> LasLayout:
                 raise _bad(name, f"{nevlr} extended VLRs but no offset to them")
         if count > MAX_POINTS:
             raise _bad(name, f"a point count of {count}")
-        if not (np.all(np.isfinite(scales)) and np.all(scales != 0) and np.all(np.isfinite(offsets))):
+        # beyond these, stored integers give coordinates no survey has (and float overflow)
+        if not (np.all(np.isfinite(scales)) and np.all(np.abs(scales) >= 1e-12) and np.all(np.abs(scales) <= 1e6)
+                and np.all(np.isfinite(offsets)) and np.all(np.abs(offsets) <= 1e15)):
             raise _bad(name, f"scale factors {scales.tolist()}, offsets {offsets.tolist()}")
         laszip = None
         pos = hsize
@@ -622,9 +624,9 @@ class LasSource(_LasAttributes, StreamSource):
         """The slab query: the cached ``.xsidx`` when there is one, else a parallel scan of the
         chunks that can hold the slab — LAS: the memory-mapped column along the normal; LAZ:
         the chunks decoded by lazrs — learning every chunk's bounds on the way."""
-        idx = self.spatial_index()
-        if idx is not None:
-            return idx.select(window, progress=progress, source_order=True)
+        got = self.slab_from_index(window, progress)
+        if got is not None:
+            return got
         lw = window.in_local(self.shift)
         iw = IntWindow(lw, self.layout.scales, self.layout.offsets)
         bounds = self.chunk_bounds()
@@ -745,7 +747,11 @@ class CopcSource(_LasAttributes, StreamSource):
             r.source.close()
             raise XSectionError(f"COPC file {name} has no octree hierarchy (the hierarchy EVLR is "
                                 f"missing or empty): cannot read it as COPC")
-        self._load_hierarchy()
+        try:
+            self._load_hierarchy()
+        except _LAS_ERRORS as exc:
+            r.source.close()
+            raise XSectionError(f"malformed COPC hierarchy in {name}: {_first_line(exc)}")
         if self._count() != self.layout.count:
             r.source.close()
             raise XSectionError(f"COPC file {name}: its octree nodes hold {self._count()} points, "
@@ -776,13 +782,19 @@ class CopcSource(_LasAttributes, StreamSource):
                     pages.append(v)
         nodes = [e for e in entries.values() if e.point_count > 0]
         nodes.sort(key=lambda e: e.offset)
+        info = r.copc_info
+        if not (np.all(np.isfinite(info.center)) and np.isfinite(info.halfsize) and info.halfsize > 0):
+            raise XSectionError(f"COPC file {name}: an octree cube of centre {list(info.center)}, "
+                                f"half size {info.halfsize}")
         for e in nodes:
-            if e.offset + e.byte_size > size or e.byte_size <= 0:
+            if e.offset + e.byte_size > size or e.byte_size <= 0 or e.offset < self.layout.offset:
                 raise XSectionError(f"COPC file {name}: octree node {e.key} points outside the file")
+            k = e.key
+            if not (0 <= k.level <= 30 and all(0 <= c < (1 << k.level) for c in (k.x, k.y, k.z))):
+                raise XSectionError(f"COPC file {name}: an octree node key {k} outside the octree")
         self._nodes = nodes
         counts = np.array([e.point_count for e in nodes], dtype=np.int64)
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        info = r.copc_info
         lo = np.empty((len(nodes), 3))
         hi = np.empty((len(nodes), 3))
         root_min = info.center - info.halfsize

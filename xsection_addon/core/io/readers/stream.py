@@ -208,11 +208,25 @@ class StreamSource(BlockSource):
                 self._index = index_mod.auto_index(self)
         return self._index
 
+    def slab_from_index(self, window: SlabWindow, progress=None) -> Optional[Slab]:
+        """The cached index's answer to the slab query, or None (no index, or a damaged one:
+        reported, removed, and the file read instead)."""
+        idx = self.spatial_index()
+        if idx is None:
+            return None
+        from .. import index as index_mod
+        try:
+            return idx.select(window, progress=progress, source_order=True)
+        except index_mod.DamagedIndex as exc:
+            index_mod.drop_cached(idx.path, str(exc))
+            self._index = None
+            return None
+
     def select(self, window: SlabWindow, progress=None) -> Slab:
         """A streaming scan that keeps only the window's points, or the cached index's answer."""
-        idx = self.spatial_index()
-        if idx is not None:
-            return idx.select(window, progress=progress, source_order=True)
+        got = self.slab_from_index(window, progress)
+        if got is not None:
+            return got
         lw = window.in_local(self.shift)
         parts = scan_blocks(self.local_blocks(), lw.block, self.count, progress)
         return lw.assemble(parts, self.count)
