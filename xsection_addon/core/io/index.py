@@ -768,8 +768,9 @@ def _valid_for(idx_path: str, sig: dict) -> Optional[IndexedSource]:
 def drop_cached(idx_path: str, why: str) -> None:
     """Remove a damaged cached index, saying so on stderr (``XSECTION_QUIET=1`` silences it)."""
     if os.environ.get("XSECTION_QUIET") != "1":
-        print(f"xsection: {why.replace(' (delete it and index again)', '')}: removed from the cache, "
-              f"the file is read instead", file=sys.stderr)
+        what = why.replace(" (delete it and index again)", "").split(": delete it")[0]
+        print(f"xsection: {what}; removed from the cache (the file is read, the index rebuilt when "
+              f"the policy builds one)", file=sys.stderr)
     try:
         os.remove(idx_path)
     except OSError:
