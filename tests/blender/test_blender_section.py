@@ -283,3 +283,44 @@ def test_auto_parameters_through_the_panel(ruin, tmp_path, method):
     assert meta["parameters"]["k"] >= 1 and mask.any()
     if method == "CAMERA":
         assert meta["parameters"]["thickness"] == pytest.approx(s.thickness)
+
+
+def test_second_section_of_the_family_reuses_the_source_and_the_frame(room, tmp_path, monkeypatch):
+    """Moving the plane along its normal and sectioning again: the open file (with what it
+    learnt) and the frame are kept, and the operator report says so; the result is the
+    core's section on that frame."""
+    from xsection_addon.blender import section as sec_mod
+    from xsection_addon.core.section.params import SectionParams
+    from collections import OrderedDict
+    monkeypatch.setattr(sec_mod, "_OPEN", OrderedDict())       # nothing kept from other tests
+    monkeypatch.setattr(sec_mod, "_LAST", {})
+    path = room[0]
+    cloud, plane = _cloud_and_plane(path, "z=1.0")
+    opened = []
+    real = sec_mod.open_cloud
+    monkeypatch.setattr(sec_mod, "open_cloud", lambda p: opened.append(p) or real(p))
+    reports = []
+    monkeypatch.setattr(sec_mod.Log, "info", lambda self, m: reports.append(m) or self.messages.append(("INFO", m)))
+    mask1, meta1 = _section(plane, tmp_path / "a")
+    assert not any(m.startswith("reused") for m in reports)
+    plane.location.z += 0.2                                   # the same family, moved
+    bpy.context.view_layer.update()
+    reports.clear()
+    mask2, meta2 = _section(plane, tmp_path / "b")
+    assert len(opened) == 1                                   # the file was opened once
+    said = [m for m in reports if m.startswith("reused")]
+    assert len(said) == 1 and "the open file" in said[0] and "the frame" in said[0], reports
+    assert meta2["geotransform"] == meta1["geotransform"] and mask2.shape == mask1.shape
+    assert meta2["parameters"]["frame"] is None
+    p = plane.xsection.section.to_params()
+    want = run_section(path, coords.plane_from_object(plane, cloud),
+                       SectionParams(**{**p.as_dict(), "frame": [meta1["frame"][k] for k in
+                                                                 ("u_min", "v_min", "u_max", "v_max")]}))
+    assert np.array_equal(want.mask, mask2)
+    # another family (a vertical plane): a frame of its own
+    reports.clear()
+    assert bpy.ops.xsection.add_section_plane(plane="x=2.0") == {'FINISHED'}
+    other = bpy.context.active_object
+    _, meta3 = _section(other, tmp_path / "c")
+    said = [m for m in reports if m.startswith("reused")]
+    assert said and "the open file" in said[0] and "the frame" not in said[0]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Dict, Optional
 
@@ -91,14 +92,40 @@ def source_label(info: dict) -> str:
     return f"mesh vertices: {n:,} points"
 
 
-def source_for(cloud_obj, log: Optional[Log] = None) -> CloudSource:
-    """The cloud's source file when it is there (and wanted), else its mesh's points."""
+#: sources kept open between sections (abs path -> ((size, mtime_ns), source)): a second
+#: section reuses the open file with what it learnt (its index, chunk bounds, parsed points)
+_OPEN: "OrderedDict[str, tuple]" = OrderedDict()
+_OPEN_MAX = 4
+#: per plane object: (plane family, frame, source path) of its last CORE section
+_LAST: Dict[tuple, tuple] = {}
+
+
+def _open_source(full: str):
+    """``(source, reused)``: the source of ``full``, the one kept open when the file is unchanged."""
+    st = os.stat(full)
+    sig = (st.st_size, st.st_mtime_ns)
+    got = _OPEN.get(full)
+    if got is not None and got[0] == sig:
+        _OPEN.move_to_end(full)
+        return got[1], True
+    src = open_cloud(full)
+    _OPEN[full] = (sig, src)
+    while len(_OPEN) > _OPEN_MAX:
+        _OPEN.popitem(last=False)
+    return src, False
+
+
+def source_for(cloud_obj, log: Optional[Log] = None, reused: Optional[list] = None) -> CloudSource:
+    """The cloud's source file when it is there (and wanted), else its mesh's points.
+    ``reused`` collects what was kept from an earlier section (the open file)."""
     path = coords.source_of(cloud_obj)
     proxy = coords.proxy_of(cloud_obj)
     if cloud_obj.xsection.cloud.use_source and path:
         full = bpy.path.abspath(path)
         if os.path.isfile(full):
-            src = open_cloud(full)
+            src, again = _open_source(os.path.abspath(full))
+            if again and reused is not None:
+                reused.append("the open file")
             if log is not None and not proxy and src.count != len(cloud_obj.data.vertices):
                 log.warning(f"the source file has {src.count} points, the mesh "
                             f"{len(cloud_obj.data.vertices)}: sectioning the file")
@@ -360,6 +387,51 @@ def _restore_camera(cam, state) -> None:
         pass
 
 
+def _learnt(src) -> list:
+    """What an open source already holds for its next slab query."""
+    out = []
+    idx = getattr(src, "_index", None) if getattr(src, "_index_checked", False) else None
+    if idx is not None:
+        out.append(f"its spatial index ({len(idx.cells)} cells)")
+    b = getattr(src, "_bounds_cache", None)
+    if b is not None and b.known.any():
+        out.append(f"its chunk bounds ({len(b)} chunks)")
+    return out
+
+
+def _family(plane: Plane, params: SectionParams) -> tuple:
+    return (tuple(np.round(plane.normal, 9)), tuple(np.round(plane.u, 9)), tuple(np.round(plane.v, 9)),
+            float(params.pixel), float(params.margin), bool(params.auto))
+
+
+def _core_section(plane_obj, src, plane: Plane, params: SectionParams, reused: list, progress):
+    """The core's section; a plane moved along its normal (same family, same pixel) keeps the
+    previous frame when the new slab fills it snugly (same image size and registration,
+    drawings that stack), else gets its own."""
+    key = (plane_obj.name, plane_obj.as_pointer())
+    fam = _family(plane, params)
+    prev = _LAST.get(key)
+    result = None
+    if params.frame is None and prev is not None and prev[0] == fam and prev[2] == src.path:
+        f = prev[1]
+        trial = SectionParams(**{**params.as_dict(), "frame": [f.u0, f.v1, f.u1, f.v0]})
+        result = run_section(src, plane, trial, progress=progress)
+        raw = result.stages["raw"]
+        rows, cols = np.flatnonzero(raw.any(axis=1)), np.flatnonzero(raw.any(axis=0))
+        pad = 2 * (params.k * params.depth + 3)
+        snug = (len(rows) and result.stats.get("points_outside_frame", 0) <= 0.004 * result.slab_points
+                and rows[-1] - rows[0] + pad >= 0.8 * f.height and cols[-1] - cols[0] + pad >= 0.8 * f.width)
+        if snug:
+            result.params["frame"] = None
+            reused.append(f"the frame ({f.width}x{f.height} px)")
+        else:
+            result = None
+    if result is None:
+        result = run_section(src, plane, params, progress=progress)
+    _LAST[key] = (fam, result.frame, src.path)
+    return result
+
+
 def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
         pack: Optional[bool] = None, show_cut: Optional[bool] = None, stages: bool = True,
         log: Optional[Log] = None, progress=None, params: Optional[SectionParams] = None) -> Outcome:
@@ -377,12 +449,15 @@ def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
     plane = coords.plane_from_object(plane_obj, cloud_obj)
     params = s.to_params() if params is None else SectionParams(**params.as_dict())
     say = progress or (lambda f, m="": None)
-    src = source_for(cloud_obj, log)
+    reused: list = []
+    src = source_for(cloud_obj, log, reused)
+    if reused:
+        reused += _learnt(src)
     cam = ensure_section_camera(plane_obj)
     saved = _camera_state(cam)
     try:
         if method == 'CORE':
-            result = run_section(src, plane, params, progress=lambda f, m: say(0.9 * f, m))
+            result = _core_section(plane_obj, src, plane, params, reused, lambda f, m: say(0.9 * f, m))
         else:
             result = camera_section(src, plane, params, cloud_obj, cam, method,
                                     progress=lambda f, m="": say(0.9 * f, m))
@@ -410,5 +485,7 @@ def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
              f"{result.slab_points} slab points, {result.stats['section_area_m2']:.2f} m² filled, "
              f"K={result.params['k']} n={result.params['depth']} t={result.params['thickness']:g} "
              f"from the {source_label(used)} -> {out}")
+    if reused:
+        log.info("reused " + ", ".join(reused))
     say(1.0, "done")
     return Outcome(result, files, obj, out)
