@@ -20,6 +20,7 @@ with the shift added back.
 """
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass, field
 from typing import Dict, Iterator, Optional, Sequence
 
@@ -220,6 +221,21 @@ class CloudSource:
         parts = [loc[::step].copy() for _, loc, _ in self.local_blocks_with(())]
         return np.concatenate(parts) if parts else np.zeros((0, 3))
 
+    def release(self, start: int, stop: int) -> None:
+        """Let the memory-mapped pages holding points ``start .. stop`` go from this process
+        (they stay in the page cache): a scan of a file bigger than memory keeps its resident
+        memory to the chunks in flight.  Only read-only maps; a no-op elsewhere."""
+        if getattr(self, "_maps", None) is None:
+            self._maps = _read_only_maps(self._columns())
+        for mm, addr, stride, page in self._maps:
+            a = -(-(addr + start * stride) // page) * page
+            b = (addr + stop * stride) // page * page
+            if b > a:
+                try:
+                    mm.madvise(mmap.MADV_DONTNEED, a, b - a)
+                except (OSError, ValueError):
+                    pass
+
     def spatial_index(self):
         """The spatial index (:class:`~xsection_addon.core.io.index.IndexedSource`) that
         answers this source's slab queries, or None."""
@@ -252,6 +268,26 @@ class CloudSource:
                 faces = new_index[faces[ok]]
         return PointCloud(xyz=xyz, shift=self.shift, attributes=attrs, faces=faces,
                           source=self.path, dropped_nonfinite=dropped)
+
+
+def _read_only_maps(cols) -> list:
+    """``(mmap, offset of the column's first value in it, stride, page size)`` for each distinct
+    read-only memory map behind the columns ``cols`` (np.memmap mode 'r')."""
+    out, seen = [], set()
+    if not hasattr(mmap, "MADV_DONTNEED"):
+        return out
+    for c in cols:
+        base, mode = c, None
+        while base is not None and not isinstance(base, mmap.mmap):
+            if isinstance(base, np.memmap):
+                mode = base.mode
+            base = getattr(base, "base", None)
+        if base is None or mode != "r" or id(base) in seen or base.closed:
+            continue
+        seen.add(id(base))
+        start = np.frombuffer(base, np.uint8, count=1).ctypes.data
+        out.append((base, int(c.ctypes.data - start), int(c.strides[0]), mmap.PAGESIZE))
+    return out
 
 
 class BlockSource(CloudSource):

@@ -391,6 +391,7 @@ def column_pass(source, window: LocalWindow, keep: Callable[[np.ndarray, int], o
     shift = source.shift
     cols = source.columns()
     total = len(cols[0])
+    release = getattr(source, "release", None)
 
     def scan_range(a, b):
         bufs = {}
@@ -401,6 +402,10 @@ def column_pass(source, window: LocalWindow, keep: Callable[[np.ndarray, int], o
             raw = window.raw_values(column_values(cols, shift, window.columns, s0, e, bufs))
             bad += (e - s0) - int(np.count_nonzero(np.isfinite(raw)))
             out.append(keep(raw, s0))
+            if release is not None and (s0 // SCAN_CHUNK) % 8 == 7:
+                release(max(a, s0 - 7 * SCAN_CHUNK), e)       # memory-mapped pages of 8 chunks
+        if release is not None:
+            release(a, b)
         return out, bad
 
     parts = max(1, min(4 * workers, total // SCAN_CHUNK + 1))
@@ -435,7 +440,11 @@ def select_from_columns(source, window: SlabWindow, progress: ProgressFn = None)
     results, total, bad = column_pass(source, lw, keep, progress)
     picked = [i for r in results for i in r if len(i)]
     index = np.concatenate(picked) if picked else np.zeros(0, dtype=np.int64)
-    return lw.from_index(source, index, total, bad)
+    slab = lw.from_index(source, index, total, bad)
+    release = getattr(source, "release", None)
+    if release is not None:
+        release(0, total)                 # the pages the gather touched
+    return slab
 
 
 def scan_blocks(blocks, part: Callable, total: int, progress: ProgressFn = None) -> list:

@@ -489,7 +489,7 @@ class LasSource(_LasAttributes, StreamSource):
                                        offset=L.offset)
         return self._rec
 
-    def _release(self, start: int, stop: int) -> None:
+    def release(self, start: int, stop: int) -> None:
         """Let the pages of records ``start .. stop`` go from this process (they stay in the
         page cache): a scan of a file bigger than memory keeps its memory bounded."""
         mm = self._mm
@@ -518,7 +518,7 @@ class LasSource(_LasAttributes, StreamSource):
             while pos < stop:
                 e = min(stop, pos + BLOCK)
                 sub = self._packed(np.array(rec[pos:e]))
-                self._release(pos, e)
+                self.release(pos, e)
                 yield pos, self._xyz_of(sub), self._attrs_of(sub, attrs)
                 pos = e
             return
@@ -576,6 +576,7 @@ class LasSource(_LasAttributes, StreamSource):
         if len(index) and (index.min() < 0 or index.max() >= self.count):
             raise IndexError("point index out of range")
         sub = self._packed(self.records()[index])
+        self.release(0, self.count)
         return self._xyz_of(sub), self._attrs_of(sub, attrs)
 
     def sample_local(self, n: int) -> np.ndarray:
@@ -667,7 +668,7 @@ class LasSource(_LasAttributes, StreamSource):
                 q = np.empty((len(idx), 3), np.int32)
                 for k in range(3):
                     q[:, k] = vals[k][idx] if k in vals else cols[k][s0:e][idx]
-                self._release(s0, e)
+                self.release(s0, e)
                 out.append((idx + s0, q))
             return out
         return _threaded(ids, run, progress)
