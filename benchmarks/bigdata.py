@@ -50,7 +50,6 @@ ARLES_110M_LAS = os.path.join(BENCH_DATA, "arles_110m.las")
 ARLES_PLANE, ARLES_T, ARLES_PIXEL = "z=-1.5", 0.5, 0.02
 RUIN = os.path.join(BENCH_DATA, "ruin_18m.ply")
 RUIN_LAZ = os.path.join(BENCH_DATA, "ruin_18m.laz")
-LAS_100M = os.path.join(BENCH_DATA, "site_100m.las")
 IDX_1B = os.path.join(BENCH_DATA, "site_1b.xsidx")
 UTM = np.array([512000.0, 5401000.0, 100.0])
 PY = sys.executable
@@ -186,31 +185,6 @@ def _tiles(cloud, nx, ny, per_tile, seed):
             yield (i, j), pick, off, rgb
 
 
-def prepare_100m(total=100_000_000):
-    from xsection_addon.core.io.readers.las import write_las
-    if os.path.exists(LAS_100M):
-        log(f"have {LAS_100M}")
-        return
-    cloud = ruin_cloud()
-    nx, ny = 3, 2
-    per = [total // (nx * ny)] * (nx * ny)
-    per[-1] += total - sum(per)
-    t0 = time.perf_counter()
-
-    def blocks():
-        for k, ((i, j), pick, off, rgb) in enumerate(_tiles(cloud, nx, ny, per[0], seed=100)):
-            if k == nx * ny - 1 and per[-1] != per[0]:
-                pick = np.sort(np.random.default_rng(999).choice(len(cloud), per[-1], replace=False))
-            for a in range(0, len(pick), 4_000_000):
-                p = pick[a:a + 4_000_000]
-                xyz = cloud.xyz[p].astype(np.float64) + off
-                yield xyz, {"rgb": rgb[p]} if rgb is not None else {}
-            log(f"  tile {k + 1}/{nx * ny} ({time.perf_counter() - t0:.0f} s)")
-    n = write_las(LAS_100M, blocks(), scale=0.001, offset=tuple(UTM), rgb=True)
-    log(f"wrote {LAS_100M}: {n} points, {os.path.getsize(LAS_100M) / 1e9:.2f} GB in "
-        f"{time.perf_counter() - t0:.0f} s")
-
-
 def prepare_1b(total=1_000_000_000):
     from xsection_addon.core.io import index as ix
     if os.path.exists(IDX_1B):
@@ -277,10 +251,14 @@ def measure(a) -> dict:
            "index_read_mb": None, "slab_points": int(res.slab_points), "points": int(res.source["points"]),
            "mask_sha1": hashlib.sha1(np.ascontiguousarray(mask).tobytes()).hexdigest()[:12],
            "mask_px": int(np.count_nonzero(mask)), "size": [res.frame.width, res.frame.height],
-           "slab_s": res.timings.get("slab"), "format": res.source.get("format")}
+           "slab_s": res.timings.get("slab"), "format": res.source.get("format"),
+           "timings": {k: round(v, 3) for k, v in res.timings.items()}}
     idx = src.spatial_index() or (src if hasattr(src, "bytes_read") else None)
     if idx is not None:
         out["index_read_mb"] = round(idx.bytes_read / 1e6)
+    if hasattr(src, "chunks_scanned"):      # LAS/LAZ: chunks read or decoded, of all
+        b = src.chunk_bounds()
+        out["chunks"] = [int(src.chunks_scanned), len(b)]
     if a.save_mask:
         np.save(a.save_mask, mask)
     print("RESULT " + json.dumps(out), flush=True)
@@ -322,11 +300,14 @@ def run_case(cloud, plane, env=None, thickness=0.5, pixel=0.02, save_mask=None, 
     if save_mask:
         cmd += ["--save-mask", save_mask]
     e = dict(os.environ, PYTHONPATH=ROOT, XSECTION_QUIET="1", **(env or {}))
+    t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=e, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    process_s = time.perf_counter() - t0
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode != 0 or not lines:
         raise SystemExit(f"measurement failed ({proc.returncode}):\n{proc.stdout[-4000:]}")
     r = json.loads(lines[-1][7:])
+    r["process_s"] = round(process_s, 2)
     log(f"  {os.path.basename(cloud)} {plane} {env or ''}: {r}")
     return r
 
@@ -358,20 +339,85 @@ def run_18m():
     return rows, diff
 
 
-def run_100m():
-    prepare_100m()
-    cache = tempfile.mkdtemp(prefix="xs-bench-cache-")
+IMAGE_STAGES = ("dilate", "erode", "bridges", "holes", "fill", "context", "denoise", "ground", "subpixel")
+
+
+def _split(r):
+    t = r["timings"]
+    return (f"{t.get('slab', 0):.2f}", f"{t.get('raster', 0):.2f}",
+            f"{sum(t.get(k, 0) for k in IMAGE_STAGES):.2f}")
+
+
+def open_count(path: str) -> int:
+    from xsection_addon.core.io.readers import open_cloud
+    return open_cloud(path).count
+
+
+def load_average() -> str:
     try:
-        r0 = run_case(LAS_100M, "z=101.0", env={"XSECTION_INDEX": "never"})
-        r1 = run_case(LAS_100M, "z=101.0", env={"XSECTION_CACHE": cache})
-        r2 = run_case(LAS_100M, "z=102.0", env={"XSECTION_CACHE": cache})
-        idx = [f for f in os.listdir(cache) if f.endswith(".xsidx")]
-        size = os.path.getsize(os.path.join(cache, idx[0])) if idx else 0
+        return open("/proc/loadavg").read().split()[0]
+    except OSError:
+        return "?"
+
+
+def run_110m():
+    """The Arles 110M LAS: a section streamed without chunk bounds, a first section with an
+    empty cache, the same plane again and another height, each in a fresh process."""
+    prepare_arles()
+    cache = tempfile.mkdtemp(prefix="xs-bench-cache-")
+    args = dict(thickness=ARLES_T, pixel=ARLES_PIXEL)
+    loads = [load_average()]
+    try:
+        r0 = run_case(ARLES_110M_LAS, ARLES_PLANE, env={"XSECTION_INDEX": "never"}, **args)
+        r1 = run_case(ARLES_110M_LAS, ARLES_PLANE, env={"XSECTION_CACHE": cache}, **args)
+        r2 = run_case(ARLES_110M_LAS, ARLES_PLANE, env={"XSECTION_CACHE": cache}, **args)
+        r3 = run_case(ARLES_110M_LAS, "z=-1.0", env={"XSECTION_CACHE": cache}, **args)
+        loads.append(load_average())
     finally:
         import shutil
         shutil.rmtree(cache, ignore_errors=True)
-    return [("streamed, no index (z = 101.0)", r0), ("first, auto index built (z = 101.0)", r1),
-            ("second, from the index (z = 102.0)", r2)], size
+    return [("scan, no cache (`XSECTION_INDEX=never`)", r0), ("first section (empty cache)", r1),
+            ("repeat, same plane", r2), ("repeat, z = -1.0", r3)], loads
+
+
+def lazrs_full_decode(path: str) -> float:
+    """Seconds for lazrs's own parallel decoder (ParLasZipDecompressor) to decode every point."""
+    import laspy
+    import lazrs
+    with laspy.open(path) as r:
+        h = r.header
+        vlr = next(v for v in h.vlrs if v.record_id == 22204).record_data_bytes()
+    with open(path, "rb") as f:
+        t0 = time.perf_counter()
+        f.seek(h.offset_to_point_data)
+        d = lazrs.ParLasZipDecompressor(f, vlr)
+        out = bytearray(h.point_count * h.point_format.size)
+        d.decompress_many(out)
+        return time.perf_counter() - t0
+
+
+def run_laz(pairs: int = 3):
+    """The Arles 18.4M LAZ: lazrs's own parallel full decode and our section (first with an
+    empty cache, then repeats), in alternating fresh processes, so both see the same load."""
+    prepare_arles()
+    loads = [load_average()]
+    code = (f"import sys; sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r}); "
+            f"import bigdata; print('RESULT', bigdata.lazrs_full_decode({ARLES_18M_LAZ!r}))")
+    out = []
+    cache = tempfile.mkdtemp(prefix="xs-bench-cache-")
+    try:
+        for _ in range(pairs):
+            got = subprocess.run([PY, "-c", code], capture_output=True, text=True,
+                                 env=dict(os.environ, PYTHONPATH=ROOT))
+            dec = float(next(ln for ln in got.stdout.splitlines() if ln.startswith("RESULT")).split()[1])
+            r = run_case(ARLES_18M_LAZ, ARLES_PLANE, env={"XSECTION_CACHE": cache}, thickness=ARLES_T,
+                         pixel=ARLES_PIXEL)
+            out.append((dec, r))
+    finally:
+        import shutil
+        shutil.rmtree(cache, ignore_errors=True)
+    loads.append(load_average())
+    return out, loads
 
 
 def run_1b():
@@ -389,9 +435,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("prepare")
-    p.add_argument("--only", choices=("18m", "100m", "1b", "arles"), action="append")
+    p.add_argument("--only", choices=("18m", "110m", "1b"), action="append")
     p = sub.add_parser("run")
-    p.add_argument("--only", choices=("18m", "100m", "1b"), action="append")
+    p.add_argument("--only", choices=("18m", "110m", "laz", "1b"), action="append")
     p.add_argument("--no-doc", action="store_true")
     for name in ("measure", "measure-batch"):
         p = sub.add_parser(name)
@@ -405,11 +451,11 @@ def main(argv=None):
     if a.cmd in ("measure", "measure-batch"):
         (measure if a.cmd == "measure" else measure_batch)(a)
         return 0
-    only = a.only or ["18m", "100m", "1b"]
     if a.cmd == "prepare":
-        for k in only:
-            {"18m": prepare_18m, "100m": prepare_100m, "1b": prepare_1b, "arles": prepare_arles}[k]()
+        for k in a.only or ["18m", "110m", "1b"]:
+            {"18m": prepare_18m, "110m": prepare_arles, "1b": prepare_1b}[k]()
         return 0
+    only = a.only or ["18m", "110m", "laz", "1b"]
     head = f"Machine: {machine()}; commit {__import__('common').git_rev()}."
     if "18m" in only:
         rows, diff = run_18m()
@@ -423,21 +469,57 @@ def main(argv=None):
         print(text)
         if not a.no_doc:
             replace_block("bigdata-18m", text)
-    if "100m" in only:
-        rows, size = run_100m()
-        text = ("### Big data: a 100M-point LAS (`benchmarks/bigdata.py`)\n\n" + head +
-                f"\n\n`{os.path.basename(LAS_100M)}`: 100,000,000 points, "
-                f"{os.path.getsize(LAS_100M) / 1e9:.2f} GB LAS 1.2 point format 2; plan sections, t = 0.5 m, "
-                f"0.02 m pixels; index {size / 1e9:.2f} GB.\n\n" +
-                md_table(("section", "wall s", "peak RSS MB", "rchar MB", "disk read MB", "slab points"),
-                         [(n, r["wall_s"], r["rss_mb"], r["rchar_mb"], r["disk_read_mb"], r["slab_points"])
-                          for n, r in rows]) + "\n\n*rchar*: bytes the process read through the kernel; *disk read*: bytes that came from the "
-                "disk (0 when the page cache held them). The first indexed section streams the LAS twice (sample "
-                "windows, spill) and writes the index (xyz, rgb, and each point's position in the LAS: 27 B a "
-                "point); the second reads only the cells its slab touches.")
+    if "110m" in only:
+        rows, loads = run_110m()
+        n = open_count(ARLES_110M_LAS)
+        text = ("### Big data: a 110M-point LAS (`benchmarks/bigdata.py`)\n\n" + head +
+                f" Load average {loads[0]} before, {loads[1]} after (other processes shared the 2 cores)."
+                f"\n\n`{os.path.basename(ARLES_110M_LAS)}`: {n:,} points, "
+                f"{os.path.getsize(ARLES_110M_LAS) / 1e9:.2f} GB LAS 1.2 point format 2: the shared Arles 5 cm "
+                f"cloud 78 times, each copy but the first with 1 cm Gaussian jitter, copy after copy (so the file "
+                f"order has no spatial locality). Plan {ARLES_PLANE}, t = {ARLES_T} m, {ARLES_PIXEL} m pixels; "
+                "warm page cache; each row a fresh process; seconds.\n\n" +
+                md_table(("section", "file → written", "process", "slab", "raster", "image stages",
+                          "peak RSS MB", "rchar MB", "chunks read", "slab points", "raster px"),
+                         [(nm, f"{r['wall_s']:.2f}", f"{r['process_s']:.2f}", *_split(r), r["rss_mb"],
+                           r["rchar_mb"], "/".join(map(str, r.get("chunks") or [])) or "—", f"{r['slab_points']:,}",
+                           "x".join(map(str, r["size"]))) for nm, r in rows]) +
+                "\n\n*file → written*: open, slab, raster, every image stage and the section files, in the "
+                "measuring process; *process*: the whole command, interpreter start and imports included; "
+                "*image stages*: dilate … subpixel from `timings_s`; *rchar*: bytes the process read through the "
+                "kernel (a memory map's pages are not counted there). The slab is a threaded scan of the memory-"
+                "mapped Z column (4 bytes of every 26-byte record), tested as raw integers, the other coordinates "
+                "gathered for the points that pass; pages are let go as the scan moves on. No `.xsidx` is built: "
+                "the chunk bounds learnt in the same pass are the index, and they cannot skip chunks of a file "
+                "whose order has no locality (all chunks read again).")
         print(text)
         if not a.no_doc:
-            replace_block("bigdata-100m", text)
+            replace_block("bigdata-110m", text)
+    if "laz" in only:
+        pairs, loads = run_laz()
+        first = pairs[0][1]
+        ratios = sorted(r["slab_s"] / d for d, r in pairs)
+        text = ("### Big data: an 18.4M-point LAZ against lazrs (`benchmarks/bigdata.py`)\n\n" + head +
+                f" Load average {loads[0]} before, {loads[1]} after (other processes shared the 2 cores)."
+                f"\n\n`{os.path.basename(ARLES_18M_LAZ)}`: {first['points']:,} points "
+                f"({os.path.getsize(ARLES_18M_LAZ) / 1e6:.0f} MB; the Arles cloud 13 times with 1 cm jitter, "
+                f"mm scale); plan {ARLES_PLANE}, t = {ARLES_T} m, {ARLES_PIXEL} m pixels. Each pair: lazrs's own "
+                f"parallel decoder (`ParLasZipDecompressor.decompress_many`) decoding every point, then our "
+                f"section, each in a fresh process, one after the other so both see the same load; the first "
+                f"section starts from an empty cache.\n\n" +
+                md_table(("run", "lazrs full decode s", "our slab s", "slab / decode", "file → written",
+                          "image stages", "peak RSS MB", "chunks decoded", "slab points"),
+                         [(k + 1, f"{d:.2f}", f"{r['slab_s']:.2f}", f"**{r['slab_s'] / d:.2f}×**", f"{r['wall_s']:.2f}",
+                           _split(r)[2], r["rss_mb"], "/".join(map(str, r.get("chunks") or [])), f"{r['slab_points']:,}")
+                          for k, (d, r) in enumerate(pairs)]) +
+                f"\n\nMedian slab / decode: **{ratios[len(ratios) // 2]:.2f}×**. The slab stage decodes runs of "
+                "LAZ chunks with lazrs (parallel over chunks; every chunk table entry and layered chunk header "
+                "checked first) and tests each run while the next decodes; it learns each chunk's bounds, so on a "
+                "file with spatial order a later slab decodes only the chunks that can hold it (this file's copies "
+                "are not spatially ordered: every chunk is decoded each time).")
+        print(text)
+        if not a.no_doc:
+            replace_block("bigdata-laz", text)
     if "1b" in only:
         rows, dropped = run_1b()
         text = ("### Big data: a billion points (`benchmarks/bigdata.py`)\n\n" + head +

@@ -391,20 +391,21 @@ class LazDecoder:
             raise XSectionError(f"truncated LAZ: {os.path.basename(self.L.path)} ends inside its point data")
         return buf
 
-    def decode(self, offset: int, parts: Sequence[Tuple[int, int]]) -> np.ndarray:
+    def decode(self, offset: int, parts: Sequence[Tuple[int, int]], out: Optional[np.ndarray] = None) -> np.ndarray:
         """The records of consecutive chunks starting at byte ``offset``: ``parts`` = their
-        (bytes, points)."""
+        (bytes, points).  ``out``: a uint8 buffer to decode into when it is big enough."""
         name = os.path.basename(self.L.path)
         total = int(sum(p for _, p in parts))
         data = self.read(offset, int(sum(b for b, _ in parts)))
         if self.L.point_format >= 6:
             _check_layers(name, data, parts, self.L)
+        need = total * self.L.record
         try:
-            out = np.empty(total * self.L.record, np.uint8)
+            out = out[:need] if out is not None and len(out) >= need else np.empty(need, np.uint8)
         except MemoryError:
             raise XSectionError(f"corrupt LAZ data in {name}: chunks of {total} points do not fit in memory")
         try:
-            lazrs.decompress_points_with_chunk_table(bytes(data), self.L.laszip, out,
+            lazrs.decompress_points_with_chunk_table(data, self.L.laszip, out,
                                                      [(int(p), int(b)) for b, p in parts])
         except Exception as exc:
             raise XSectionError(f"corrupt LAZ data in {name}: {_first_line(exc)}")
@@ -556,10 +557,10 @@ class LasSource(_LasAttributes, StreamSource):
         if a is not None:
             yield a, b
 
-    def _decode(self, a: int, b: int) -> np.ndarray:
+    def _decode(self, a: int, b: int, out: Optional[np.ndarray] = None) -> np.ndarray:
         ch = self.laz_chunks
         parts = [(int(ch.offsets[i + 1] - ch.offsets[i]), int(ch.counts[i])) for i in range(a, b)]
-        return self._decoder.decode(int(ch.offsets[a]), parts)
+        return self._decoder.decode(int(ch.offsets[a]), parts, out)
 
     def _check_bounds(self, xyz, pos, bounds):
         lo, hi = bounds
@@ -681,8 +682,13 @@ class LasSource(_LasAttributes, StreamSource):
         total = int(ch.counts[ids].sum()) if len(ids) else 0
 
         def blocks():
-            for a, b in self._groups(ids):
-                yield (a, b), self._decode(a, b)
+            # two buffers in turn: scan_blocks tests one run while the next decodes into the other
+            bufs = [None, None]
+            for k, (a, b) in enumerate(self._groups(ids)):
+                rec = self._decode(a, b, bufs[k % 2])
+                bufs[k % 2] = rec.view(np.uint8) if bufs[k % 2] is None or len(rec.view(np.uint8)) > len(bufs[k % 2]) \
+                    else bufs[k % 2]
+                yield (a, b), rec
 
         def part(key, rec):
             a, b = key
