@@ -46,6 +46,7 @@ ARLES = os.path.join(os.path.dirname(ROOT), "shared", "data", "arles_saint_blais
 ARLES_18M_PLY = os.path.join(BENCH_DATA, "arles_18m.ply")
 ARLES_18M_LAZ = os.path.join(BENCH_DATA, "arles_18m.laz")
 ARLES_110M_LAS = os.path.join(BENCH_DATA, "arles_110m.las")
+ARLES_110M_PLY = os.path.join(BENCH_DATA, "arles_110m.ply")
 #: the Arles plan: z = -1.5, t = 0.5 m, 2 cm pixels (a 2998 x 3216 px frame)
 ARLES_PLANE, ARLES_T, ARLES_PIXEL = "z=-1.5", 0.5, 0.02
 RUIN = os.path.join(BENCH_DATA, "ruin_18m.ply")
@@ -120,6 +121,34 @@ def write_las_fast(path: str, blocks, count: int, scale: float = 0.001) -> None:
         h.write_to(f, ensure_same_size=True)
         assert f.tell() <= start
     os.replace(tmp, path)
+
+
+def write_ply_blocks(path: str, blocks, count: int) -> None:
+    """A binary PLY (float32 x y z, uchar rgb) written block by block (memory: one block)."""
+    dt = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    head = ("ply\nformat binary_little_endian 1.0\n"
+            f"element vertex {count}\nproperty float x\nproperty float y\nproperty float z\n"
+            "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n").encode("ascii")
+    n = 0
+    with open(path + ".partial", "wb") as f:
+        f.write(head)
+        for xyz, rgb in blocks:
+            rec = np.empty(len(xyz), dt)
+            rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+            rec["red"], rec["green"], rec["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
+            rec.tofile(f)
+            n += len(xyz)
+    assert n == count, (n, count)
+    os.replace(path + ".partial", path)
+
+
+def prepare_arles_110m_ply():
+    """The 110M Arles replica also as binary PLY (what CloudCompare's Debian build can open)."""
+    if not os.path.exists(ARLES_110M_PLY):
+        t0 = time.perf_counter()
+        write_ply_blocks(ARLES_110M_PLY, arles_copies(78), 78 * 1_417_080)
+        log(f"wrote {ARLES_110M_PLY} ({os.path.getsize(ARLES_110M_PLY) / 1e9:.2f} GB) in "
+            f"{time.perf_counter() - t0:.0f} s")
 
 
 def prepare_arles():

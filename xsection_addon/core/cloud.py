@@ -38,6 +38,8 @@ SHIFT_ROUNDING = 100.0
 CHUNK = 4_000_000
 #: Points per block of :meth:`CloudSource.local_blocks`.
 BLOCK = 2_000_000
+#: slab points gathered per piece by :meth:`CloudSource.local_xyz`
+GATHER_PIECE = 250_000
 
 
 def choose_shift(sample_xyz: np.ndarray) -> np.ndarray:
@@ -145,7 +147,17 @@ class CloudSource:
         if self._shift is None:
             x, y, z = self._columns()
             step = max(1, len(x) // 65536)
-            sample = np.stack([np.asarray(c[::step], dtype=np.float64) for c in (x, y, z)], axis=1)
+            # every step-th point, read in pieces whose memory-mapped pages are let go at once
+            # (the sample touches pages all over the file)
+            n = len(x)
+            cols = [[] for _ in range(3)]
+            piece = step * 1024
+            for a in range(0, n, piece):
+                b = min(n, a + piece)
+                for k, c in enumerate((x, y, z)):
+                    cols[k].append(np.asarray(c[a:b:step], dtype=np.float64))
+                self.release(a, b)
+            sample = np.stack([np.concatenate(c) if c else np.zeros(0) for c in cols], axis=1)
             self._shift = choose_shift(sample)
         return self._shift
 
@@ -174,11 +186,21 @@ class CloudSource:
             cols = self._columns()
         else:
             index = np.asarray(index, dtype=np.int64)
-            parts = np.array_split(index, 2) if len(index) > 200_000 else [index]
-            if len(parts) > 1:  # two threads: fancy indexing releases the GIL
+            if len(index) > 200_000:
+                # two threads (fancy indexing releases the GIL), in pieces of the file: the pieces of
+                # an ascending index (a slab's) span parts of the file whose mapped pages are let go
+                # once gathered, so a slab spread over a file bigger than memory stays bounded
+                parts = np.array_split(index, max(2, len(index) // GATHER_PIECE))
+                ascending = bool(np.all(index[1:] >= index[:-1]))
+
+                def gather(part):
+                    got = self._gather_columns(part)
+                    if ascending and len(part):
+                        self.release(int(part[0]), int(part[-1]) + 1)
+                    return got
                 from concurrent.futures import ThreadPoolExecutor
                 with ThreadPoolExecutor(2) as pool:
-                    got = list(pool.map(self._gather_columns, parts))
+                    got = list(pool.map(gather, parts))
                 cols = tuple(np.concatenate([g[k] for g in got]) for k in range(3))
             else:
                 cols = self._gather_columns(index)
