@@ -36,9 +36,13 @@ The cache (:func:`cached_index`): the index of ``site.laz`` lives in the cache
 directory (``--cache DIR``, else ``$XSECTION_CACHE``, else
 ``$XDG_CACHE_HOME/xsection`` or ``~/.cache/xsection``) under a name made of the
 file's name and a hash of its absolute path; it records the source's size and
-mtime and is rebuilt when either changes.  :func:`auto_index` is the policy
-streamed sources use: ``$XSECTION_INDEX`` = ``auto`` (default: index files of
-at least ``$XSECTION_INDEX_MIN_POINTS`` = 50 M points), ``always`` or ``never``.
+mtime and is rebuilt when either changes; a damaged one is never trusted
+(:class:`DamagedIndex`: reported, removed, rebuilt or the source read).
+:func:`auto_index` is the policy streamed sources use: ``$XSECTION_INDEX`` =
+``auto`` (default: index E57/text files of at least
+``$XSECTION_INDEX_MIN_POINTS`` = 50 M points; LAS/LAZ learn
+:class:`ChunkBounds` in the same pass as a section instead), ``always`` or
+``never``.
 """
 from __future__ import annotations
 

@@ -1,12 +1,20 @@
-"""LAS, LAZ and COPC, through laspy (LAZ with the lazrs backend).
+"""LAS, LAZ and COPC: headers through laspy, LAS records memory-mapped, LAZ chunks through lazrs.
 
-* **LAS/LAZ** (:class:`LasSource`) is streamed in blocks of points: file
-  coordinates are the stored integers × scale + offset, computed in float64
-  exactly as the LAS specification says, before the float64 global shift is
-  subtracted.  The shift comes from the header's bounding box.  A LAZ file is
-  decompressed block by block (lazrs, both cores); memory stays bounded
-  whatever the file size.  Files of 50 M points or more are indexed once
-  (:mod:`xsection_addon.core.io.index`) so later sections read only what they need.
+* **Validated first** (:func:`read_layout`, :func:`read_chunk_table`): the header, the VLRs,
+  the LASzip VLR and the chunk table are checked against the file's size and the format's
+  limits before laspy or lazrs are given the file; layered chunk headers before lazrs
+  allocates their layers (:class:`LazDecoder`); any decoder exception or panic becomes a
+  one-line :class:`XSectionError`.
+* **LAS/LAZ** (:class:`LasSource`): file coordinates are the stored integers × scale +
+  offset, computed in float64 exactly as the LAS specification says, before the float64
+  global shift is subtracted; the shift comes from the header's bounding box (when a stored
+  integer can reach it).  A slab query on LAS is a threaded scan of the memory-mapped
+  column(s) along the plane's normal, tested as stored integers
+  (:class:`~xsection_addon.core.section.slab.IntWindow`), pages let go as it goes; on LAZ,
+  runs of chunks decoded by lazrs (parallel over chunks) and tested while the next run
+  decodes.  Both learn every chunk's bounds in the same pass
+  (:class:`~xsection_addon.core.io.index.ChunkBounds`, cached) and later skip the chunks that
+  cannot hold a slab.  An ``.xsidx`` built for the file is used when there is one.
 * **COPC** (:class:`CopcSource`, a ``.laz``/``.copc.laz`` whose first VLR is
   the COPC info VLR) is already an octree of independently compressed LAZ
   chunks: a slab query walks the hierarchy, keeps the nodes whose voxel

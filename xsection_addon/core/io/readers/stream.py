@@ -4,7 +4,8 @@ LAS/LAZ, E57 and text clouds cannot be memory-mapped as float columns (LAS
 stores scaled integers, LAZ is compressed, E57 is a compressed binary XML
 container, text must be parsed), so they derive from :class:`StreamSource`:
 a subclass yields *blocks* of points in file order (float64 file coordinates
-plus the attributes asked for) and everything else is generic:
+plus the attributes asked for) and everything else is generic (LAS/LAZ answer
+the slab query with their own scans of records and chunks, see ``las.py``):
 
 * ``count``, ``shift`` (from the header bounds where the format has them),
   ``chunks()`` and ``local_xyz()`` stream the blocks, with bounded memory;
