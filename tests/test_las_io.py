@@ -158,6 +158,23 @@ def test_las_pages_let_go_after_a_scan(env, pts):
     assert _mapped_kb(path) > 0.2 * os.path.getsize(path) / 1024
 
 
+def test_ply_pages_let_go_after_the_shift_and_a_scan(env, pts):
+    """Binary PLY columns are memory maps too: the shift's sample, the column scan and the
+    slab's gather let their pages go (they used to stay mapped: a 110M-point PLY peaked at
+    1.6 GB)."""
+    if not os.path.exists("/proc/self/smaps"):
+        pytest.skip("no /proc/self/smaps")
+    from xsection_addon.core.io.readers.ply import write_ply
+    path = str(env / "big.ply")
+    write_ply(path, np.tile(pts, (8, 1)))
+    src = open_cloud(path)
+    assert np.all(src.shift == [512300.0, 5401200.0, 200.0])
+    assert _mapped_kb(path) < 0.1 * os.path.getsize(path) / 1024
+    slab = src.select(WINDOWS[0])
+    assert len(slab) > 1000
+    assert _mapped_kb(path) < 0.1 * os.path.getsize(path) / 1024
+
+
 # -- validated LAS/LAZ headers ---------------------------------------------------------------
 def _las(env, n=20_000, name="r.las", **kw):
     rng = np.random.default_rng(2)
