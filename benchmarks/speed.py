@@ -170,7 +170,8 @@ def cloudcompare(exe: str, case: Case, path: str, runs: int):
             times.append(time.perf_counter() - t0)
             log = r.stdout + r.stderr
             if "Raster grid" not in log:
-                why = next((ln.strip() for ln in log.splitlines() if "rror" in ln), f"rc={r.returncode}")
+                why = next((ln.strip() for ln in log.splitlines() if "rror" in ln or "Can't" in ln),
+                           f"rc={r.returncode}")
                 print(f"  CloudCompare did not rasterize {case.name}: {why}", file=sys.stderr)
                 return float("nan"), f"no raster ({why[:80]})"
     finally:
