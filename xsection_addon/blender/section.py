@@ -415,7 +415,12 @@ def _core_section(plane_obj, src, plane: Plane, params: SectionParams, reused: l
     if params.frame is None and prev is not None and prev[0] == fam and prev[2] == src.path:
         f = prev[1]
         trial = SectionParams(**{**params.as_dict(), "frame": [f.u0, f.v1, f.u1, f.v0]})
-        result = run_section(src, plane, trial, progress=progress)
+        try:
+            result = run_section(src, plane, trial, progress=progress)
+        except XSectionError:              # e.g. the slab moved out of the old frame: a fresh one
+            result = None
+    if result is not None:
+        f = prev[1]
         raw = result.stages["raw"]
         rows, cols = np.flatnonzero(raw.any(axis=1)), np.flatnonzero(raw.any(axis=0))
         pad = 2 * (params.k * params.depth + 3)
