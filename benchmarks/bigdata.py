@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/bigdata.py prepare [--only 18m|100m|1b]   # data into bench_data/ (resumable)
     .venv/bin/python benchmarks/bigdata.py run [--only ...] [--no-doc]    # measure, print, update docs/benchmarks.md
 
-Cases (every measurement runs in a fresh subprocess, so peak RSS — ru_maxrss —
+Cases (every measurement runs in a fresh subprocess, so peak RSS — VmHWM —
 is the section's own; bytes read come from /proc/self/io: ``rchar`` is what
 the process asked the kernel for, ``read_bytes`` what came from the disk, which
 is 0 when the page cache already held the file):
@@ -257,6 +257,18 @@ def _io():
     return out
 
 
+def peak_rss_mb() -> int:
+    """Peak resident memory of this process image (VmHWM): unlike ru_maxrss, which Linux carries
+    over an exec, it does not include the memory of the process that started this one."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return round(int(line.split()[1]) / 1024)
+    except OSError:
+        pass
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+
+
 def measure(a) -> dict:
     """One section in this process; prints a JSON line."""
     from xsection_addon.core.io.export import write_section
@@ -274,7 +286,7 @@ def measure(a) -> dict:
     wall = time.perf_counter() - t0
     io1 = _io()
     mask = res.mask
-    out = {"wall_s": round(wall, 2), "rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+    out = {"wall_s": round(wall, 2), "rss_mb": peak_rss_mb(),
            "rchar_mb": round((io1.get("rchar", 0) - io0.get("rchar", 0)) / 1e6),
            "disk_read_mb": round((io1.get("read_bytes", 0) - io0.get("read_bytes", 0)) / 1e6),
            "index_read_mb": None, "slab_points": int(res.slab_points), "points": int(res.source["points"]),
@@ -309,7 +321,7 @@ def measure_batch(a) -> dict:
     wall = time.perf_counter() - t0
     io1 = _io()
     src = batch._effective(batch._source(os.path.abspath(a.cloud)))
-    out = {"wall_s": round(wall, 2), "rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+    out = {"wall_s": round(wall, 2), "rss_mb": peak_rss_mb(),
            "rchar_mb": round((io1.get("rchar", 0) - io0.get("rchar", 0)) / 1e6),
            "disk_read_mb": round((io1.get("read_bytes", 0) - io0.get("read_bytes", 0)) / 1e6),
            "index_read_mb": round(getattr(src, "bytes_read", 0) / 1e6), "slab_points": int(r.slab_points),
@@ -487,6 +499,7 @@ def main(argv=None):
     only = a.only or ["18m", "110m", "laz", "1b"]
     head = f"Machine: {machine()}; commit {__import__('common').git_rev()}."
     if "18m" in only:
+        loads = [load_average()]
         rows, diff = run_18m()
         text = ("### Big data: the 18M-point ruin as PLY and as LAZ (`benchmarks/bigdata.py`)\n\n" + head +
                 "\n\nSection z = 1.0 (t = 0.5 m, 0.02 m pixels) of the 18M-point ruin, streamed "
@@ -494,7 +507,9 @@ def main(argv=None):
                 md_table(("file", "size", "wall s", "slab s", "peak RSS MB", "slab points", "mask sha1"), rows) +
                 f"\n\nMasks: **{diff}**." + "\n\nThe LAZ stores every float32 coordinate of the PLY exactly (scale 2^-24 m), hence the same "
                 "mask; such a fine scale compresses and decodes poorly (about 10 bytes a point); most of the LAZ "
-                "time is lazrs decoding. Peak RSS of the PLY includes its memory-mapped pages.")
+                "time is lazrs decoding. The PLY's memory-mapped pages are let go as the scan moves on (they stay "
+                "in the page cache), so its peak RSS is the process's own. Load average "
+                f"{loads[0]} before, {load_average()} after (other processes shared the 2 cores).")
         print(text)
         if not a.no_doc:
             replace_block("bigdata-18m", text)
