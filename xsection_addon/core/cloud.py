@@ -20,6 +20,7 @@ with the shift added back.
 """
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass, field
 from typing import Dict, Iterator, Optional, Sequence
 
@@ -37,6 +38,8 @@ SHIFT_ROUNDING = 100.0
 CHUNK = 4_000_000
 #: Points per block of :meth:`CloudSource.local_blocks`.
 BLOCK = 2_000_000
+#: slab points gathered per piece by :meth:`CloudSource.local_xyz`
+GATHER_PIECE = 250_000
 
 
 def choose_shift(sample_xyz: np.ndarray) -> np.ndarray:
@@ -144,7 +147,17 @@ class CloudSource:
         if self._shift is None:
             x, y, z = self._columns()
             step = max(1, len(x) // 65536)
-            sample = np.stack([np.asarray(c[::step], dtype=np.float64) for c in (x, y, z)], axis=1)
+            # every step-th point, read in pieces whose memory-mapped pages are let go at once
+            # (the sample touches pages all over the file)
+            n = len(x)
+            cols = [[] for _ in range(3)]
+            piece = step * 1024
+            for a in range(0, n, piece):
+                b = min(n, a + piece)
+                for k, c in enumerate((x, y, z)):
+                    cols[k].append(np.asarray(c[a:b:step], dtype=np.float64))
+                self.release(a, b)
+            sample = np.stack([np.concatenate(c) if c else np.zeros(0) for c in cols], axis=1)
             self._shift = choose_shift(sample)
         return self._shift
 
@@ -173,11 +186,21 @@ class CloudSource:
             cols = self._columns()
         else:
             index = np.asarray(index, dtype=np.int64)
-            parts = np.array_split(index, 2) if len(index) > 200_000 else [index]
-            if len(parts) > 1:  # two threads: fancy indexing releases the GIL
+            if len(index) > 200_000:
+                # two threads (fancy indexing releases the GIL), in pieces of the file: the pieces of
+                # an ascending index (a slab's) span parts of the file whose mapped pages are let go
+                # once gathered, so a slab spread over a file bigger than memory stays bounded
+                parts = np.array_split(index, max(2, len(index) // GATHER_PIECE))
+                ascending = bool(np.all(index[1:] >= index[:-1]))
+
+                def gather(part):
+                    got = self._gather_columns(part)
+                    if ascending and len(part):
+                        self.release(int(part[0]), int(part[-1]) + 1)
+                    return got
                 from concurrent.futures import ThreadPoolExecutor
                 with ThreadPoolExecutor(2) as pool:
-                    got = list(pool.map(self._gather_columns, parts))
+                    got = list(pool.map(gather, parts))
                 cols = tuple(np.concatenate([g[k] for g in got]) for k in range(3))
             else:
                 cols = self._gather_columns(index)
@@ -220,6 +243,21 @@ class CloudSource:
         parts = [loc[::step].copy() for _, loc, _ in self.local_blocks_with(())]
         return np.concatenate(parts) if parts else np.zeros((0, 3))
 
+    def release(self, start: int, stop: int) -> None:
+        """Let the memory-mapped pages holding points ``start .. stop`` go from this process
+        (they stay in the page cache): a scan of a file bigger than memory keeps its resident
+        memory to the chunks in flight.  Only read-only maps; a no-op elsewhere."""
+        if getattr(self, "_maps", None) is None:
+            self._maps = _read_only_maps(self._columns())
+        for mm, addr, stride, page in self._maps:
+            a = -(-(addr + start * stride) // page) * page
+            b = (addr + stop * stride) // page * page
+            if b > a:
+                try:
+                    mm.madvise(mmap.MADV_DONTNEED, a, b - a)
+                except (OSError, ValueError):
+                    pass
+
     def spatial_index(self):
         """The spatial index (:class:`~xsection_addon.core.io.index.IndexedSource`) that
         answers this source's slab queries, or None."""
@@ -252,6 +290,26 @@ class CloudSource:
                 faces = new_index[faces[ok]]
         return PointCloud(xyz=xyz, shift=self.shift, attributes=attrs, faces=faces,
                           source=self.path, dropped_nonfinite=dropped)
+
+
+def _read_only_maps(cols) -> list:
+    """``(mmap, offset of the column's first value in it, stride, page size)`` for each distinct
+    read-only memory map behind the columns ``cols`` (np.memmap mode 'r')."""
+    out, seen = [], set()
+    if not hasattr(mmap, "MADV_DONTNEED"):
+        return out
+    for c in cols:
+        base, mode = c, None
+        while base is not None and not isinstance(base, mmap.mmap):
+            if isinstance(base, np.memmap):
+                mode = base.mode
+            base = getattr(base, "base", None)
+        if base is None or mode != "r" or id(base) in seen or base.closed:
+            continue
+        seen.add(id(base))
+        start = np.frombuffer(base, np.uint8, count=1).ctypes.data
+        out.append((base, int(c.ctypes.data - start), int(c.strides[0]), mmap.PAGESIZE))
+    return out
 
 
 class BlockSource(CloudSource):

@@ -4,7 +4,8 @@ LAS/LAZ, E57 and text clouds cannot be memory-mapped as float columns (LAS
 stores scaled integers, LAZ is compressed, E57 is a compressed binary XML
 container, text must be parsed), so they derive from :class:`StreamSource`:
 a subclass yields *blocks* of points in file order (float64 file coordinates
-plus the attributes asked for) and everything else is generic:
+plus the attributes asked for) and everything else is generic (LAS/LAZ answer
+the slab query with their own scans of records and chunks, see ``las.py``):
 
 * ``count``, ``shift`` (from the header bounds where the format has them),
   ``chunks()`` and ``local_xyz()`` stream the blocks, with bounded memory;
@@ -208,11 +209,25 @@ class StreamSource(BlockSource):
                 self._index = index_mod.auto_index(self)
         return self._index
 
+    def slab_from_index(self, window: SlabWindow, progress=None) -> Optional[Slab]:
+        """The cached index's answer to the slab query, or None (no index, or a damaged one:
+        reported, removed, and the file read instead)."""
+        idx = self.spatial_index()
+        if idx is None:
+            return None
+        from .. import index as index_mod
+        try:
+            return idx.select(window, progress=progress, source_order=True)
+        except index_mod.DamagedIndex as exc:
+            index_mod.drop_cached(idx.path, str(exc))
+            self._index = None
+            return None
+
     def select(self, window: SlabWindow, progress=None) -> Slab:
         """A streaming scan that keeps only the window's points, or the cached index's answer."""
-        idx = self.spatial_index()
-        if idx is not None:
-            return idx.select(window, progress=progress, source_order=True)
+        got = self.slab_from_index(window, progress)
+        if got is not None:
+            return got
         lw = window.in_local(self.shift)
         parts = scan_blocks(self.local_blocks(), lw.block, self.count, progress)
         return lw.assemble(parts, self.count)
