@@ -10,7 +10,9 @@ gives the measurements):
   corners) is one surface: when most of its raw pixels run through, all of it does
   (a patch missing above a face); when most do not, it is clutter — unless it joins
   two fabric pieces, as a face whose upper part was not scanned does (a shelf's
-  side or a box against a wall joins at most one).
+  side or a box against a wall joins at most one).  A structure standing on its own
+  whose raw pixels mostly stop short of the ceiling (a sofa, a table) is clutter as a
+  whole.
 * **Foliage**.  Plans: raw pixels whose slab layers are mostly empty (continuity
   under 0.5) and whose points are scattered in 3D (at the scale of a few point
   spacings, finer than a thin wall: its two faces are flat one by one); a
@@ -42,6 +44,9 @@ from .lines import line_like, line_pixels, straight_lines
 
 #: window (m) of the raw pixels' majority vote, and of the foliage vote
 SMOOTH, FOLIAGE_SMOOTH = 0.10, 0.20
+#: a structure standing on its own whose raw pixels mostly (this share) stop short of the ceiling
+#: is clutter as a whole (a sofa, a table: no fragments of them are left as fabric)
+STANDALONE = 0.7
 #: foliage: continuity below CONTINUOUS and scatter at least SCATTERED; a structure whose raw
 #: pixels are such over FOLIAGE_SHARE is clutter
 CONTINUOUS, SCATTERED, FOLIAGE_SHARE = 0.5, 0.05, 0.3
@@ -73,6 +78,17 @@ def _majority(raw: np.ndarray, closed: np.ndarray, through: np.ndarray, pixel: f
         wide = _share(through, raw, 5 * SMOOTH, pixel)
         fabric |= rest & (wide >= 0.5)
     return fabric
+
+
+def _mostly(raw, closed, flag, share) -> np.ndarray:
+    """Closed pixels of the connected structures whose raw pixels are ``flag`` over ``share``."""
+    n, lab = cv2.connectedComponents(closed.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    rl = lab[raw]
+    tot = np.bincount(rl, minlength=n)
+    hit = np.bincount(rl, flag[raw].astype(np.int64), minlength=n)
+    out = hit >= share * np.maximum(tot, 1)
+    out[0] = False
+    return out[lab]
 
 
 def _line_pieces(raw, closed, fabric, through, pixel) -> np.ndarray:
@@ -108,16 +124,13 @@ def _foliage(raw, closed, fabric, ev: Evidence, pixel, vertical) -> np.ndarray:
     cont = ev.continuity
     loose = raw & (cont < CONTINUOUS) & (scatter >= SCATTERED)
     loose_px = raw & (_share(loose, raw, FOLIAGE_SMOOTH, pixel) > 0.5)
-    n, lab = cv2.connectedComponents(closed.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-    rl = lab[raw]
-    tot = np.bincount(rl, minlength=n)
-    fol = np.bincount(rl, loose_px[raw].astype(np.int64), minlength=n)
-    mostly = fol >= FOLIAGE_SHARE * np.maximum(tot, 1)
-    mostly[0] = False
+    mostly = _mostly(raw, closed, loose_px, FOLIAGE_SHARE)
     # a structure holding a long straight line is built (a wall with a sill or a shrub)
+    n, lab = cv2.connectedComponents(closed.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     built = np.zeros(n, bool)
     built[np.unique(lab[straight_lines(closed, pixel, FOLIAGE_LINE)])] = True
-    return fabric & (mostly & ~built)[lab]
+    built[0] = False
+    return fabric & mostly & ~built[lab]
 
 
 def _beyond(raw, closed, at_plane, level, pixel) -> np.ndarray:
@@ -152,6 +165,7 @@ def classify(raw: np.ndarray, closed: np.ndarray, ev: Optional[Evidence], pixel:
     if ev.through is not None and not vertical:
         fabric = _majority(r, c, ev.through, pixel)
         fabric = _line_pieces(r, c, fabric, ev.through, pixel)
+        fabric &= ~_mostly(r, c, ~ev.through, STANDALONE)
     else:
         fabric = c.copy()
     fabric &= ~_foliage(r, c, fabric, ev, pixel, vertical)

@@ -61,8 +61,9 @@ BIN, CELL = 0.1, 0.04
 #: a ceiling: cells of CEILING_CELL m; covered over CEILING_SHARE of a CEILING_WINDOW window,
 #: CEILING_RATIO times the median bin's cover; a structure reaches it within CEILING_SLACK bins
 CEILING_CELL, CEILING_WINDOW, CEILING_SHARE, CEILING_RATIO, CEILING_SLACK = 0.25, 2.0, 0.6, 1.5, 2
-#: ... and shows a floor through the slab over at least CEILING_OPEN of its window
-CEILING_OPEN = 0.3
+#: ... and shows a floor through the slab over at least CEILING_OPEN of its window; it extends
+#: CEILING_SPREAD m into the cells around where it was found
+CEILING_OPEN, CEILING_SPREAD = 0.3, 1.5
 #: empty bins tolerated in a structure's run up to the ceiling
 RUN_GAP = 2
 #: the cone of the column test: a bin at height h may be offset by h * CONE_SLOPE, at most CONE_REACH
@@ -200,6 +201,11 @@ def ceiling_level(frame: Frame, u, v, d, hi: float, nbins: int, free: np.ndarray
     for i in range(nbins):
         new = (level == 0) & enough & (cover[i] >= CEILING_SHARE) & (cover[i] >= CEILING_RATIO * med)
         level[new] = i + 1
+    # a ceiling is one surface: cells in its shadows (hidden from every station by a partition,
+    # a beam) within CEILING_SPREAD of where it was found lie under it too
+    r = max(1, int(round(CEILING_SPREAD / CEILING_CELL)))
+    spread = cv2.dilate(level, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    level = np.where(level > 0, level, spread).astype(np.int16)
     return level, f
 
 

@@ -1,0 +1,142 @@
+"""Fabric or clutter, cavities from face pairs, and evidence kept: scanned box scenes
+(tests/xs_scenes.py) with line of sight, so pockets behind furniture, one-sided walls and
+unscanned jambs come out as in real scans."""
+import cv2
+import numpy as np
+import pytest
+
+import xs_scenes as S
+from xs_testutil import box_surface
+from xsection_addon.core.cloud import PointCloud
+from xsection_addon.core.section.params import SectionParams
+from xsection_addon.core.section.pipeline import run_section
+from xsection_addon.core.section.plane import Plane
+
+K3 = np.ones((3, 3), np.uint8)
+
+
+def section(pts, z, **kw):
+    return run_section(PointCloud.from_file_coordinates(pts), Plane.axis("z", z),
+                       SectionParams(**{"thickness": 0.4, **kw}))
+
+
+def near(mask, r=1):
+    return cv2.dilate((mask > 0).astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+
+
+def evidence_kept(res):
+    """Share of the raw pixels (specks aside) within one pixel of the mask or the clutter."""
+    raw = res.stages["raw"] > 0
+    n, lab, st, _ = cv2.connectedComponentsWithStats(near(raw, 2).astype(np.uint8), connectivity=8)
+    big = st[:, cv2.CC_STAT_AREA] * res.frame.pixel ** 2 >= res.params["denoise_area"]
+    raw &= big[lab]
+    held = near(res.mask) | near(res.clutter)
+    return (raw & held).sum() / max(1, raw.sum())
+
+
+@pytest.fixture(scope="module")
+def furnished():
+    return S.room(window_sill=1.1, outside_station=True)
+
+
+def test_cupboard_against_a_wall_is_clutter_not_poche(furnished):
+    pts, fabric, clutter = furnished
+    res = section(pts, 1.2)
+    cup = near(S.plan_truth(clutter, res.frame, 1.2), 2) & ~near(S.plan_truth(fabric, res.frame, 1.2), 2)
+    raw = res.stages["raw"] > 0
+    assert (raw & cup).sum() > 100                                   # the scan saw the cupboard
+    assert ((res.clutter > 0) & raw & cup).sum() >= 0.9 * (raw & cup).sum()
+    assert ((res.mask > 0) & cup).sum() <= 0.05 * cup.sum()          # no pocket filled behind it
+    assert res.stats["clutter_area_m2"] > 0
+
+
+def test_sofa_in_a_low_plan_is_clutter(furnished):
+    pts, fabric, clutter = furnished
+    res = section(pts, 0.6)
+    sofa = S.plan_truth(clutter[1:], res.frame, 0.6)
+    assert ((res.mask > 0) & sofa).sum() <= 0.05 * sofa.sum()
+    assert ((res.clutter > 0) & near(sofa, 2)).sum() > 0
+
+
+def test_window_sill_inside_the_slab_is_beyond_not_a_wall(furnished):
+    pts, fabric, clutter = furnished
+    res = section(pts, 1.2)                                         # the slab reaches down to the 1.1 m sill
+    uc, vc = res.frame.centres()
+    opening = (uc > 6.0) & (uc < 6.3) & (vc > 2.05) & (vc < 2.95)
+    assert ((res.mask > 0) & opening).sum() <= 0.05 * opening.sum()
+    assert ((res.clutter > 0) & opening).sum() > 0.3 * opening.sum()  # drawn as what lies beyond
+
+
+def test_wall_scanned_from_both_sides_is_filled(furnished):
+    pts, fabric, clutter = furnished
+    res = section(pts, 1.2)
+    south = S.plan_truth([fabric[1]], res.frame, 1.2)               # east of the door, seen from outside too
+    assert ((res.mask > 0) & south).sum() >= 0.9 * south.sum()
+
+
+def test_evidence_is_never_deleted(furnished):
+    pts, fabric, clutter = furnished
+    for z in (0.6, 1.2):
+        assert evidence_kept(section(pts, z)) >= 0.99
+
+
+def test_wall_seen_from_one_side_is_its_measured_line_and_is_reported():
+    pts, fabric, clutter = S.room(cupboard=False, sofa=False)       # stations inside only
+    res = section(pts, 1.2)
+    west = S.plan_truth([fabric[4]], res.frame, 1.2)                # the west wall, seen from the room
+    raw = res.stages["raw"] > 0
+    face = raw & near(west, 2)
+    assert face.sum() > 200 and (face & near(res.mask)).sum() >= 0.99 * face.sum()
+    assert res.stats["one_sided_evidence_share"] > 0.5
+    assert any("one side only" in w for w in res.warnings)
+
+
+@pytest.mark.parametrize("thick", [0.4, 0.9])
+def test_wall_cavity_open_at_its_ends_is_filled_from_its_faces(thick):
+    """Both faces of a wall scanned, its ends (jambs) never: no closed outline, and at 0.9 m
+    the open ends are wider than the leak gap of the hole fill."""
+    rng = np.random.default_rng(3)
+    pts = box_surface((0, 0, 0), (8, thick, 3), 0.02, rng)
+    pts = pts[(pts[:, 0] > 1e-6) & (pts[:, 0] < 8 - 1e-6) & (pts[:, 2] > 1e-6)]   # no end faces, no foot
+    ground = np.c_[rng.uniform(-2, 10, 60000), rng.uniform(-3, 3 + thick, 60000), np.zeros(60000)]
+    ground = ground[(ground[:, 1] < 0) | (ground[:, 1] > thick)]
+    res = section(np.concatenate([pts, ground]), 1.5)
+    uc, vc = res.frame.centres()
+    core = (uc > 0.5) & (uc < 7.5) & (vc > 0.05) & (vc < thick - 0.05)
+    assert ((res.mask > 0) & core).sum() >= 0.95 * core.sum()
+
+
+def test_floor_seen_between_two_walls_is_never_filled():
+    """Two thin walls 0.9 m apart, scanned from between them: a passage, not a wall's cavity,
+    although it is narrower than the widest wall cavity filled."""
+    walls = [((0, 0, 0), (6, 0.12, 2.8)), ((0, 1.02, 0), (6, 1.14, 2.8)), ((-1, -1, -0.2), (7, 2.2, 0))]
+    pts = S.scan(walls, [(1.0, 0.57, 1.5), (5.0, 0.57, 1.5)], spacing=0.03)
+    res = section(pts, 1.2)
+    uc, vc = res.frame.centres()
+    passage = (uc > 0.5) & (uc < 5.5) & (vc > 0.3) & (vc < 0.85)
+    assert ((res.mask > 0) & passage).sum() == 0
+
+
+def test_a_shrub_against_a_wall_outdoors_is_clutter():
+    rng = np.random.default_rng(5)
+    wall = S.scan([((0, 0, 0), (6, 0.3, 2.5)), ((-3, -4, -0.2), (9, 4, 0))],
+                  [(3, -3, 1.5), (3, 3.3, 1.5)], spacing=0.02)
+    # a shrub: scattered leaves in an ellipsoid 1.2 m across, 1.4 m high, 0.5 m from the wall
+    n = 6000
+    e = rng.normal(size=(n, 3))
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    e *= rng.random(n)[:, None] ** (1 / 3)
+    shrub = e * (0.6, 0.6, 0.7) + (2.0, -1.1, 0.7)
+    res = section(np.concatenate([wall, shrub]), 1.0)
+    uc, vc = res.frame.centres()
+    bush = (uc - 2.0) ** 2 / 0.36 + (vc + 1.1) ** 2 / 0.36 <= 1.0
+    assert ((res.mask > 0) & bush).sum() <= 0.1 * bush.sum()
+    assert ((res.clutter > 0) & bush).sum() > 0.1 * bush.sum()
+    assert evidence_kept(res) >= 0.99
+
+
+def test_without_clutter_everything_is_fabric(furnished):
+    pts, fabric, clutter = furnished
+    res = section(pts, 1.2, clutter=False)
+    assert np.array_equal(res.stages["fabric"], res.stages["closed"])
+    assert "evidence" not in res.stats and not any("not told" in w for w in res.warnings)
