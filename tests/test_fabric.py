@@ -140,3 +140,22 @@ def test_without_clutter_everything_is_fabric(furnished):
     res = section(pts, 1.2, clutter=False)
     assert np.array_equal(res.stages["fabric"], res.stages["closed"])
     assert "evidence" not in res.stats and not any("not told" in w for w in res.warnings)
+
+
+def test_a_thick_curtain_wall_is_filled_and_a_closed_room_is_not():
+    """A 2.4 m thick wall scanned from both sides (its core far wider than the widest
+    cavity filled between two faces) is a wall: free ground is seen beyond both faces and
+    none within.  A 2.8 m square room that no station looked into, walled by thin walls,
+    is no wall: it is as wide as it is long."""
+    solids = [((0, 0, 0), (12, 2.4, 4)), ((-3, -4, -0.2), (15, 9, 0)),
+              ((3, 5, 0), (6.2, 5.2, 3)), ((3, 8.0, 0), (6.2, 8.2, 3)),
+              ((3, 5.2, 0), (3.2, 8.0, 3)), ((6.0, 5.2, 0), (6.2, 8.0, 3))]
+    pts = S.scan(solids, [(6, -3, 1.6), (6, 4.0, 1.6), (1, 6.6, 1.6), (8, 6.6, 1.6)], spacing=0.03)
+    res = section(pts, 1.2)
+    uc, vc = res.frame.centres()
+    core = (uc > 1) & (uc < 11) & (vc > 0.2) & (vc < 2.2)
+    room = (uc > 3.4) & (uc < 5.8) & (vc > 5.4) & (vc < 7.8)
+    assert ((res.mask > 0) & core).sum() >= 0.95 * core.sum()
+    assert res.stats["thick_wall_m2"] > 10
+    assert ((res.mask > 0) & room).sum() <= 0.02 * room.sum()
+    assert section(pts, 1.2, thick_wall=0.0).stats["thick_wall_m2"] == 0

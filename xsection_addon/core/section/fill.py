@@ -42,6 +42,12 @@ FILL_RULES = ("inscribed", "area", "none")
 #: a hole at least FREE_MIN_WIDTH m wide with free space seen over more than FREE_SHARE of it
 #: is not filled
 FREE_SHARE, FREE_MIN_WIDTH = 0.2, 0.5
+#: thick walls: free space seen within THICK_BEYOND m beyond the outline over THICK_SHARE of it
+THICK_BEYOND, THICK_SHARE = 0.3, 0.5
+#: ... and walled by the outline over THICK_WALLED of its rim (faces on both sides)
+THICK_WALLED = 0.6
+#: ... and long: its area at least THICK_ELONGATION squares of its width
+THICK_ELONGATION = 3.0
 #: ratio between successive levels of the leaky-cavity sweep
 LEVEL_STEP = 2 ** 0.5
 
@@ -247,3 +253,60 @@ def veto_free(holes: np.ndarray, free, pixel: float, share: float = FREE_SHARE,
     if not bad.any():
         return holes, 0
     return np.where(bad[lab], 0, holes).astype(holes.dtype), int(bad.sum())
+
+
+def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thick_wall: float,
+                   beyond: float = THICK_BEYOND) -> np.ndarray:
+    """The cores of thick walls (fortification curtains, towers), enclosed or not.
+
+    Where the scan saw neither a surface nor free space (no floor through the slab) it
+    *knows nothing*; a connected region of that, nearer the faces than the free space
+    (a core opens at an unscanned end into the shadow behind it, which borders free
+    space), wider than ``max_wall`` and at most
+    ``thick_wall`` inscribed, is a wall's core when it is walled by the outline over
+    THICK_WALLED of its rim (faces on both sides) and free space is seen just beyond that outline (within
+    ``beyond`` metres past the faces) over THICK_SHARE of it, and it is long (a curtain,
+    the ring of a tower: THICK_ELONGATION squares of its width).  A room nobody looked into
+    is walled by thin walls whose cavities, not free space, lie beyond (and a room seen
+    only from outside is no longer than it is wide); the shadow behind
+    a column is bounded by free space, not by the outline; the unscanned inside of a
+    building seen from the street is wider than any wall."""
+    if free is None or thick_wall <= max_wall:
+        return np.zeros_like(outline)
+    fab = outline > 0
+    # what the scan knows nothing of, and of that the part nearer the faces than the free space:
+    # a core opens at an unscanned end into the shadow behind it, which borders free space
+    d_fab = cv2.distanceTransform((~fab).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    d_free = cv2.distanceTransform((~free).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    unknown = (~fab & ~free & (d_fab <= d_free)).astype(np.uint8)
+    n, lab = cv2.connectedComponents(unknown, connectivity=4, ltype=cv2.CV_32S)
+    if n <= 1:
+        return np.zeros_like(outline)
+    dist = cv2.distanceTransform(unknown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    pr, pc, pv = dt_peaks(dist)
+    lo, hi = (max_wall / pixel + 1) / 2, (thick_wall / pixel + 1) / 2
+    cand = labels_of(lab, pr[pv >= lo], pc[pv >= lo], n) & ~labels_of(lab, pr[pv >= hi], pc[pv >= hi], n)
+    cand &= ~border_labels(lab, n)
+    cand[0] = False
+    if not cand.any():
+        return np.zeros_like(outline)
+    lab_c = np.where(cand[lab], lab, 0).astype(np.float32)
+    k3 = np.ones((3, 3), np.uint8)
+    # the rim: pixels just outside each candidate, by what they are
+    rim_lab = cv2.dilate(lab_c, k3).astype(np.int64)
+    rim = (rim_lab > 0) & (lab_c == 0)
+    walled = np.bincount(rim_lab[rim & fab], minlength=n) >= THICK_WALLED * np.bincount(rim_lab[rim], minlength=n)
+    # the ring beyond the outline: free space seen there
+    r = max(2, int(round(beyond / pixel)))
+    ring_lab = cv2.dilate(lab_c, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    ring_lab = ring_lab.astype(np.int64)
+    ring = (ring_lab > 0) & (lab_c == 0) & ~fab
+    tot = np.bincount(ring_lab[ring], minlength=n)
+    seen = np.bincount(ring_lab[ring & free], minlength=n)
+    cand &= walled & (tot > 0) & (seen >= THICK_SHARE * tot)
+    # and long: a wall's core is (a curtain, a tower's ring), a room seen only from outside is not
+    width = np.zeros(n, np.float32)
+    np.maximum.at(width, lab[unknown > 0], dist[unknown > 0])
+    area = np.bincount(lab.ravel(), minlength=n)
+    cand &= area >= THICK_ELONGATION * (2 * width) ** 2
+    return np.where(cand[lab], 255, 0).astype(np.uint8)

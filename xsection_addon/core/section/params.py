@@ -108,6 +108,9 @@ class SectionParams:
             ("none", "None", "no hole filling")))
     max_wall: float = param(1.2, "widest wall cavity filled (inscribed rule)", label="Max Wall Thickness",
                             group=HOLES, unit="m", min=0.0)
+    thick_wall: float = param(3.0, "widest wall core filled where the scan shows free space all around it and "
+                                   "none in it (fortification walls, towers; plans)", label="Max Thick Wall",
+                              group=HOLES, unit="m", min=0.0, zero_off=True)
     max_hole_area: float = param(2.0, "largest hole filled (area rule)", group=HOLES, unit="m²", min=0.0)
     leak_gap: float = param(0.8, "also fill cavities whose outline has gaps up to this width", group=HOLES,
                             unit="m", min=0.0, zero_off=True)

@@ -47,7 +47,7 @@ from .bridges import bridges, drop_invented_holes, supported
 from .bridges import draw as draw_segments
 from .classify import classify
 from .evidence import Evidence
-from .fill import context_fill, fill_holes, find_holes, veto_free
+from .fill import context_fill, fill_holes, find_holes, thick_cavities, veto_free
 from .morphology import dilate, erode, extra_closing
 from .params import SectionParams
 from .plane import Plane
@@ -220,6 +220,10 @@ class _Stages:
                                                      reach=params.max_wall / p)
                 stats["holes_dropped_mostly_extensions"] = dropped
         holes, stats["holes_vetoed_free"] = veto_free(holes, self.free, p)
+        if params.fill_rule == "inscribed" and self.free is not None:
+            thick = thick_cavities(outline, self.free, p, params.max_wall, params.thick_wall)
+            stats["thick_wall_m2"] = round(float(np.count_nonzero(thick)) * p * p, 4)
+            holes = np.maximum(holes, thick)
         if params.fill_rule == "inscribed":
             pairs = pair_cavities(fabric, p, params.max_wall, self.free)
             stats["face_pair_m2"] = round(float(np.count_nonzero(pairs & (holes == 0))) * p * p, 4)
