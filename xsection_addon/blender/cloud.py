@@ -173,6 +173,23 @@ def mesh_points(mesh) -> np.ndarray:
     return out.reshape(n, 3)
 
 
+def world_sample(obj, n: int = 200_000) -> np.ndarray:
+    """(M, 3) float64 world coordinates of an even stride of about ``n`` of the object's
+    vertices (its evaluated transform)."""
+    xyz = mesh_points(obj.data)
+    step = max(1, len(xyz) // max(int(n), 1))
+    m = coords.matrix_np(obj.matrix_world)
+    return xyz[::step].astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def cloud_extent(obj):
+    """The robust :class:`~.extent.Extent` of a cloud object in world coordinates
+    (see :mod:`.extent`): where presets, section cameras and renders look, never the
+    bounding box."""
+    from .extent import SAMPLE, extent_of
+    return extent_of(world_sample(obj, SAMPLE))
+
+
 def cloud_from_object(obj) -> PointCloud:
     """The object's points as a core PointCloud (local xyz + its shift)."""
     return PointCloud(xyz=mesh_points(obj.data), shift=coords.shift_of(obj),

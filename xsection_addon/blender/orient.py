@@ -4,16 +4,30 @@ Pure NumPy (no bpy), applied by the operator to the cloud
 *object's* transform, never to its data, so it is undoable and the file
 coordinates stay untouched.
 
+Only the points inside the cloud's robust box count
+(:func:`.extent.robust_box`: far outliers, such as
+a scan's stray returns hundreds of metres away, would set the tolerances and pull
+every fit).
+
 1. **Up**: the normal of the dominant near-horizontal plane.  The starting
    guess is the smallest-variance axis of the points (PCA) unless the
    current +Z is already within 30° of some strong plane; a RANSAC search
    among the candidate planes whose normal is within 30° of the guess keeps
-   the one with most inliers (the ground or a floor), refined by a
-   least-squares fit of its inliers.  The sign puts most points above it.
+   the one with most inliers (the ground, a floor or a ceiling; tolerance
+   0.5 % of the robust diagonal, 1–5 cm), refined by a least-squares fit of
+   its inliers.  The sign: the file's +Z side when the normal is within 45°
+   of ±Z (scanners write z up; an interior's ceiling is as strong a plane as
+   its floor), otherwise the side with most points.
    Then **plumb**: the tilt (within 2°) that makes what stands above the
    ground stack into the sharpest plan-view histogram, i.e. walls vertical,
    is taken when it sharpens the plan by 3 % or more; on a sloping site the
    walls stand plumb rather than the ground level.
+   **A level floor is never made worse**: the floor (:func:`.extent.floor_fit`, the
+   lowest strong level along up, fitted as a plane through cell medians) is
+   measured in the cloud's current orientation and in the new one; when it is
+   level now (tilted under 1°) and the new up would tilt it more (by over
+   0.1°), the floor's own normal is up instead.  A site that slopes by more
+   (a square, a terrain) keeps the plumb or levelled result.
 2. **Walls**: the rotation about up that aligns the dominant wall direction
    with X/Y.  With normals: the magnitude-weighted histogram of horizontal
    normal angles modulo 90°.  Without: the turn (searched over all 90°)
@@ -29,7 +43,15 @@ from typing import Optional
 
 import numpy as np
 
+from .extent import Floor, floor_fit, robust_box, rotation_to, unit
+
 _RNG_SEED = 0
+
+
+#: a floor tilted less than this (degrees) is a level floor, which auto-orient never tilts more
+LEVEL_FLOOR_DEG = 1.0
+#: ... by more than this (degrees): what a real floor's unevenness leaves undecided
+FLOOR_SLACK_DEG = 0.1
 
 
 @dataclass
@@ -39,6 +61,12 @@ class Orientation:
     wall_angle_deg: float      # rotation applied about up
     ground_inliers: float      # share of the sample on the ground plane
     method: str
+    #: the floor's tilt (degrees) and height spread (m) in the orientation before and after
+    floor_tilt_before: Optional[float] = None
+    floor_tilt_after: Optional[float] = None
+    floor_spread_before: Optional[float] = None
+    floor_spread_after: Optional[float] = None
+    centre_local: Optional[np.ndarray] = None     # the robust centre of the points (local)
 
 
 def _sample(xyz: np.ndarray, n: int, seed: int = _RNG_SEED) -> np.ndarray:
@@ -50,11 +78,6 @@ def _sample(xyz: np.ndarray, n: int, seed: int = _RNG_SEED) -> np.ndarray:
     return s[np.isfinite(s).all(axis=1)]
 
 
-def _unit(a):
-    a = np.asarray(a, dtype=np.float64)
-    return a / max(np.linalg.norm(a), 1e-300)
-
-
 def pca_axes(pts: np.ndarray):
     """Eigenvalues (ascending) and eigenvectors (columns) of the covariance."""
     c = pts - pts.mean(axis=0)
@@ -62,11 +85,17 @@ def pca_axes(pts: np.ndarray):
     return w, v
 
 
+def ransac_tolerance(pts: np.ndarray) -> float:
+    """Inlier band of the plane search: 0.5 % of the extent's diagonal, 1–5 cm."""
+    ext = pts.max(axis=0) - pts.min(axis=0)
+    return float(np.clip(0.005 * float(np.linalg.norm(ext)), 0.01, 0.05))
+
+
 def find_up(pts: np.ndarray, tol: Optional[float] = None, iters: int = 400,
             max_angle_deg: float = 30.0, seed: int = _RNG_SEED):
-    """Up vector and ground inlier share from RANSAC over near-horizontal planes."""
-    ext = pts.max(axis=0) - pts.min(axis=0)
-    tol = tol if tol is not None else max(0.01, 0.005 * float(np.linalg.norm(ext)))
+    """Up vector and ground inlier share from RANSAC over near-horizontal planes
+    (see the module docstring; ``pts`` should be the robust inliers)."""
+    tol = tol if tol is not None else ransac_tolerance(pts)
     _, vecs = pca_axes(pts)
     guesses = [vecs[:, 0]]
     if abs(vecs[2, 0]) < np.cos(np.radians(max_angle_deg)):
@@ -97,14 +126,17 @@ def find_up(pts: np.ndarray, tol: Optional[float] = None, iters: int = 400,
         if len(inl) >= 3:
             w, v = pca_axes(inl)
             nrm = v[:, 0] if abs(np.dot(v[:, 0], nrm)) > 0.9 else nrm
-        up = _unit(nrm)
+        up = unit(nrm)
         share = len(inl) / n
-        centre = inl.mean(axis=0)
-        above = np.count_nonzero((pts - centre) @ up > tol)
-        below = np.count_nonzero((pts - centre) @ up < -tol)
-        if below > above:
-            up = -up
-    return _unit(up), float(share)
+        if abs(up[2]) >= np.cos(np.radians(45.0)):
+            up = up if up[2] > 0 else -up            # the file's own up
+        else:
+            centre = inl.mean(axis=0)
+            above = np.count_nonzero((pts - centre) @ up > tol)
+            below = np.count_nonzero((pts - centre) @ up < -tol)
+            if below > above:
+                up = -up
+    return unit(up), float(share)
 
 
 def _plan_sharpness(p: np.ndarray, cell: float) -> float:
@@ -130,7 +162,7 @@ def plumb_up(pts: np.ndarray, up: np.ndarray, span_deg: float = 2.0, min_gain: f
     (no walls, or already plumb).  A site on a slope keeps vertical walls vertical.
     Searched axis by axis, coarse to fine in angle and bin size together.
     """
-    r0 = _rotation_to(up, [0.0, 0.0, 1.0])
+    r0 = rotation_to(up, [0.0, 0.0, 1.0])
     p = pts @ r0.T
     z0 = np.percentile(p[:, 2], 5.0)
     p = p[p[:, 2] > z0 + 0.3]                     # above the ground: walls, columns
@@ -158,19 +190,7 @@ def plumb_up(pts: np.ndarray, up: np.ndarray, span_deg: float = 2.0, min_gain: f
         return up, float(gain)
     # the refined up in the original frame: the tilt's inverse applied to +Z
     new_up = r0.T @ (_tilt(*best).T @ np.array([0.0, 0.0, 1.0]))
-    return _unit(new_up), float(gain)
-
-
-def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a onto unit vector b."""
-    a, b = _unit(a), _unit(b)
-    v = np.cross(a, b)
-    c = float(np.dot(a, b))
-    if c < -1 + 1e-12:
-        axis = _unit(np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0]))
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + k + k @ k / (1 + c)
+    return unit(new_up), float(gain)
 
 
 def _dominant_angle(angles: np.ndarray, weights: np.ndarray) -> float:
@@ -238,8 +258,16 @@ def _pca_angle(xy: np.ndarray) -> float:
 
 
 def auto_orient(xyz: np.ndarray, normals: Optional[np.ndarray] = None, level: bool = True,
-                align_walls: bool = True, plumb: bool = True, sample: int = 60_000) -> Orientation:
-    """The rotation that levels the cloud (walls plumb) and squares its walls to X/Y."""
+                align_walls: bool = True, plumb: bool = True, sample: int = 60_000,
+                current: Optional[np.ndarray] = None, floor_sample: int = 400_000) -> Orientation:
+    """The rotation that levels the cloud (walls plumb) and squares its walls to X/Y.
+
+    ``current`` is the cloud's rotation now (world = current @ local; default the
+    identity): the floor is measured in it and in the result, and plumbing that
+    would tilt the floor more than it is tilted now is not taken (see the module
+    docstring).
+    """
+    current = np.eye(3) if current is None else np.asarray(current, float)[:3, :3]
     pts = _sample(xyz, sample)
     if len(pts) < 10:
         return Orientation(np.eye(3), np.array([0, 0, 1.0]), 0.0, 0.0, "too few points")
@@ -248,18 +276,29 @@ def auto_orient(xyz: np.ndarray, normals: Optional[np.ndarray] = None, level: bo
         nrm = _sample(normals, sample)
         if len(nrm) != len(pts):
             nrm = None
+    keep = _robust_mask(pts)
+    pts = pts[keep]
+    if nrm is not None:
+        nrm = nrm[keep]
+    centre = _robust_centre(pts)
+    fpts = _sample(xyz, floor_sample, seed=_RNG_SEED + 1) if len(xyz) > len(pts) else pts
+    fpts = fpts[_robust_mask(fpts)]
     rot = np.eye(3)
     up = np.array([0.0, 0.0, 1.0])
     share = 0.0
     method = ""
+    floor = None
     if level:
         up, share = find_up(pts)
+        floor = floor_fit(fpts, up)
         method = "level"
         if plumb:
-            up, gain = plumb_up(pts, up)
+            up_p, gain = plumb_up(pts, up)
             if gain >= 0.03:
-                method = "plumb"
-        rot = _rotation_to(up, [0.0, 0.0, 1.0])
+                up, method = up_p, "plumb"
+        if floor is not None and _worse(floor, up, current):
+            up, method = floor.normal, "floor"          # never tilt a level floor
+        rot = rotation_to(up, [0.0, 0.0, 1.0])
     angle = 0.0
     if align_walls:
         p = pts @ rot.T
@@ -276,4 +315,33 @@ def auto_orient(xyz: np.ndarray, normals: Optional[np.ndarray] = None, level: bo
         rot = rz @ rot
         angle = float(np.degrees(-ang))
         method = (method + "+" if method else "") + how
-    return Orientation(rot, up, angle, share, method)
+    ori = Orientation(rot, up, angle, share, method, centre_local=centre)
+    if floor is None and not level:
+        floor = floor_fit(fpts, current.T @ np.array([0.0, 0.0, 1.0]))
+    if floor is not None:
+        ori.floor_tilt_before, ori.floor_tilt_after = floor.tilt_deg(current), floor.tilt_deg(rot)
+        ori.floor_spread_before, ori.floor_spread_after = floor.spread_m(current), floor.spread_m(rot)
+    return ori
+
+
+def _worse(floor: Floor, up: np.ndarray, current: np.ndarray) -> bool:
+    """Is the floor level now (tilted under :data:`LEVEL_FLOOR_DEG`), and would levelling
+    ``up`` tilt it more than ``current`` does, beyond :data:`FLOOR_SLACK_DEG`?  (A sloping
+    site is not a level floor: there the walls decide.)"""
+    before = floor.tilt_deg(current)
+    return (before < LEVEL_FLOOR_DEG
+            and floor.tilt_deg(rotation_to(up, [0.0, 0.0, 1.0])) > before + FLOOR_SLACK_DEG)
+
+
+def _robust_mask(pts: np.ndarray) -> np.ndarray:
+    """The points inside their robust box (:func:`.extent.robust_box`)."""
+    if len(pts) < 50:
+        return np.ones(len(pts), bool)
+    lo, hi = robust_box(pts)
+    keep = np.all((pts >= lo) & (pts <= hi), axis=1)
+    return keep if np.count_nonzero(keep) >= 10 else np.ones(len(pts), bool)
+
+
+def _robust_centre(pts: np.ndarray) -> np.ndarray:
+    """Centre of the robust box of the (already robust) points."""
+    return (pts.min(axis=0) + pts.max(axis=0)) / 2.0

@@ -34,6 +34,7 @@ from ..core.section.raster import make_frame
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords, nodes, orient
+from . import extent as extent_mod
 from . import render as render_mod
 from . import section as section_mod
 from .props import PLANE_CHILD_ROLES
@@ -226,26 +227,34 @@ def auto_orient_object(cloud_obj, level: bool = True, align_walls: bool = True,
         normals = np.empty(len(xyz) * 3, np.float32)
         me.attributes["normal"].data.foreach_get("vector", normals)
         normals = normals.reshape(-1, 3)
-    ori = orient.auto_orient(xyz, normals, level=level, align_walls=align_walls, plumb=plumb)
-    rot = ori.rotation
-    lo, hi = xyz.min(axis=0).astype(np.float64), xyz.max(axis=0).astype(np.float64)
-    centre_local = (lo + hi) / 2.0
     m_old = coords.matrix_np(cloud_obj.matrix_world)
+    ori = orient.auto_orient(xyz, normals, level=level, align_walls=align_walls, plumb=plumb,
+                             current=m_old[:3, :3])
+    rot = ori.rotation
+    centre_local = ori.centre_local if ori.centre_local is not None else xyz.mean(axis=0)
     m = np.eye(4)
     m[:3, :3] = rot
     if translate_to_origin:
         step = max(1, len(xyz) // 200_000)
-        p = xyz[::step].astype(np.float64) @ rot.T
+        sample = xyz[::step].astype(np.float64)
+        lo, hi = extent_mod.robust_box(sample)
+        sample = sample[np.all((sample >= lo) & (sample <= hi), axis=1)]
+        p = sample @ rot.T
         ground = float(np.percentile(p[:, 2], 1.0))
         cxy = (p[:, :2].min(axis=0) + p[:, :2].max(axis=0)) / 2.0
         m[:3, 3] = -np.array([cxy[0], cxy[1], ground])
-    else:
+    else:                          # turn about the robust centre: the building stays where it was
         centre_world = m_old[:3, :3] @ centre_local + m_old[:3, 3]
         m[:3, 3] = centre_world - rot @ centre_local
     cloud_obj.matrix_world = coords.matrix_bl(m)
     tilt = float(np.degrees(np.arccos(np.clip(abs(ori.up_local[2]), -1, 1))))
+    floor = ""
+    if ori.floor_tilt_before is not None:
+        floor = (f"; floor tilt {ori.floor_tilt_before:.2f}° -> {ori.floor_tilt_after:.2f}°, "
+                 f"height spread {ori.floor_spread_before:.3f} -> {ori.floor_spread_after:.3f} m")
     log.info(f"auto-orient ({ori.method}): up was {tilt:.2f}° off vertical, walls turned "
-             f"{ori.wall_angle_deg:.2f}°, {100 * ori.ground_inliers:.0f}% of points on the ground plane")
+             f"{ori.wall_angle_deg:.2f}°, {100 * ori.ground_inliers:.0f}% of points on the ground plane"
+             f"{floor}")
     return ori
 
 
