@@ -26,11 +26,16 @@ from . import scene as xscene
 from . import section as section_mod
 from .props import (DISPLAY_MODES, DXF_COORDS, FRAME_MODES, MESH_RULES, METHODS, OPEN_MODES, PAPERS,
                     SERIES_PLACE, SHADES, SPARSE_RULES)
+from .extent import PLAN_HEIGHT
 from .util import Log, Progress, logger, transaction
 
-VIEW_ITEMS = (('TOP', "Top", "plan: the plane z = c, looking down"),
-              ('FRONT', "Front", "the plane y = c, looking along -Y"),
-              ('SIDE', "Side", "the plane x = c, looking along -X"))
+VIEW_ITEMS = (('TOP', "Top", "plan: the plane z = c, looking down (preset: 1.2 m above the floor)"),
+              ('FRONT', "Front", "the plane y = c, looking along -Y (preset: through the robust centre)"),
+              ('SIDE', "Side", "the plane x = c, looking along -X (preset: through the robust centre)"))
+PLANE_SPACES = (('SCENE', "Scene", "the scene's axes plus the cloud's global shift: the file's own "
+                 "coordinates until the cloud is oriented or moved, the oriented frame after Auto Orient"),
+                ('FILE', "File", "the point file's own axes, also after Auto Orient (then the plane is tilted "
+                 "or turned in the scene)"))
 
 
 def extensions_glob() -> str:
@@ -128,9 +133,14 @@ class XSECTION_OT_add_section_plane(_XSOperator, Operator):
         ('CUSTOM', "Custom", "origin and normal (file coordinates)"),), default='TOP')
     plane: StringProperty(
         name="Plane", default="",
-        description="File coordinates as in the CLI's --plane: z=1.0, y=-2.5, x=3 (float64; "
-                    "empty: through the cloud's centre on Axis)")
-    origin: StringProperty(name="Origin", default="", description="Custom plane: X,Y,Z in file coordinates")
+        description="As the CLI's --plane: z=1.0, y=-2.5, x=3 (float64, in Space; empty: the Axis "
+                    "preset where the data is)")
+    space: EnumProperty(name="Space", items=PLANE_SPACES, default='SCENE',
+                        description="How Plane, Origin and Normal are read")
+    height: FloatProperty(name="Plan Height", default=PLAN_HEIGHT, unit='LENGTH',
+                          description="Top preset: the plan's height above the detected floor")
+    origin: StringProperty(name="Origin", default="",
+                           description="Custom plane: X,Y,Z in Space (default: the cloud's robust centre)")
     normal: StringProperty(name="Normal", default="", description="Custom plane: NX,NY,NZ (towards the viewer)")
     up: StringProperty(name="Up", default="", description="Custom plane: image up UX,UY,UZ (optional)")
     cloud: StringProperty(name="Cloud", default="", description="Cloud object (default: the active one)")
@@ -138,8 +148,9 @@ class XSECTION_OT_add_section_plane(_XSOperator, Operator):
 
     def run(self, context, log, progress):
         cloud_obj = xscene.find_cloud(context, self.cloud)
+        kw = dict(space=self.space, name=self.plane_name, log=log)
         if self.plane.strip():
-            xscene.add_section_plane(context, cloud_obj, spec=self.plane, name=self.plane_name, log=log)
+            xscene.add_section_plane(context, cloud_obj, spec=self.plane, **kw)
             return
         if self.axis == 'CUSTOM':
             if not self.normal:
@@ -147,10 +158,9 @@ class XSECTION_OT_add_section_plane(_XSOperator, Operator):
             origin = parse_vector(self.origin, "origin") if self.origin else None
             up = parse_vector(self.up, "up") if self.up else None
             xscene.add_section_plane(context, cloud_obj, 'CUSTOM', origin=origin,
-                                     normal=parse_vector(self.normal, "normal"), up=up,
-                                     name=self.plane_name, log=log)
+                                     normal=parse_vector(self.normal, "normal"), up=up, **kw)
             return
-        xscene.add_section_plane(context, cloud_obj, self.axis, name=self.plane_name, log=log)
+        xscene.add_section_plane(context, cloud_obj, self.axis, height=self.height, **kw)
 
 
 class XSECTION_OT_section(_XSOperator, Operator):
@@ -238,9 +248,11 @@ class XSECTION_OT_view_preset(_XSOperator, Operator):
     bl_label = "Section View"
 
     view: EnumProperty(name="View", items=VIEW_ITEMS, default='TOP')
+    height: FloatProperty(name="Plan Height", default=PLAN_HEIGHT, unit='LENGTH',
+                          description="Top, for a new cut: the plan's height above the detected floor")
 
     def run(self, context, log, progress):
-        xscene.view_preset(context, self.view, log=log)
+        xscene.view_preset(context, self.view, log=log, height=self.height)
 
 
 class XSECTION_OT_step_plane(_XSOperator, Operator):

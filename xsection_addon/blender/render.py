@@ -162,13 +162,6 @@ def fit_presentation_camera(cam_obj, corners_world: np.ndarray, u, v, n, view: s
     cam_obj.matrix_world = coords.matrix_bl(m)
 
 
-def cut_model_box(cloud_obj, plane_origin, n) -> np.ndarray:
-    """Corners of the cloud's bounding box with the part in front of the plane cut away."""
-    bb = coords.object_bounds_world(cloud_obj)
-    d = (bb - plane_origin) @ n
-    return bb - np.maximum(d, 0.0)[:, None] * n
-
-
 def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
                    engine: str = 'WORKBENCH', resolution: int = 1600, samples: int = 32,
                    point_scale: float = 1.4, antialias: str = 'FXAA',
@@ -224,19 +217,18 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
     # geometry of the view
     plane = coords.plane_from_object(plane_obj, cloud_obj)
     u, v, n = coords.plane_world_axes(plane, cloud_obj)
+    ext = cloud_mod.cloud_extent(cloud_obj)          # the robust extent, never the bounding box
+    o = coords.matrix_np(plane_obj.matrix_world)[:3, 3]
     if section_obj is not None:
         mw = coords.matrix_np(section_obj.matrix_world)
         vl = np.array([list(vt.co) for vt in section_obj.data.vertices], dtype=np.float64)
         w = vl @ mw[:3, :3].T + mw[:3, 3]
         corners = np.array([w[3], w[2], w[1], w[0]])     # TL TR BR BL
     else:
-        bb = coords.object_bounds_world(cloud_obj)
-        o = coords.matrix_np(plane_obj.matrix_world)[:3, 3]
-        pu, pv = (bb - o) @ u, (bb - o) @ v
+        pu, pv = (ext.points - o) @ u, (ext.points - o) @ v
         corners = np.array([o + pu.min() * u + pv.max() * v, o + pu.max() * u + pv.max() * v,
                             o + pu.max() * u + pv.min() * v, o + pu.min() * u + pv.min() * v])
-    bb = coords.object_bounds_world(cloud_obj)
-    depth = float(np.linalg.norm(bb.max(axis=0) - bb.min(axis=0)))
+    depth = ext.diagonal
     width = float(np.linalg.norm(corners[1] - corners[0]))
     height = float(np.linalg.norm(corners[3] - corners[0]))
     aspect = (4.0 / 3.0) if view == 'PERSPECTIVE' else max(0.25, min(4.0, width / max(height, 1e-9)))
@@ -246,9 +238,8 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
         res_x, res_y = max(16, int(round(resolution * aspect))), int(resolution)
     label = "Ortho" if view == 'ORTHO' else "Perspective"
     cam_obj = ensure_camera(f"XS {label} {plane_obj.name}", collection_of(plane_obj, scene))
-    o = coords.matrix_np(plane_obj.matrix_world)[:3, 3]
     fit_presentation_camera(cam_obj, corners, u, v, n, view, depth, res_x / res_y,
-                            content=cut_model_box(cloud_obj, o, n))
+                            content=ext.cut_away(o, n))
     if engine == 'WORKBENCH':
         ensure_palette(cloud_obj, log=log)
     keep = _Restore()

@@ -259,41 +259,45 @@ def auto_orient_object(cloud_obj, level: bool = True, align_walls: bool = True,
 
 
 # -- section planes -----------------------------------------------------------------------------------
-def _plane_mesh(name: str, plane_obj_matrix: np.ndarray, cloud_obj):
-    """A quad covering the cloud's bounds on the plane (in the plane object's local space)."""
-    bb = coords.object_bounds_world(cloud_obj)
-    inv = np.linalg.inv(plane_obj_matrix)
-    loc = bb @ inv[:3, :3].T + inv[:3, 3]
-    pad = 0.05 * max(float(np.ptp(loc[:, 0])), float(np.ptp(loc[:, 1])), 0.1)
-    x0, x1 = loc[:, 0].min() - pad, loc[:, 0].max() + pad
-    y0, y1 = loc[:, 1].min() - pad, loc[:, 1].max() + pad
+#: how plane values are read: SCENE = the scene's axes plus the cloud's global shift (the file's
+#: own coordinates until the cloud is oriented or moved), FILE = the file's axes, WORLD = world metres
+SPACES = ("SCENE", "FILE", "WORLD")
+
+
+def _plane_mesh(name: str, plane_obj_matrix: np.ndarray, cloud_obj, ext=None):
+    """A quad covering the cloud's robust extent on the plane (in the plane object's local space)."""
+    ext = ext or cloud_mod.cloud_extent(cloud_obj)
+    x0, y0, x1, y1 = ext.on_frame(plane_obj_matrix)
+    pad = 0.05 * max(x1 - x0, y1 - y0, 0.1)
+    x0, x1, y0, y1 = x0 - pad, x1 + pad, y0 - pad, y1 + pad
     me = bpy.data.meshes.new(name)
     me.from_pydata([(x0, y0, 0), (x1, y0, 0), (x1, y1, 0), (x0, y1, 0)], [], [(0, 1, 2, 3)])
     me.update()
     return me
 
 
-def _refresh_plane_mesh(plane_obj, cloud_obj) -> None:
+def _refresh_plane_mesh(plane_obj, cloud_obj, ext=None) -> None:
     old = plane_obj.data
-    plane_obj.data = _plane_mesh(old.name, coords.matrix_np(plane_obj.matrix_world), cloud_obj)
+    plane_obj.data = _plane_mesh(old.name, coords.matrix_np(plane_obj.matrix_world), cloud_obj, ext)
     if old.users == 0:
         bpy.data.meshes.remove(old)
 
 
-def preview_frame(plane: Plane, cloud_obj, pixel: float, margin: float):
-    """A frame on the plane covering the cloud's bounding box (no points read)."""
-    bb = coords.world_to_file(cloud_obj, coords.object_bounds_world(cloud_obj))
-    u, v, _ = plane.project(bb)
+def preview_frame(plane: Plane, cloud_obj, pixel: float, margin: float, ext=None):
+    """A frame on the plane covering the cloud's robust extent (a sample of its points
+    projected onto the plane; no file read)."""
+    ext = ext or cloud_mod.cloud_extent(cloud_obj)
+    u, v, _ = plane.project(coords.world_to_file(cloud_obj, ext.points))
     return make_frame(u, v, pixel, bounds=(u.min() - margin, v.min() - margin,
                                            u.max() + margin, v.max() + margin), force=True)
 
 
-def fit_camera(context, plane_obj, set_scene_camera: bool = False) -> object:
-    """Fit the plane's section camera to the cloud's extent on the plane (preview)."""
+def fit_camera(context, plane_obj, set_scene_camera: bool = False, ext=None) -> object:
+    """Fit the plane's section camera to the cloud's robust extent on the plane (preview)."""
     cloud_obj = section_mod.plane_cloud(plane_obj)
     s = plane_obj.xsection.section
     plane = coords.plane_from_object(plane_obj, cloud_obj)
-    frame = preview_frame(plane, cloud_obj, s.pixel, s.margin)
+    frame = preview_frame(plane, cloud_obj, s.pixel, s.margin, ext)
     cam = section_mod.ensure_section_camera(plane_obj)
     cam_mod.fit_section_camera(cam, plane, frame, float(s.thickness), cloud_obj,
                                scene=context.scene if set_scene_camera else None)
@@ -302,12 +306,12 @@ def fit_camera(context, plane_obj, set_scene_camera: bool = False) -> object:
     return cam
 
 
-def add_plane_object(context, cloud_obj, plane: Plane, name: str = ""):
+def add_plane_object(context, cloud_obj, plane: Plane, name: str = "", ext=None):
     """A section plane object for a core plane (file coordinates) on a cloud."""
-    centre = coords.object_bounds_world(cloud_obj).mean(axis=0)
-    m = coords.plane_matrix_world(plane, cloud_obj, near_world=centre)
-    name = name or f"{cloud_obj.name} {plane.name}"
-    me = _plane_mesh(name, m, cloud_obj)
+    ext = ext or cloud_mod.cloud_extent(cloud_obj)
+    m = coords.plane_matrix_world(plane, cloud_obj, near_world=ext.centre)
+    name = name or f"{cloud_obj.name} {_scene_view(m) or plane.name}"
+    me = _plane_mesh(name, m, cloud_obj, ext)
     obj = bpy.data.objects.new(name, me)
     collection_of(cloud_obj, context.scene).objects.link(obj)
     obj.matrix_world = coords.matrix_bl(m)
@@ -320,56 +324,80 @@ def add_plane_object(context, cloud_obj, plane: Plane, name: str = ""):
     s.cloud = cloud_obj
     c = cloud_obj.xsection.cloud
     c.plane = obj
-    fit_camera(context, obj)
+    fit_camera(context, obj, ext=ext)
     return obj
 
 
+def _scene_view(m: np.ndarray) -> str:
+    """'top', 'front' or 'side' when a plane matrix lies on those scene axes, else ''."""
+    for view, axes in _VIEW_AXES.items():
+        if all(np.allclose(m[:3, k], axes[k], atol=1e-6) for k in range(3)):
+            return view.lower()
+    return ""
+
+
+def _axes_matrix(view: str, origin_world) -> np.ndarray:
+    u, v, n = (np.array(a, float) for a in _VIEW_AXES[view])
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, origin_world
+    return m
+
+
+def preset_origin(view: str, ext, height: float = extent_mod.PLAN_HEIGHT) -> np.ndarray:
+    """World point of an axis preset: a plan ``height`` above the floor, a vertical
+    through the robust centre."""
+    o = np.array(ext.centre, dtype=np.float64)
+    if view == "TOP":
+        o[2] = ext.plan_height(height)
+    return o
+
+
+def _in_space(plane: Plane, cloud_obj, space: str) -> Plane:
+    """A plane whose numbers are in ``space`` (see :data:`SPACES`) as a core plane (file
+    coordinates).  SCENE and FILE are the same for a cloud that was not turned."""
+    if space == "FILE" or (space == "SCENE" and np.array_equal(coords.cloud_matrix(cloud_obj), np.eye(4))):
+        return plane
+    o = plane.origin - (coords.shift_of(cloud_obj) if space == "SCENE" else 0.0)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = plane.u, plane.v, plane.normal, o
+    return _plane_from_matrix(m, cloud_obj)
+
+
 def add_section_plane(context, cloud_obj, axis: str = "TOP", value: Optional[float] = None,
-                      space: str = "FILE", origin=None, normal=None, up=None, name: str = "",
-                      spec: str = "", log: Optional[Log] = None):
+                      space: str = "SCENE", origin=None, normal=None, up=None, name: str = "",
+                      spec: str = "", log: Optional[Log] = None, height: float = extent_mod.PLAN_HEIGHT):
     """A section plane on a cloud; see ``XSECTION_OT_add_section_plane``.
 
-    ``spec`` is a CLI plane (``"z=1.0"``, file coordinates, float64);
-    otherwise ``axis`` (TOP/FRONT/SIDE) at ``value`` (file coordinates, or
-    world with ``space='WORLD'``; default through the cloud's centre), or
-    ``CUSTOM`` with ``origin``/``normal``/``up``.
+    ``spec`` is a CLI plane (``"z=1.0"``, float64) and ``value`` / ``origin`` /
+    ``normal`` / ``up`` are read in ``space`` (:data:`SPACES`: by default the
+    scene's axes plus the cloud's shift, which are the file's coordinates until
+    the cloud is oriented).  Without ``spec`` or ``value``, ``axis`` (TOP / FRONT /
+    SIDE) is a preset on the scene's axes where the data is: a plan ``height``
+    above the detected floor, a vertical through the robust centre.  ``CUSTOM``
+    takes ``origin`` (default the robust centre), ``normal`` and ``up``.
     """
     axis = axis.upper()
-    centre_w = coords.object_bounds_world(cloud_obj).mean(axis=0)
+    space = space.upper()
+    if space not in SPACES:
+        raise XSectionError(f"unknown space '{space}' (use {', '.join(SPACES)})")
+    ext = cloud_mod.cloud_extent(cloud_obj)
     if spec:
-        plane = parse_plane(spec)
+        plane = _in_space(parse_plane(spec), cloud_obj, space)
     elif axis in VIEWS:
-        if space == 'WORLD':
-            u, v, n = (np.array(a, float) for a in _VIEW_AXES[axis])
-            o = centre_w.copy()
-            if value is not None:
-                o = o - np.dot(o, n) * n + float(value) * n
-            m = np.eye(4)
-            m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, o
-            plane = _plane_from_matrix(m, cloud_obj)
+        if value is None:
+            plane = _plane_from_matrix(_axes_matrix(axis, preset_origin(axis, ext, height)), cloud_obj)
         else:
-            k = "xyz".index(VIEWS[axis])
-            if value is None:
-                value = float(coords.world_to_file(cloud_obj, centre_w[None])[0][k])
-            plane = Plane.axis(VIEWS[axis], float(value))
+            plane = _in_space(Plane.axis(VIEWS[axis], float(value)), cloud_obj, space)
     elif axis == "CUSTOM":
         if normal is None:
             raise XSectionError("a custom plane needs a normal")
-        if origin is None:
-            origin = coords.world_to_file(cloud_obj, centre_w[None])[0]
-        if space == 'WORLD':
-            o = np.asarray(origin, float)
-            nn = np.asarray(normal, float)
-            up_w = np.asarray(up, float) if up is not None else None
-            tmp = Plane.from_normal(o, nn, up_w)
-            m = np.eye(4)
-            m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = tmp.u, tmp.v, tmp.normal, tmp.origin
-            plane = _plane_from_matrix(m, cloud_obj)
-        else:
-            plane = Plane.from_normal(origin, normal, up)
+        if origin is None:                          # the robust centre, in ``space``
+            origin = {"FILE": coords.world_to_file(cloud_obj, ext.centre[None])[0],
+                      "SCENE": ext.centre + coords.shift_of(cloud_obj), "WORLD": ext.centre}[space]
+        plane = _in_space(Plane.from_normal(origin, normal, up), cloud_obj, space)
     else:
         raise XSectionError(f"unknown plane axis '{axis}' (use TOP, FRONT, SIDE or CUSTOM)")
-    obj = add_plane_object(context, cloud_obj, plane, name)
+    obj = add_plane_object(context, cloud_obj, plane, name, ext)
     _select_only(context, obj)
     if log is not None:
         log.info(f"added section plane {obj.name} ({_describe(plane)})")
@@ -392,8 +420,11 @@ def _describe(plane: Plane) -> str:
     return f"origin {np.round(plane.origin, 3).tolist()}, normal {np.round(plane.normal, 3).tolist()}"
 
 
-def view_preset(context, view: str, obj=None, log: Optional[Log] = None):
-    """Axis views: put the plane (and its camera) on the world axis plane for ``view``."""
+def view_preset(context, view: str, obj=None, log: Optional[Log] = None,
+                height: float = extent_mod.PLAN_HEIGHT):
+    """Axis views: put the plane (and its camera) on the world axis plane for ``view``:
+    through the data (a plan ``height`` above the floor, a vertical through the robust
+    centre), or at the plane's own cut when it already had that orientation."""
     view = view.upper()
     if view not in VIEWS:
         raise XSectionError(f"unknown view '{view}' (use TOP, FRONT or SIDE)")
@@ -404,23 +435,20 @@ def view_preset(context, view: str, obj=None, log: Optional[Log] = None):
         plane_obj = obj
     elif cloud_obj.xsection.cloud.plane is not None:
         plane_obj = cloud_obj.xsection.cloud.plane
-    u, v, n = (np.array(a, float) for a in _VIEW_AXES[view])
-    centre = coords.object_bounds_world(cloud_obj).mean(axis=0)
+    ext = cloud_mod.cloud_extent(cloud_obj)
+    o = preset_origin(view, ext, height)
+    n = np.array(_VIEW_AXES[view][2], float)
     if plane_obj is None:
-        m = np.eye(4)
-        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, centre
-        plane_obj = add_plane_object(context, cloud_obj, _plane_from_matrix(m, cloud_obj))
+        plane_obj = add_plane_object(context, cloud_obj, _plane_from_matrix(_axes_matrix(view, o), cloud_obj),
+                                     ext=ext)
     else:
         cur = coords.matrix_np(plane_obj.matrix_world)
-        o = centre.copy()
         if np.allclose(coords._unit(cur[:3, 2]), n, atol=1e-4):
-            o = centre + np.dot(cur[:3, 3] - centre, n) * n     # keep the cut height
-        m = np.eye(4)
-        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u, v, n, o
-        plane_obj.matrix_world = coords.matrix_bl(m)
-        _refresh_plane_mesh(plane_obj, cloud_obj)
+            o = o + np.dot(cur[:3, 3] - o, n) * n                  # keep the cut
+        plane_obj.matrix_world = coords.matrix_bl(_axes_matrix(view, o))
+        _refresh_plane_mesh(plane_obj, cloud_obj, ext)
     context.view_layer.update()
-    cam = fit_camera(context, plane_obj, set_scene_camera=True)
+    cam = fit_camera(context, plane_obj, set_scene_camera=True, ext=ext)
     space = getattr(context, "space_data", None)
     if space is not None and getattr(space, "type", "") == 'VIEW_3D':
         space.region_3d.view_perspective = 'CAMERA'
