@@ -140,3 +140,62 @@ def test_drawing_and_sheet_cli(tmp_path):
     r = run("vector", out, "--json", tmp_path / "o.json", "--geojson", tmp_path / "o.geojson")
     assert r.returncode == 2 and "GeoJSON is for plans" in r.stderr
     assert not (tmp_path / "o.json").exists()                     # nothing written on error
+
+
+def _outline_of(w, h, pixel=0.05, pad=1.0):
+    """The outline of a solid w x h m rectangle (a plan) in a frame ``pad`` m wider a side."""
+    from xsection_addon.core.section.raster import Frame
+    n = int(round(pad / pixel))
+    frame = Frame(-pad, h + pad, pixel, int(round(w / pixel)) + 2 * n, int(round(h / pixel)) + 2 * n)
+    mask = np.zeros(frame.shape, np.uint8)
+    mask[n:frame.height - n, n:frame.width - n] = 255
+    return vectorize(mask, frame, Plane.axis("z", 1.0)), frame
+
+
+def test_pick_layout_fits_the_largest_standard_scale_and_orientation():
+    from xsection_addon.core.drawings.sheet import pick_layout
+    from xsection_addon.core.drawings.writers import pick_scale
+    # A3 drawing area: landscape 382 x 223 mm, portrait 259 x 346 mm; content = the cut + 0.5 m a side
+    wide, _ = _outline_of(70.0, 40.0)
+    assert pick_layout("fit", wide, "A3") == (200.0, True)            # 71 x 41 m: 355 x 205 mm
+    tall, _ = _outline_of(60.0, 72.0)
+    assert pick_layout("fit", tall, "A3") == (250.0, False)           # 61 x 73 m: 244 x 292 mm portrait
+    assert pick_layout("fit", tall, "A3", True) == (500.0, True)      # landscape only at 1:500
+    assert pick_scale("fit", tall, "A3", True) == 500.0
+    sq, _ = _outline_of(20.0, 20.0)
+    assert pick_layout("fit", sq, "A3") == (100.0, True)              # both fit 1:100: landscape
+    # an explicit scale wins; the orientation is the one the drawing fits at it
+    assert pick_layout(100, tall, "A3") == (100.0, True)              # fits neither: landscape, cropped
+    assert pick_layout(250, tall, "A3") == (250.0, False)
+    assert pick_layout(50, sq, "A3", False) == (50.0, False)
+    # a backdrop seen beyond the cut counts, as the sheet frames it
+    cut, frame = _outline_of(20.0, 20.0, pad=10.0)
+    bd = np.full(frame.shape + (3,), 120, np.uint8)                   # seen across the 40 m frame
+    assert pick_layout("fit", cut, "A3") == (100.0, True)
+    assert pick_layout("fit", cut, "A3", None, bd) == (200.0, True)
+
+
+def test_drawing_defaults_fit_the_sample_ruin_and_an_explicit_scale_still_wins(tmp_path):
+    """The sample ruin's plan: at the old default 1:100 it is cropped on A3 (309 x 249 mm);
+    the default now picks 1:200 and nothing is cropped; --scale 100 still crops and warns."""
+    from xsection_synth import ruins
+    _, cloud = ruins.sample_ruin("sparse", seed=0, size=1.0)
+    ply = str(tmp_path / "ruin.ply")
+    write_ply(ply, cloud.file_xyz, rgb=cloud.attributes.get("rgb"))
+    run = lambda *a: subprocess.run([sys.executable, "-m", "xsection_addon", *map(str, a)], capture_output=True,
+                                    text=True, cwd=ROOT, timeout=300)
+    out = tmp_path / "d"
+    r = run("drawing", ply, "--plane", "z=1.0", "--out", out, "--formats", "svg,png", "--no-stages", "--dpi", "50")
+    assert r.returncode == 0, r.stderr
+    assert "cropped" not in r.stderr and "at 1:200 (the largest standard scale that fits) on A3 landscape" in r.stdout
+    svg = open(out / "drawing.svg").read()
+    w_mm = float(re.search(r'width="([\d.]+)mm"', svg).group(1))
+    assert 100 < w_mm < 200                                   # the SVG at the same 1:200
+    img = cv2.imread(str(out / "sheet.png"))
+    assert img.shape[1] > img.shape[0]                        # A3 landscape
+    r = run("sheet", out, "--png", tmp_path / "s100.png", "--scale", "100", "--dpi", "50")
+    assert r.returncode == 0 and "cropped" in r.stderr and "at 1:100 ->" in r.stdout
+    r = run("sheet", out, "--png", tmp_path / "fit.png", "--dpi", "50")
+    assert r.returncode == 0 and "cropped" not in r.stderr and "1:200 (the largest" in r.stdout
+    r = run("sheet", out, "--png", tmp_path / "a4p.png", "--dpi", "50", "--paper", "A4", "--portrait")
+    assert r.returncode == 0 and "A4 portrait at 1:200 (the largest" in r.stdout, r.stdout   # 155 x 125 mm

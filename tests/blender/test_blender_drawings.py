@@ -121,6 +121,33 @@ def test_sheet_export_and_the_message_without_matplotlib(room, tmp_path, helpers
     assert not (tmp_path / "none.pdf").exists() and helpers.snapshot() == before
 
 
+def test_sheet_defaults_to_the_largest_scale_that_fits_and_an_explicit_scale_wins(room, tmp_path, capfd):
+    """The 5 m room on A4: 1:50 is the largest standard scale that fits (landscape, 112 x 92 mm);
+    scale=20 given explicitly is kept, cropped and warned about."""
+    cloud, plane = _sectioned(room[0], "z=1.0", tmp_path / "s")
+    plane.xsection.drawing.paper = 'A4'
+    assert plane.xsection.drawing.fit_scale and plane.xsection.drawing.orientation == 'AUTO'
+    capfd.readouterr()
+    assert bpy.ops.xsection.export_sheet(filepath=str(tmp_path / "fit.pdf"), plane=plane.name, dpi=50,
+                                         write_pdf=False, backdrop=False) == {'FINISHED'}
+    out = capfd.readouterr().out
+    assert "A4 landscape at 1:50 (the largest standard scale that fits)" in out and "cropped" not in out
+    assert bpy.ops.xsection.export_sheet(filepath=str(tmp_path / "s20.pdf"), plane=plane.name, dpi=50, scale=20,
+                                         write_pdf=False, backdrop=False) == {'FINISHED'}
+    out = capfd.readouterr().out
+    assert "at 1:20 ->" in out and "cropped" in out
+    plane.xsection.drawing.fit_scale = False                  # the plane's Scale then
+    plane.xsection.drawing.scale = 200
+    assert bpy.ops.xsection.export_sheet(filepath=str(tmp_path / "s200.pdf"), plane=plane.name, dpi=50,
+                                         write_pdf=False, backdrop=False) == {'FINISHED'}
+    assert "at 1:200 ->" in capfd.readouterr().out
+    plane.xsection.drawing.orientation = 'PORTRAIT'
+    assert bpy.ops.xsection.export_sheet(filepath=str(tmp_path / "p.pdf"), plane=plane.name, dpi=50,
+                                         write_pdf=False, backdrop=False) == {'FINISHED'}
+    png = cv2.imread(str(tmp_path / "p.png"))
+    assert png.shape[0] > png.shape[1]
+
+
 @pytest.mark.parametrize("op", ["section_curve", "export_svg", "export_dxf", "backdrop"])
 def test_drawings_need_a_section_first(room, tmp_path, helpers, op):
     assert bpy.ops.xsection.import_cloud(filepath=room[0]) == {'FINISHED'}

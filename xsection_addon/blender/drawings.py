@@ -35,7 +35,8 @@ from typing import List, Optional
 import bpy
 import numpy as np
 
-from ..core.drawings.writers import check_sheet, pick_scale, write_outline
+from ..core.drawings.sheet import pick_layout
+from ..core.drawings.writers import check_sheet, write_outline
 from ..core.errors import XSectionError
 from ..core.io.export import read_section
 from ..core.section.plane import AXIS_NAMES, Plane
@@ -247,12 +248,17 @@ def need_matplotlib() -> None:
         matplotlib.use("agg")
 
 
-def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_scale: bool = False,
-                 paper: str = "A3", landscape: bool = True, dpi: int = 200, title: str = "",
+def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_scale: bool = True,
+                 paper: str = "A3", landscape: Optional[bool] = None, dpi: int = 200, title: str = "",
                  grid: bool = True, backdrop: bool = True, write_pdf: bool = True, write_png: bool = True,
                  tolerance_px: float = 0.5, spec: Optional[dict] = None,
                  log: Optional[Log] = None) -> List[str]:
-    """A PDF and/or PNG sheet of the current section (``filepath``'s stem for both)."""
+    """A PDF and/or PNG sheet of the current section (``filepath``'s stem for both).
+
+    ``fit_scale``: the largest standard scale at which the drawing (and its backdrop)
+    fits the paper, else ``scale`` (drawn cropped, with a warning, when it does not
+    fit).  ``landscape`` None: the orientation that holds the drawing larger
+    (:func:`~xsection_addon.core.drawings.sheet.pick_layout`)."""
     from ..core.drawings import sheet as sh
     log = log or Log()
     if not (write_pdf or write_png):
@@ -264,16 +270,15 @@ def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_sc
     cur = Current(plane_obj)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     bd = cur.backdrop_image() if backdrop else None
-    if fit_scale:
-        scale = pick_scale("fit", outline, paper, landscape)
-    scale = _check_scale(scale)
+    scale, landscape = pick_layout("fit" if fit_scale else _check_scale(scale), outline, paper, landscape, bd)
     res = sh.render_sheet(outline, cur.meta, pdf=stem + ".pdf" if write_pdf else None,
                           png=stem + ".png" if write_png else None, paper=paper, landscape=landscape,
                           scale=scale, backdrop=bd, backdrop_info=cur.backdrop_info() if bd is not None else None,
                           grid=grid, title=title or None, dpi=dpi, fill=cur.fill)
     for w in res.warnings:
         log.warning(w)
-    log.info(f"sheet {plane_obj.name}: {res.paper} at 1:{res.scale:g} -> {', '.join(res.files)}")
+    log.info(f"sheet {plane_obj.name}: {res.paper} at 1:{res.scale:g}"
+             f"{' (the largest standard scale that fits)' if fit_scale else ''} -> {', '.join(res.files)}")
     return list(res.files)
 
 

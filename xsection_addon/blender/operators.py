@@ -24,8 +24,8 @@ from . import drawings as draw_mod
 from . import render as render_mod
 from . import scene as xscene
 from . import section as section_mod
-from .props import (DISPLAY_MODES, DXF_COORDS, FRAME_MODES, MESH_RULES, METHODS, OPEN_MODES, PAPERS,
-                    SERIES_PLACE, SHADES, SPARSE_RULES)
+from .props import (DISPLAY_MODES, DXF_COORDS, FRAME_MODES, LANDSCAPE, MESH_RULES, METHODS, OPEN_MODES,
+                    PAPERS, SERIES_PLACE, SHADES, SPARSE_RULES)
 from .extent import PLAN_HEIGHT
 from .util import Log, Progress, logger, transaction
 
@@ -470,9 +470,12 @@ class XSECTION_OT_export_sheet(_DrawingOptions, _XSOperator, Operator, ExportHel
     filename_ext = ".pdf"
     filter_glob: StringProperty(default="*.pdf;*.png", options={'HIDDEN'})
     paper: EnumProperty(name="Paper", items=PAPERS, default='A3')
-    landscape: BoolProperty(name="Landscape", default=True)
-    fit_scale: BoolProperty(name="Fit Scale", default=False,
-                            description="The largest standard scale at which the drawing fits the paper")
+    landscape: BoolProperty(name="Landscape", default=True,
+                            description="Landscape (on) or portrait (off); default: the plane's Orientation, "
+                                        "Auto: whichever holds the drawing larger")
+    fit_scale: BoolProperty(name="Fit Scale", default=True,
+                            description="The largest standard scale at which the drawing fits the paper "
+                                        "(default: the plane's setting, on; a Scale given here wins)")
     dpi: IntProperty(name="DPI", default=200, min=50, max=1200)
     title: StringProperty(name="Title", default="")
     grid: BoolProperty(name="Grid", default=True)
@@ -483,8 +486,10 @@ class XSECTION_OT_export_sheet(_DrawingOptions, _XSOperator, Operator, ExportHel
         plane_obj = self.plane_obj(context)
         d = plane_obj.xsection.drawing
         scale, tol, bd, spec = self.settings(plane_obj)
-        draw_mod.export_sheet(context, plane_obj, self.filepath, scale, self.option("fit_scale", d.fit_scale),
-                              self.option("paper", d.paper), self.option("landscape", d.landscape),
+        # an explicit Scale wins over fitting; else the plane's Fit Scale (on by default)
+        fit = False if self.properties.is_property_set("scale") else self.option("fit_scale", d.fit_scale)
+        draw_mod.export_sheet(context, plane_obj, self.filepath, scale, fit,
+                              self.option("paper", d.paper), self.option("landscape", LANDSCAPE[d.orientation]),
                               self.option("dpi", d.dpi), self.option("title", d.title),
                               self.option("grid", d.grid), bd, self.write_pdf, self.write_png, tol, spec, log=log)
 

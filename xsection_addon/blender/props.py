@@ -38,6 +38,11 @@ SPARSE_RULES = (('ROBUST', "Robust", "maximum over the points inside the robust 
                 ('THESIS', "Thesis", "maximum over all points, as in the thesis"))
 SCALE_HELP = "Drawing scale 1:N"
 PAPERS = tuple((p, p, f"ISO {p}") for p in ("A4", "A3", "A2", "A1", "A0"))
+ORIENTATIONS = (('AUTO', "Auto", "landscape or portrait, whichever holds the drawing at the larger scale "
+                 "(landscape when both do)"),
+                ('LANDSCAPE', "Landscape", ""), ('PORTRAIT', "Portrait", ""))
+#: a sheet orientation setting -> the ``landscape`` argument of the drawing code (None: choose)
+LANDSCAPE = {'AUTO': None, 'LANDSCAPE': True, 'PORTRAIT': False}
 SHADES = (('DEPTH', "Depth", "grey by depth: near dark, far light"),
           ('RGB', "Colour", "the scan's colours, faded towards white with depth"))
 DXF_COORDS = (('BOTH', "Both", "world in model space and the 2-D drawing as block SECTION_2D"),
@@ -257,9 +262,10 @@ class XSECTION_PG_drawing(PropertyGroup):
         description="Outline simplification in pixels (Douglas-Peucker; 0 = the exact pixel staircase)")
     dxf_coords: EnumProperty(name="DXF Coordinates", items=DXF_COORDS, default='BOTH')
     paper: EnumProperty(name="Paper", items=PAPERS, default='A3')
-    landscape: BoolProperty(name="Landscape", default=True)
-    fit_scale: BoolProperty(name="Fit Scale", default=False,
-                            description="Sheet: the largest standard scale at which the drawing fits the paper")
+    orientation: EnumProperty(name="Orientation", items=ORIENTATIONS, default='AUTO')
+    fit_scale: BoolProperty(name="Fit Scale", default=True,
+                            description="Sheet: the largest standard scale at which the drawing fits the paper "
+                                        "(off: Scale, cropped with a warning when it does not fit)")
     dpi: IntProperty(name="DPI", default=200, min=50, max=1200, description="PNG sheet resolution")
     grid: BoolProperty(name="Grid", default=True, description="Metre grid on the sheet")
     title: StringProperty(name="Title", default="", description="Site name for the title block "

@@ -213,7 +213,7 @@ class XSECTION_PT_drawings(_PlaneTab, Panel):
         box.prop(d, "dxf_coords")
         row = box.row(align=True)
         row.prop(d, "paper", text="")
-        row.prop(d, "landscape")
+        row.prop(d, "orientation", text="")
         row.prop(d, "fit_scale")
         row = box.row(align=True)
         row.prop(d, "dpi")

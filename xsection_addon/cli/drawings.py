@@ -5,8 +5,10 @@
   or JSON;
 * ``backdrop CLOUD SECTION_DIR --depth-limit 10`` — the elevation behind the
   cut on the section's grid (``backdrop.png``);
-* ``sheet SECTION_DIR --pdf sheet.pdf --png sheet.png --paper A3 --scale 50`` —
-  a drawing sheet with scale bar, north arrow / view key, grid, title block;
+* ``sheet SECTION_DIR --pdf sheet.pdf --png sheet.png --paper A3 [--scale 50]`` —
+  a drawing sheet with scale bar, north arrow / view key, grid, title block; by
+  default at the largest standard scale that fits the paper, in the orientation
+  that holds it larger;
 * ``drawing CLOUD --plane ... --out DIR`` — all of it in one go: the section
   files, the backdrop, drawing.svg, drawing.dxf, sheet.pdf and sheet.png.
 
@@ -24,9 +26,16 @@ from ..core.errors import XSectionError
 from .options import add_section_command, params_from_args, plane_from_args, progress_bar, warn
 
 FORMATS = ("svg", "dxf", "pdf", "png")
+_FITTED = " (the largest standard scale that fits)"
 
 
 def _scale_arg(p, default="100"):
+    if default == "fit":
+        p.add_argument("--scale", default="fit",
+                       help="drawing scale 1:N, e.g. 50 or 1:50, or fit (default): the largest standard "
+                            "scale at which the drawing fits the paper (a given scale that does not fit is "
+                            "drawn cropped, with a warning)")
+        return
     p.add_argument("--scale", default=default,
                    help=f"drawing scale 1:N, e.g. 50 or 1:50 (default {default})")
 
@@ -45,9 +54,10 @@ def _sheet_args(p):
     g = p.add_argument_group("sheet")
     g.add_argument("--paper", default="A3", help="A4, A3, A2, A1 or A0 (default A3)")
     o = g.add_mutually_exclusive_group()
-    o.add_argument("--landscape", dest="landscape", action="store_true", default=True,
-                   help="landscape sheet (default)")
-    o.add_argument("--portrait", dest="landscape", action="store_false")
+    o.add_argument("--landscape", dest="landscape", action="store_true", default=None,
+                   help="landscape sheet (default: landscape or portrait, whichever holds the drawing at the "
+                        "larger scale; landscape when both do)")
+    o.add_argument("--portrait", dest="landscape", action="store_false", help="portrait sheet")
     g.add_argument("--dpi", type=int, default=200, help="PNG sheet resolution (default 200)")
     g.add_argument("--title", default=None, help="site name for the title block (default: the file name)")
     g.add_argument("--no-grid", action="store_true", help="no metre grid")
@@ -122,7 +132,8 @@ def cmd_sheet(a) -> int:
     from ..core.drawings.backdrop import read_backdrop, read_backdrop_info
     from ..core.drawings.sheet import render_sheet
     from ..core.drawings.vector import outline_from_section
-    from ..core.drawings.writers import check_sheet, pick_scale
+    from ..core.drawings.sheet import pick_layout
+    from ..core.drawings.writers import check_sheet
     check_sheet(a.paper, a.dpi)
     scale = _resolve_scale(a.scale, allow_fit=True)
     t0 = time.perf_counter()
@@ -130,14 +141,16 @@ def cmd_sheet(a) -> int:
     pdf, png = a.pdf, a.png
     if not (pdf or png):
         pdf, png = os.path.join(a.section, "sheet.pdf"), os.path.join(a.section, "sheet.png")
-    scale = pick_scale(scale, outline, a.paper, a.landscape)
     bd = read_backdrop(a.section) if not a.no_backdrop else None
-    res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=a.landscape, scale=scale,
+    fitted = scale == "fit"
+    scale, landscape = pick_layout(scale, outline, a.paper, a.landscape, bd)
+    res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=landscape, scale=scale,
                        backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
                        grid=not a.no_grid, title=a.title, dpi=a.dpi,
                        fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
     warn(a, res.warnings)
-    _say(a, f"sheet {res.paper} at 1:{res.scale:g} -> {', '.join(res.files)} ({time.perf_counter() - t0:.2f} s)")
+    _say(a, f"sheet {res.paper} at 1:{res.scale:g}{_FITTED if fitted else ''} -> {', '.join(res.files)} "
+            f"({time.perf_counter() - t0:.2f} s)")
     return 0
 
 
@@ -146,7 +159,8 @@ def cmd_drawing(a) -> int:
     from ..core.drawings.backdrop import backdrop_files, check_backdrop_args, make_backdrop
     from ..core.drawings.sheet import render_sheet
     from ..core.drawings.vector import vectorize
-    from ..core.drawings.writers import check_sheet, pick_scale, write_outline
+    from ..core.drawings.sheet import pick_layout
+    from ..core.drawings.writers import check_sheet, write_outline
     from ..core.io.export import write_section
     from ..core.section.pipeline import as_source, run_section
     t0 = time.perf_counter()
@@ -178,7 +192,8 @@ def cmd_drawing(a) -> int:
     with open(files["section.json"]) as fh:
         meta = json.load(fh)
     outline = vectorize(result.mask, result.frame, plane, a.tolerance, a.min_area)
-    scale = pick_scale(scale, outline, a.paper, a.landscape)
+    fitted = scale == "fit"
+    scale, landscape = pick_layout(scale, outline, a.paper, a.landscape, bd.image if bd is not None else None)
     written = write_outline(outline, meta, out_dir,
                             svg=os.path.join(out_dir, "drawing.svg") if "svg" in formats else None,
                             dxf=os.path.join(out_dir, "drawing.dxf") if "dxf" in formats else None,
@@ -187,15 +202,16 @@ def cmd_drawing(a) -> int:
         res = render_sheet(outline, meta,
                            pdf=os.path.join(out_dir, "sheet.pdf") if "pdf" in formats else None,
                            png=os.path.join(out_dir, "sheet.png") if "png" in formats else None,
-                           paper=a.paper, landscape=a.landscape, scale=scale,
+                           paper=a.paper, landscape=landscape, scale=scale,
                            backdrop=bd.image if bd is not None else None,
                            backdrop_info=bd.to_dict() if bd is not None else None, grid=not a.no_grid,
                            title=a.title, dpi=a.dpi, fill=params.color)
         written += res.files
         warn(a, res.warnings)
     warn(a, result.warnings)
-    _say(a, f"drawing {plane.name} at 1:{scale:g}: {len(outline)} regions, {outline.area:.2f} m² cut"
-            f"{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
+    on = f" on {a.paper.upper()} {'landscape' if landscape else 'portrait'}" if {"pdf", "png"} & set(formats) else ""
+    _say(a, f"drawing {plane.name} at 1:{scale:g}{_FITTED if fitted else ''}{on}: {len(outline)} regions, "
+            f"{outline.area:.2f} m² cut{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
             f"[{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
     return 0
 
@@ -239,7 +255,7 @@ def register(sub) -> None:
     p.add_argument("section", help="section directory (mask.png + section.json)")
     p.add_argument("--pdf", metavar="PATH", help="PDF sheet (default SECTION/sheet.pdf when no output is named)")
     p.add_argument("--png", metavar="PATH", help="PNG sheet (plans also get a .pgw world file)")
-    _scale_arg(p)
+    _scale_arg(p, "fit")
     p.add_argument("--tolerance", type=float, default=None, help="outline simplification, metres")
     _sheet_args(p)
     p.add_argument("--no-backdrop", action="store_true", help="leave out the section's backdrop.png")
@@ -250,7 +266,7 @@ def register(sub) -> None:
     p.add_argument("--out", "-o", required=True, help="output directory (the section files and the drawings)")
     p.add_argument("--no-stages", action="store_true", help="do not write the stage_*.png images")
     p.add_argument("--formats", default="svg,dxf,pdf,png", help="drawings to write (default svg,dxf,pdf,png)")
-    _scale_arg(p)
+    _scale_arg(p, "fit")
     _vector_args(p)
     _sheet_args(p)
     g = p.add_argument_group("backdrop")

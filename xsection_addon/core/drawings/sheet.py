@@ -100,6 +100,41 @@ def sheet_layout(paper: str, landscape: bool):
     return (W, H), draw, title, legend
 
 
+def pick_layout(scale, outline: Outline, paper: str, landscape: Optional[bool] = None,
+                backdrop=None) -> Tuple[float, bool]:
+    """``(scale, landscape)`` of a sheet.
+
+    ``scale`` is a number (kept: a drawing too big for the paper at it is drawn
+    cropped, with a warning) or ``"fit"``: the largest standard scale at which the
+    drawing's content (the cut plus 0.5 m, and the non-white part of ``backdrop``,
+    the RGB elevation on the outline's frame, as :func:`render_sheet` frames it) fits the drawing area.  ``landscape`` None chooses the orientation: the one
+    whose fitting scale is larger (a tall plan goes on a portrait sheet), landscape
+    when both fit the same; with a number scale, the one the drawing fits at that
+    scale, landscape when both or neither do.
+    """
+    bd = dw.backdrop_bounds(backdrop, outline.frame) if backdrop is not None else None
+    ext = dw.content_extent(outline.bounds(), outline.frame, bd)
+    size = (ext[2] - ext[0], ext[3] - ext[1])
+
+    def area(ls):
+        _, draw, _, _ = sheet_layout(paper, ls)
+        return draw[2] - 2 * PAD, draw[3] - 2 * PAD
+
+    options = [True, False] if landscape is None else [bool(landscape)]
+    if scale != "fit":
+        s = float(scale)
+        fits = [ls for ls in options if all(size[k] * dw.mm_per_m(s) <= area(ls)[k] + 1e-6 for k in (0, 1))]
+        return s, (fits[0] if fits else options[0])
+    best = None
+    for ls in options:                       # landscape first: it wins a tie
+        s = dw.fitting_scale(size, area(ls))
+        if s is not None and (best is None or s < best[0]):
+            best = (s, ls)
+    if best is None:
+        raise XSectionError(f"no standard scale up to 1:10000 fits the section on {paper}")
+    return float(best[0]), best[1]
+
+
 def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: Optional[str] = None,
                  paper: str = "A3", landscape: bool = True, scale: float = 100.0,
                  backdrop: Optional[np.ndarray] = None, backdrop_info: Optional[dict] = None,
@@ -403,10 +438,13 @@ def _view_key(ax, cx, cy, r, plane, Polygon, Circle):
 
 def sheet_from_section(section_dir: str, pdf: Optional[str] = None, png: Optional[str] = None,
                        tolerance: Optional[float] = None, use_backdrop: bool = True, **kw) -> SheetResult:
-    """Sheet of a section directory (its ``backdrop.png`` under the poché if present)."""
+    """Sheet of a section directory (its ``backdrop.png`` under the poché if present); ``scale``
+    and ``landscape`` as :func:`pick_layout` (default: the largest fitting scale, either way)."""
     from .backdrop import read_backdrop, read_backdrop_info
     from .vector import outline_from_section
     outline, meta = outline_from_section(section_dir, tolerance)
     bd = read_backdrop(section_dir) if use_backdrop else None
     info = read_backdrop_info(section_dir) if bd is not None else None
+    kw["scale"], kw["landscape"] = pick_layout(kw.get("scale", "fit"), outline, kw.get("paper", "A3"),
+                                               kw.get("landscape"), bd)
     return render_sheet(outline, meta, pdf=pdf, png=png, backdrop=bd, backdrop_info=info, **kw)

@@ -6,8 +6,9 @@ a DXF or a sheet of the same section is the same file whoever asked for it:
 
 * :func:`write_outline` — the outline as SVG (true scale, the backdrop under
   the poché), DXF (with its caption), GeoJSON (plans) and/or JSON;
-* :func:`pick_scale` — a scale 1:N, or ``"fit"``: the largest standard scale
-  at which the drawing fits the sheet's drawing area;
+* :func:`pick_scale` — a scale 1:N, or ``"fit"``: the largest standard scale at
+  which the drawing fits the sheet's drawing area (:func:`.sheet.pick_layout`
+  also chooses the orientation);
 * :func:`check_sheet` — the paper and resolution of a sheet, checked before
   any work is done.
 
@@ -35,18 +36,12 @@ def check_sheet(paper: str, dpi: int) -> None:
                             f"got {dpi}")
 
 
-def pick_scale(scale, outline: Outline, paper: str, landscape: bool) -> float:
+def pick_scale(scale, outline: Outline, paper: str, landscape: bool, backdrop=None) -> float:
     """``scale`` (the N of 1:N), or for ``"fit"`` the largest standard scale at which
-    the drawing fits the drawing area of the sheet."""
-    from . import sheet as sh
-    if scale != "fit":
-        return float(scale)
-    ext = dw.content_extent(outline.bounds(), outline.frame)
-    _, draw, _, _ = sh.sheet_layout(paper, landscape)
-    s = dw.fitting_scale((ext[2] - ext[0], ext[3] - ext[1]), (draw[2] - 2 * sh.PAD, draw[3] - 2 * sh.PAD))
-    if s is None:
-        raise XSectionError(f"no standard scale up to 1:10000 fits the section on {paper}")
-    return float(s)
+    the drawing (the cut, and ``backdrop`` when it is drawn) fits the drawing area of
+    the sheet."""
+    from .sheet import pick_layout
+    return pick_layout(scale, outline, paper, landscape, backdrop)[0]
 
 
 def dxf_caption(meta: dict, scale: float) -> List[str]:
