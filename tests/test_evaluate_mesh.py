@@ -238,3 +238,130 @@ def test_evaluate_cli_rejects_a_point_cloud(tmp_path):
     r = cli("evaluate", pts, "--plane", "z=0.5", "--out", out)
     assert one_line_error(r, "no faces"), r.stderr
     assert not out.exists()
+
+
+# -- a cloud against a separate model ---------------------------------------------------------
+def test_boundary_distances_of_shifted_squares():
+    from xsection_addon.core.analysis.evaluate import boundary, boundary_distances
+    ref = np.zeros((60, 60), np.uint8)
+    ref[10:40, 10:40] = 255
+    sec = np.zeros_like(ref)
+    sec[13:43, 10:40] = 255                          # the section 3 rows lower
+    raw = sec.copy()
+    bd = boundary_distances(sec, ref, 0.02, raw, seen_m=0.07)     # the top edge is 6 cm from the points
+    assert np.count_nonzero(boundary(ref)) == 4 * 29
+    d = bd.to_dict()
+    assert d["seen_share"] > 0.9                     # the section's points cover the reference's outline
+    s = d["seen"]
+    assert np.all(bd.ref_to_sec[13:40, 10] == 0) and np.all(bd.ref_to_sec[13:40, 39] == 0)   # the sides coincide
+    top = bd.ref_to_sec[10, 15:35]                   # the top edge: 3 px short of it
+    assert np.allclose(top, -0.06, atol=1e-6)
+    bottom = bd.ref_to_sec[39, 15:35]                # the bottom edge: inside the section, 3 px from its edge
+    assert np.allclose(bottom, 0.06, atol=1e-6)
+    assert sum(s["counts"]) == s["pixels"] and s["counts"][3] >= 40
+    # nothing seen when the slab's points are far away
+    far = np.zeros_like(ref)
+    far[55:, 55:] = 255
+    assert boundary_distances(sec, ref, 0.02, far).to_dict()["seen"]["pixels"] == 0
+
+
+def _interior_scan(inset=0.0, spacing=0.01, noise=0.002, seed=0):
+    """Points on the room side of room_mesh()'s walls only (what a scanner inside sees),
+    ``inset`` metres into the room, plus the floor."""
+    rng = np.random.default_rng(seed)
+    solids, openings = mg.room_boxes()
+    ix, iy, h = 4.0, 3.0, 2.5
+    pts = []
+    for axis, c, lo, hi in ((0, 0.0 + inset, 0, iy), (0, ix - inset, 0, iy), (1, 0.0 + inset, 0, ix),
+                            (1, iy - inset, 0, ix)):
+        n = int((hi - lo) * h / spacing ** 2)
+        a, z = rng.uniform(lo, hi, n), rng.uniform(0, h, n)
+        p = np.c_[np.full(n, c), a, z] if axis == 0 else np.c_[a, np.full(n, c), z]
+        pts.append(p)
+    n = int(ix * iy / spacing ** 2 / 4)
+    pts.append(np.c_[rng.uniform(0, ix, n), rng.uniform(0, iy, n), np.zeros(n)])
+    p = np.concatenate(pts) + rng.normal(0, noise, (sum(len(q) for q in pts), 3))
+    keep = np.ones(len(p), bool)
+    for lo, hi in openings:
+        keep &= ~np.all((p >= np.array(lo) - 0.02) & (p <= np.array(hi) + 0.02), axis=1)
+    return p[keep]
+
+
+@pytest.mark.parametrize("inset", [0.0, 0.04])
+def test_evaluate_model_interior_scan_against_the_room_model(inset):
+    """A scan from inside sees only the room side of the walls: the point section is a
+    thin line along the inner faces, the model's walls are 0.4 m thick.  IoU is small,
+    the seen boundary is the inner faces (under half of the model's boundary) and its
+    distance is the scan's offset."""
+    from xsection_addon.core.cloud import PointCloud
+    mesh = mg.room_mesh()
+    scan = PointCloud.from_file_coordinates(_interior_scan(inset))
+    # (without the sub-pixel stage: it trims a face scanned from one side, whose points lie
+    # within millimetres of a pixel edge, down to nothing)
+    ev = ms.evaluate_model(scan, _mesh_cloud(mesh), Plane.axis("z", 0.8), SectionParams(pixel=0.02, subpixel=False))
+    d = ev.to_dict()
+    assert d["mode"] == "model" and d["reference"]["model"]["faces"] == len(mesh[1])
+    assert not [w for w in d["warnings"] if "clipped" in w]           # the frame holds the model
+    assert ev.metrics["iou"] < 0.3
+    b = d["boundary_distance"]
+    assert 0.3 < b["seen_share"] < 0.6
+    assert b["seen"]["median_m"] == pytest.approx(inset, abs=0.021)
+    assert np.count_nonzero(ev.mask) > 1000
+    assert b["seen"]["within_5cm"] > 0.9
+    assert b["all_reference"]["p95_m"] > 0.3                         # the outer faces: the wall thickness
+    if inset:
+        assert b["seen"]["signed_mean_m"] < 0                         # the scan falls short of the faces
+    assert ev.boundary_map().shape == ev.mask.shape + (3,)
+
+
+def _mesh_cloud(mesh):
+    from xsection_addon.core.cloud import PointCloud
+    c = PointCloud.from_file_coordinates(np.asarray(mesh[0], float))
+    c.faces = np.asarray(mesh[1], np.int64)
+    return c
+
+
+def test_evaluate_cli_with_a_separate_model(tmp_path):
+    v, f = mg.room_mesh()
+    write_ply(str(tmp_path / "model.ply"), v, faces=f)
+    write_ply(str(tmp_path / "scan.ply"), _interior_scan(0.0))
+    out = tmp_path / "ev"
+    r = cli("evaluate", tmp_path / "scan.ply", "--mesh", tmp_path / "model.ply", "--plane", "z=0.8",
+            "--pixel", "0.02", "--no-subpixel", "--out", out)
+    assert r.returncode == 0, r.stderr
+    meta = json.load(open(out / "evaluation.json"))
+    assert meta["mode"] == "model" and meta["source"]["path"].endswith("scan.ply")
+    assert meta["reference"]["model"]["path"].endswith("model.ply")
+    b = meta["boundary_distance"]
+    assert b["seen"]["pixels"] > 0 and len(b["seen"]["counts"]) + 1 == len(b["seen"]["bin_edges_m"])
+    for name in ("point_mask.png", "mesh_mask.png", "overlay.png", "boundary.png", "boundary_histogram.png"):
+        assert (out / name).is_file(), name
+    assert "boundary where the scan saw the model: median" in r.stdout
+    hist = cv2.imread(str(out / "boundary_histogram.png"))
+    assert hist is not None and hist.shape[1] > 500
+    # the model must have faces; the cloud may be anything
+    r = cli("evaluate", tmp_path / "scan.ply", "--mesh", tmp_path / "scan.ply", "--plane", "z=0.8",
+            "--out", tmp_path / "bad")
+    assert one_line_error(r, "no faces"), r.stderr
+
+
+def test_snack_scan_against_its_ifc_model(shared_data, tmp_path):
+    """The real interior scan against its IFC model (same coordinates): a plan at 2.5 m.
+    The scanner stood inside: the model's walls are 0.2 m thick, the scan saw their room
+    side, so IoU is low and the boundary distance where the scan saw the wall is what
+    measures the section."""
+    import os
+    scan = os.path.join(shared_data, "snack_ifc_scan_15mm.ply")
+    model = os.path.join(shared_data, "snack_ifc_model.ply")
+    ev = ms.evaluate_model(scan, model, Plane.axis("z", 2.5), SectionParams(pixel=0.02))
+    files = ms.write_evaluation(ev, str(tmp_path / "snack"))
+    d = ev.to_dict()
+    b = d["boundary_distance"]
+    print(f"snack z=2.5: IoU {d['iou']:.4f}, FP {d['fp']}, FN {d['fn']}; seen {b['seen_share']:.2f} of the "
+          f"model boundary, median {b['seen']['median_m']:.3f} m, p95 {b['seen']['p95_m']:.3f} m, "
+          f"within 5 cm {b['seen']['within_5cm']:.2f}; counts {b['seen']['counts']}")
+    assert not [w for w in d["warnings"] if "clipped" in w]
+    assert 0.2 < b["seen_share"] < 0.7                 # the room side of the walls
+    assert b["seen"]["median_m"] <= 0.05 and b["seen"]["within_10cm"] > 0.75
+    assert b["all_reference"]["median_m"] > b["seen"]["median_m"]
+    assert os.path.isfile(files["boundary_histogram.png"])

@@ -116,3 +116,91 @@ def test_failed_evaluation_is_reported_and_changes_nothing(room_mesh, tmp_path, 
     assert {"no_faces": "has no faces", "no_mesh": "no mesh to evaluate", "empty_slab": "empty slab"}[case] in msg
     assert helpers.snapshot() == before
     assert "xsection_evaluation" not in plane and not (tmp_path / "ev").exists()
+
+
+# -- Compare with Mesh: a cloud against a separate model --------------------------------------
+def _interior_scan(helpers, W=3.0, D=2.0, H=1.2, spacing=0.01, seed=0):
+    """Points on the room side of hollow_room()'s walls only (a scanner inside), and the floor."""
+    rng = np.random.default_rng(seed)
+    pts = []
+    for axis, c, span in ((0, 0.0, D), (0, W, D), (1, 0.0, W), (1, D, W)):
+        n = int(span * H / spacing ** 2)
+        a, z = rng.uniform(0, span, n), rng.uniform(0, H, n)
+        pts.append(np.c_[np.full(n, c), a, z] if axis == 0 else np.c_[a, np.full(n, c), z])
+    n = int(W * D / spacing ** 2 / 4)
+    pts.append(np.c_[rng.uniform(0, W, n), rng.uniform(0, D, n), np.zeros(n)])
+    p = np.concatenate(pts)
+    return p + rng.normal(0, 0.002, p.shape)
+
+
+def test_compare_with_mesh_writes_files_and_reports_the_seen_boundary(tmp_path, helpers):
+    from xsection_addon.core.io.readers.ply import write_ply
+    path = str(tmp_path / "scan.ply")
+    write_ply(path, _interior_scan(helpers))
+    assert bpy.ops.xsection.import_cloud(filepath=path) == {'FINISHED'}
+    assert bpy.ops.xsection.add_section_plane(plane="z=0.6") == {'FINISHED'}
+    plane = bpy.context.active_object
+    plane.xsection.section.subpixel = False          # a face seen from one side is a 1-2 px line
+    v, q, walls = helpers.hollow_room()
+    model = helpers.mesh_object("room model", v, q)
+    before = helpers.snapshot()
+    out = tmp_path / "cmp"
+    assert bpy.ops.xsection.compare_mesh(plane=plane.name, mesh=model.name, directory=str(out)) == {'FINISHED'}
+    for name in ("evaluation.json", "point_mask.png", "mesh_mask.png", "overlay.png", "boundary.png",
+                 "boundary_histogram.png"):
+        assert (out / name).is_file(), name
+    meta = json.load(open(out / "evaluation.json"))
+    cmp = plane["xsection_comparison"]
+    assert meta["mode"] == "model" and meta["reference"]["model"]["blender_object"] == model.name
+    assert meta["source"]["used"] == "source" and cmp["iou"] == pytest.approx(meta["iou"])
+    assert (cmp["fp"], cmp["fn"]) == (meta["fp"], meta["fn"]) and cmp["iou"] < 0.5
+    b = meta["boundary_distance"]
+    assert 0.3 < cmp["seen_share"] < 0.6 and cmp["median_m"] <= 0.021 and cmp["within_5cm"] > 0.9
+    assert b["all_reference"]["p95_m"] > 0.25                  # the outer faces, 0.3 m away, unseen
+    obj = bpy.data.objects["Comparison " + plane.name]
+    assert obj.xsection.role == 'OVERLAY' and obj.parent == plane
+    new = {k: sorted(set(v) - set(before[k])) for k, v in helpers.snapshot().items()}
+    assert new["objects"] == ["Comparison " + plane.name]
+    labels = helpers.panel_labels(__import__("xsection_addon.blender.ui", fromlist=["x"]).XSECTION_PT_evaluation)
+    assert any("boundary where seen" in t for t in labels)
+
+
+def test_compare_with_mesh_errors_change_nothing(tmp_path, helpers):
+    from xsection_addon.core.io.readers.ply import write_ply
+    path = str(tmp_path / "scan.ply")
+    write_ply(path, _interior_scan(helpers))
+    assert bpy.ops.xsection.import_cloud(filepath=path) == {'FINISHED'}
+    assert bpy.ops.xsection.add_section_plane(plane="z=0.6") == {'FINISHED'}
+    plane = bpy.context.active_object
+    flat = helpers.mesh_object("points only", np.random.default_rng(0).random((50, 3)), [])
+    before = helpers.snapshot()
+    with pytest.raises(RuntimeError, match="no faces"):
+        bpy.ops.xsection.compare_mesh(plane=plane.name, mesh=flat.name, directory=str(tmp_path / "x"))
+    with pytest.raises(RuntimeError, match="no mesh"):
+        bpy.ops.xsection.compare_mesh(plane=plane.name, directory=str(tmp_path / "y"))
+    assert helpers.snapshot() == before and not (tmp_path / "x").exists() and "xsection_comparison" not in plane
+
+
+def test_compare_the_snack_scan_with_its_ifc_model(tmp_path):
+    """The real interior scan and its IFC model, the model brought in with Blender's own PLY
+    importer: the same numbers as the command line's evaluate --mesh."""
+    import os
+    from xsection_addon.core.analysis.meshsection import evaluate_model
+    from xsection_addon.core.section.params import SectionParams
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    shared = os.path.normpath(os.path.join(root, "..", "shared", "data"))
+    scan, model = (os.path.join(shared, n) for n in ("snack_ifc_scan_15mm.ply", "snack_ifc_model.ply"))
+    if not (os.path.isfile(scan) and os.path.isfile(model)):
+        pytest.skip(f"the snack scan and model are not in {shared} (../shared/data: only in the project's CI)")
+    assert bpy.ops.wm.ply_import(filepath=model) == {'FINISHED'}
+    mesh = bpy.context.active_object
+    assert mesh.type == 'MESH' and len(mesh.data.polygons) > 10000
+    assert bpy.ops.xsection.import_cloud(filepath=scan) == {'FINISHED'}
+    assert bpy.ops.xsection.add_section_plane(plane="z=2.5") == {'FINISHED'}
+    plane = bpy.context.active_object
+    assert bpy.ops.xsection.compare_mesh(plane=plane.name, mesh=mesh.name,
+                                         directory=str(tmp_path / "cmp")) == {'FINISHED'}
+    cmp = plane["xsection_comparison"]
+    core = evaluate_model(scan, model, Plane.axis("z", 2.5), SectionParams(pixel=0.02))
+    assert cmp["iou"] == pytest.approx(core.metrics["iou"], abs=0.002)
+    assert cmp["median_m"] <= 0.05 and 0.2 < cmp["seen_share"] < 0.7

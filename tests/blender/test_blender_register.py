@@ -77,13 +77,16 @@ def test_every_operator_is_undoable():
 def test_stable_scripting_api_is_there():
     for name in ("import_cloud", "add_section_plane", "section", "render", "auto_orient",
                  "view_preset", "step_plane", "display_mode", "fit_camera", "density", "evaluate",
-                 "section_curve", "export_svg", "export_dxf", "export_sheet", "backdrop", "series"):
+                 "section_curve", "export_svg", "export_dxf", "export_sheet", "backdrop", "series",
+                 "compare_mesh"):
         assert hasattr(bpy.ops.xsection, name), name
     rna = bpy.ops.xsection.render.get_rna_type().properties
     assert {"filepath", "view", "engine", "backdrop"} <= set(rna.keys())
     want = {"import_cloud": {"max_points", "proxy_seed"},
             "density": {"cloud", "fraction", "rule", "sample", "use_source", "directory", "slice_map", "plane"},
             "evaluate": {"plane", "mesh", "open_mode", "mesh_rule", "directory", "show_overlay"},
+            "compare_mesh": {"plane", "mesh", "open_mode", "mesh_rule", "seen", "directory", "show_overlay"},
+            "add_section_plane": {"plane", "space", "height", "axis", "origin", "normal", "up", "cloud"},
             "section_curve": {"plane", "tolerance_px"},
             "export_svg": {"filepath", "plane", "scale", "tolerance_px", "backdrop", "depth_limit", "shade"},
             "export_dxf": {"filepath", "plane", "scale", "dxf_coords", "backdrop"},

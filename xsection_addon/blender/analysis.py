@@ -12,6 +12,9 @@
   point of the file.  Optionally the density files (``core.analysis.density.write_density``)
   and, with a section plane, the per-pixel spacing map of the slice as an
   image at the cut.
+* :func:`compare` — *Compare with Mesh*: the cloud's point section against the exact
+  cut of a separate mesh object (a model) on the same grid, with the boundary
+  distances where the scan saw it (``core.analysis.meshsection.evaluate_model``);
 * :func:`evaluate` — a mesh object (with faces) against a section plane
   (``core.analysis.meshsection.evaluate_mesh``: the point section of its vertices
   against the exact section of its faces, on the same grid), the evaluation
@@ -39,6 +42,8 @@ from .util import Log
 DENSITY_KEY = "xsection_density"
 EVALUATION_KEY = "xsection_evaluation"
 OVERLAY_PREFIX = "Evaluation "
+COMPARISON_KEY = "xsection_comparison"
+COMPARISON_PREFIX = "Comparison "
 SPACING_PREFIX = "Spacing "
 RULES = {'ROBUST': "robust", 'THESIS': "thesis"}
 
@@ -258,6 +263,72 @@ def evaluate(context, plane_obj, mesh_obj, open_mode: str = 'CLOSED', rule: str 
     return ev
 
 
+def comparison_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
+    """``directory``, else ``comparison/`` inside the plane's section folder."""
+    if directory:
+        return os.path.abspath(bpy.path.abspath(directory))
+    return os.path.join(section_mod.output_dir(plane_obj, "", log), "comparison")
+
+
+def _check_mesh(mesh_obj) -> None:
+    if mesh_obj is None:
+        raise XSectionError("no mesh to compare with: choose one (Mesh Evaluation > Mesh) or select it")
+    if mesh_obj.xsection.role != 'NONE':
+        raise XSectionError(f"'{mesh_obj.name}' is an xsection {mesh_obj.xsection.role.lower()}, "
+                            f"not a mesh to compare with")
+
+
+def compare(context, plane_obj, mesh_obj, open_mode: str = 'CLOSED', rule: str = 'NONZERO',
+            seen: float = 0.05, directory: str = "", show_overlay: bool = True, log: Optional[Log] = None,
+            progress=None):
+    """*Compare with Mesh*: the point section of the plane's cloud (its source file at full
+    resolution) against the exact cut of any triangle mesh object (an IFC-derived, CAD or
+    photogrammetry model in the cloud's coordinates), on one grid
+    (``core.analysis.meshsection.evaluate_model``): IoU, FP/FN, the boundary distances
+    where the scan saw the model, the files (``write_evaluation``) in ``comparison/`` of
+    the section folder, the result on the plane (``plane["xsection_comparison"]``) and
+    the overlay at the cut (*Comparison <plane>*).  Returns the core ``MeshEvaluation``."""
+    from ..core.analysis.meshsection import evaluate_model, write_evaluation
+    log = log or Log()
+    say = progress or (lambda f, m="": None)
+    cloud_obj = section_mod.plane_cloud(plane_obj)
+    _check_mesh(mesh_obj)
+    plane = coords.plane_from_object(plane_obj, cloud_obj)
+    params = plane_obj.xsection.section.to_params()
+    model = mesh_cloud(mesh_obj, cloud_obj)
+    src = section_mod.source_for(cloud_obj, log)
+    say(0.05, "sectioning")
+    ev = evaluate_model(src, model, plane, params, open_mode=open_mode.lower(), rule=rule.lower(),
+                        seen_m=float(seen), progress=lambda f, m: say(0.05 + 0.75 * f, m))
+    ev.section.source.update(section_mod.describe_source(cloud_obj, src))
+    ev.model["blender_object"] = mesh_obj.name
+    out = comparison_dir(plane_obj, directory, log)
+    files = write_evaluation(ev, out)
+    say(0.9, "placing the overlay")
+    if show_overlay:
+        place_overlay(plane_obj, cloud_obj, ev, COMPARISON_PREFIX)
+    m = ev.metrics
+    bd = ev.boundary.to_dict()
+    seen_d = bd["seen"]
+    plane_obj[COMPARISON_KEY] = {
+        "mesh": mesh_obj.name, "iou": float(m["iou"]), "fp": int(m["fp"]), "fn": int(m["fn"]),
+        "intersection": int(m["intersection"]), "precision": float(m["precision"]),
+        "recall": float(m["recall"]), "seen_share": float(bd["seen_share"]),
+        "seen_pixels": int(seen_d["pixels"]), "median_m": float(seen_d.get("median_m", float("nan"))),
+        "p95_m": float(seen_d.get("p95_m", float("nan"))), "within_5cm": float(seen_d.get("within_5cm", 0.0)),
+        "open_mode": open_mode.lower(), "rule": rule.lower(), "directory": os.path.dirname(files["evaluation.json"])}
+    for w in ev.to_dict()["warnings"]:
+        log.warning(w)
+    where = (f"boundary where the scan saw the mesh ({100 * bd['seen_share']:.0f}% of it): median "
+             f"{seen_d['median_m'] * 100:.1f} cm, p95 {seen_d['p95_m'] * 100:.1f} cm, "
+             f"{100 * seen_d['within_5cm']:.0f}% within 5 cm" if seen_d["pixels"] else
+             "the scan saw none of the mesh's boundary")
+    log.info(f"comparison {cloud_obj.name} / {mesh_obj.name} on {plane_obj.name}: IoU {m['iou']:.4f} "
+             f"(FP {m['fp']}, FN {m['fn']} px); {where} -> {os.path.dirname(files['evaluation.json'])}")
+    say(1.0, "done")
+    return ev
+
+
 def overlay_rgba(ev) -> np.ndarray:
     """The Figure 7 overlay (green both, red point-only, blue mesh-only) with the
     pixels in neither transparent."""
@@ -266,9 +337,9 @@ def overlay_rgba(ev) -> np.ndarray:
     return np.dstack([rgb, alpha])
 
 
-def place_overlay(plane_obj, cloud_obj, ev):
+def place_overlay(plane_obj, cloud_obj, ev, prefix: str = OVERLAY_PREFIX):
     """The overlay as an image quad on the evaluation's frame, just in front of the cut."""
-    name = OVERLAY_PREFIX + plane_obj.name
+    name = prefix + plane_obj.name
     old = bpy.data.objects.get(name)
     image = section_mod.image_from_rgba(name + " (new)", overlay_rgba(ev))
     f = ev.section.frame

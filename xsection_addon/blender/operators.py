@@ -365,15 +365,50 @@ class XSECTION_OT_evaluate(_XSOperator, Operator):
     def run(self, context, log, progress):
         plane_obj = xscene.find_plane(context, self.plane)
         d = plane_obj.xsection.drawing
-        if self.mesh:
-            mesh_obj = bpy.data.objects.get(self.mesh)
-            if mesh_obj is None:
-                raise XSectionError(f"no object named '{self.mesh}'")
-        else:
-            mesh_obj = d.eval_mesh or _selected_mesh(context)
+        mesh_obj = _mesh_option(context, self.mesh, d)
         analysis.evaluate(context, plane_obj, mesh_obj, self.option("open_mode", d.eval_open),
                           self.option("mesh_rule", d.eval_rule), self.directory, self.show_overlay,
                           log=log, progress=progress)
+
+
+class XSECTION_OT_compare_mesh(_XSOperator, Operator):
+    """Compare the cloud's point section with the exact section of a mesh model (IFC, CAD, photogrammetry) on the same grid: IoU, FP/FN, boundary distances where the scan saw the model"""
+
+    bl_idname = "xsection.compare_mesh"
+    bl_label = "Compare with Mesh"
+
+    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
+    mesh: StringProperty(name="Mesh", default="",
+                         description="Mesh object with faces, in the cloud's coordinates (default: the plane's "
+                                     "Mesh, else the selected mesh)")
+    open_mode: EnumProperty(name="Open Borders", items=OPEN_MODES, default='CLOSED',
+                            description="Open borders of the mesh section (default: the plane's setting)")
+    mesh_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO',
+                            description="Polygon fill rule of the mesh section (default: the plane's setting)")
+    seen: FloatProperty(name="Seen Within", default=0.05, min=0.0, unit='LENGTH',
+                        description="A mesh boundary pixel counts as seen by the scan when slab points lie within "
+                                    "this distance (default: the plane's setting)")
+    directory: StringProperty(name="Output Folder", subtype='DIR_PATH', default="",
+                              description="Comparison files (default: 'comparison' in the plane's section folder)")
+    show_overlay: BoolProperty(name="Show Overlay", default=True,
+                               description="Show the overlay (green both, red point-only, blue mesh-only) at the cut")
+
+    def run(self, context, log, progress):
+        plane_obj = xscene.find_plane(context, self.plane)
+        d = plane_obj.xsection.drawing
+        analysis.compare(context, plane_obj, _mesh_option(context, self.mesh, d),
+                         self.option("open_mode", d.eval_open), self.option("mesh_rule", d.eval_rule),
+                         self.option("seen", d.compare_seen), self.directory, self.show_overlay,
+                         log=log, progress=progress)
+
+
+def _mesh_option(context, name, d):
+    if name:
+        mesh_obj = bpy.data.objects.get(name)
+        if mesh_obj is None:
+            raise XSectionError(f"no object named '{name}'")
+        return mesh_obj
+    return d.eval_mesh or _selected_mesh(context)
 
 
 def _selected_mesh(context):
@@ -555,6 +590,7 @@ classes = (
     XSECTION_OT_fit_camera,
     XSECTION_OT_density,
     XSECTION_OT_evaluate,
+    XSECTION_OT_compare_mesh,
     XSECTION_OT_section_curve,
     XSECTION_OT_export_svg,
     XSECTION_OT_export_dxf,

@@ -296,6 +296,10 @@ class XSECTION_PG_drawing(PropertyGroup):
                                description="The mesh (with faces) to evaluate the point section against")
     eval_open: EnumProperty(name="Open Borders", items=OPEN_MODES, default='CLOSED')
     eval_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO')
+    compare_seen: FloatProperty(
+        name="Seen Within", default=0.05, min=0.0, soft_max=0.5, unit='LENGTH',
+        description="Compare with Mesh: a mesh boundary pixel counts as seen by the scan when slab points lie "
+                    "within this distance (a scan from inside sees the room side of the walls only)")
 
 
 class XSECTION_PG_object(PropertyGroup):

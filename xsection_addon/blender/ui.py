@@ -248,12 +248,26 @@ class XSECTION_PT_evaluation(_PlaneTab, Panel):
         row = layout.row(align=True)
         row.prop(d, "eval_open", text="")
         row.prop(d, "eval_rule", text="")
-        layout.operator("xsection.evaluate", icon='CHECKMARK').plane = plane.name
+        layout.prop(d, "compare_seen")
+        row = layout.row(align=True)
+        row.operator("xsection.compare_mesh", icon='MOD_MESHDEFORM').plane = plane.name
+        row.operator("xsection.evaluate", text="Mesh Vertices", icon='CHECKMARK').plane = plane.name
+        cmp = plane.get("xsection_comparison")
+        if cmp is not None:
+            box = layout.box()
+            col = box.column(align=True)
+            col.label(text=f"cloud vs {cmp['mesh']}: IoU {float(cmp['iou']):.4f}")
+            col.label(text=f"FP {int(cmp['fp']):,} px (scan only), FN {int(cmp['fn']):,} px (mesh only)")
+            if int(cmp["seen_pixels"]):
+                col.label(text=f"boundary where seen ({100 * float(cmp['seen_share']):.0f}%): median "
+                               f"{100 * float(cmp['median_m']):.1f} cm, p95 {100 * float(cmp['p95_m']):.1f} cm")
+                col.label(text=f"{100 * float(cmp['within_5cm']):.0f}% within 5 cm")
+            col.label(text=str(cmp["directory"]), icon='FILE_FOLDER')
         ev = plane.get("xsection_evaluation")
         if ev is not None:
             box = layout.box()
             col = box.column(align=True)
-            col.label(text=f"{ev['mesh']}: IoU {float(ev['iou']):.4f}")
+            col.label(text=f"{ev['mesh']} vertices: IoU {float(ev['iou']):.4f}")
             col.label(text=f"FP {int(ev['fp']):,} px (point only), FN {int(ev['fn']):,} px (mesh only)")
             col.label(text=str(ev["directory"]), icon='FILE_FOLDER')
 

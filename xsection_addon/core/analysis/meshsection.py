@@ -352,10 +352,21 @@ class MeshEvaluation:
     alternative: Optional[dict] = None          # metrics with the other open mode
     reference_alternative: Optional[np.ndarray] = None
     warnings: List[str] = field(default_factory=list)
+    boundary: Optional[object] = None           # evaluate.BoundaryDistances
+    mode: str = "vertices"                      # "vertices": the mesh's own; "model": a cloud against it
+    model: dict = field(default_factory=dict)   # the model's file, vertices, faces, shift (mode "model")
 
     @property
     def mask(self) -> np.ndarray:
         return self.section.mask
+
+    def boundary_map(self) -> np.ndarray:
+        from .evaluate import boundary_map
+        return boundary_map(self.boundary, self.section.mask, self.reference)
+
+    def boundary_histogram(self) -> np.ndarray:
+        from .evaluate import boundary_histogram
+        return boundary_histogram(self.boundary)
 
     def overlay(self) -> np.ndarray:
         from .evaluate import overlay
@@ -378,9 +389,14 @@ class MeshEvaluation:
                                "slab_points": int(self.section.slab_points),
                                "parameters": self.section.params, "auto": self.section.auto,
                                "stats": self.section.stats},
+             "mode": self.mode,
              "plane": self.section.plane.to_dict(), "geotransform": f.geotransform,
              "width": int(f.width), "height": int(f.height), "frame": f.to_dict(),
              "warnings": list(self.section.warnings) + list(self.warnings)}
+        if self.model:
+            d["reference"]["model"] = dict(self.model)
+        if self.boundary is not None:
+            d["boundary_distance"] = self.boundary.to_dict()
         joins = None
         if self.slice.joins:
             lens = [j[0] for j in self.slice.joins]
@@ -397,7 +413,8 @@ class MeshEvaluation:
 
 
 #: files the evaluation writer owns in its output folder
-EVALUATION_FILES = ("evaluation.json", "point_mask.png", "mesh_mask.png", "mesh_mask_*.png", "overlay.png")
+EVALUATION_FILES = ("evaluation.json", "point_mask.png", "mesh_mask.png", "mesh_mask_*.png", "overlay.png",
+                    "boundary.png", "boundary_histogram.png")
 
 
 def write_evaluation(ev: MeshEvaluation, out_dir: str) -> Dict[str, str]:
@@ -411,6 +428,9 @@ def write_evaluation(ev: MeshEvaluation, out_dir: str) -> Dict[str, str]:
              "overlay.png": encode_png(ev.overlay())}
     if ev.reference_alternative is not None:
         files[f"mesh_mask_{d['alternative']['open_mode']}.png"] = png.encode_gray(ev.reference_alternative)
+    if ev.boundary is not None:
+        files["boundary.png"] = encode_png(ev.boundary_map())
+        files["boundary_histogram.png"] = encode_png(ev.boundary_histogram())
     files["evaluation.json"] = {"format": "xsection-evaluation", "format_version": 1,
                                 "source": ev.section.source, **d,
                                 "files": sorted(list(files) + ["evaluation.json"])}
@@ -449,7 +469,6 @@ def evaluate_mesh(cloud, plane: Plane, params=None, open_mode: str = "closed",
     ``params``: :class:`~xsection_addon.core.section.pipeline.SectionParams`.
     """
     from ..section.pipeline import as_source, run_section
-    from .evaluate import compare_masks
     if open_mode not in OPEN_MODES:
         raise XSectionError(f"unknown open-border mode '{open_mode}' (use {', '.join(OPEN_MODES)})")
     if rule not in RULES:
@@ -459,6 +478,11 @@ def evaluate_mesh(cloud, plane: Plane, params=None, open_mode: str = "closed",
     res = run_section(src, plane, params, progress=progress)
     sl = slice_mesh(verts, faces, plane, src.shift)
     ref = fill_polygons(sl.polygons(open_mode), res.frame, rule)
+    warnings = _cut_warnings(sl, res.frame, open_mode)
+    return _evaluation(res, sl, ref, open_mode, rule, warnings)
+
+
+def _cut_warnings(sl: MeshSlice, f: Frame, open_mode: str) -> List[str]:
     warnings = []
     if sl.stats["faces_cut"] == 0:
         warnings.append("the plane does not cut the mesh: the reference is empty")
@@ -468,14 +492,84 @@ def evaluate_mesh(cloud, plane: Plane, params=None, open_mode: str = "closed",
     if sl.stats["nonmanifold_nodes"]:
         warnings.append(f"{sl.stats['nonmanifold_nodes']} non-manifold edges on the cut")
     allpts = np.concatenate(sl.loops + sl.chains) if (sl.loops or sl.chains) else np.zeros((0, 2))
-    f = res.frame
     if len(allpts) and (allpts[:, 0].min() < f.u0 or allpts[:, 0].max() > f.u1
                         or allpts[:, 1].min() < f.v1 or allpts[:, 1].max() > f.v0):
         warnings.append("the mesh section extends beyond the point section's frame and is clipped")
+    return warnings
+
+
+def evaluate_model(cloud, mesh, plane: Plane, params=None, open_mode: str = "closed", rule: str = "nonzero",
+                   seen_m: Optional[float] = None, progress=None) -> MeshEvaluation:
+    """The point section of ``cloud`` against the exact cut of a separate triangle mesh
+    ``mesh`` (IFC-derived, CAD, photogrammetry: any mesh with faces), on the same grid.
+
+    ``cloud``: a point file, a CloudSource or a PointCloud; ``mesh``: a mesh file (PLY
+    or OBJ with faces), a CloudSource or a PointCloud with ``faces``; both in the same
+    coordinates (each with its own global shift).  The frame is the point section's
+    own (the slab's robust extent plus the margin) widened to hold the model's cut, so
+    neither is clipped, unless ``params.frame`` is given.  ``seen_m``: a model boundary
+    pixel counts as seen when slab points lie within this many metres
+    (:data:`.evaluate.SEEN_M`, 5 cm).  ``mode`` of the result is ``"model"``.
+    """
+    from ..section.params import SectionParams
+    from ..section.pipeline import as_source, run_section
+    if open_mode not in OPEN_MODES:
+        raise XSectionError(f"unknown open-border mode '{open_mode}' (use {', '.join(OPEN_MODES)})")
+    if rule not in RULES:
+        raise XSectionError(f"unknown fill rule '{rule}' (use {', '.join(RULES)})")
+    if seen_m is not None and not (np.isfinite(seen_m) and seen_m >= 0):
+        raise XSectionError(f"the 'seen' distance must be >= 0 metres, got {seen_m}")
+    msrc = as_source(mesh)
+    verts, faces = mesh_arrays(msrc)
+    sl = slice_mesh(verts, faces, plane, msrc.shift)
+    polys = sl.polygons(open_mode)
+    src = as_source(cloud)
+    params = SectionParams() if params is None else params
+    if params.frame is None:
+        params = _frame_with_model(src, plane, params, polys)
+    res = run_section(src, plane, params, progress=progress)
+    ref = fill_polygons(polys, res.frame, rule)
+    model = {"path": msrc.path or "", "format": getattr(msrc, "format", ""), "vertices": int(len(verts)),
+             "faces": int(len(faces)), "shift": [float(x) for x in msrc.shift]}
+    return _evaluation(res, sl, ref, open_mode, rule, _cut_warnings(sl, res.frame, open_mode), seen_m,
+                       "model", model)
+
+
+def _frame_with_model(src, plane: Plane, params, polys: List[np.ndarray]):
+    """Params whose explicit frame holds the slab's own frame (robust extent + margin)
+    and the model's cut (+ the margin)."""
+    from ..section.params import SectionParams
+    from ..section.pipeline import frame_for_slab
+    from ..section.raster import make_frame
+    from ..section.slab import select_points
+    t = params.slab_thickness
+    slab = select_points(src, plane, -t / 2.0, t / 2.0)
+    if len(slab) == 0:
+        return params                      # let run_section report the empty slab
+    f = frame_for_slab(slab, params)
+    b = [f.u0, f.v1, f.u1, f.v0]
+    pts = [p for p in polys if len(p)]
+    if pts:
+        a = np.concatenate(pts)
+        m = float(params.margin)
+        b = [min(b[0], a[:, 0].min() - m), min(b[1], a[:, 1].min() - m),
+             max(b[2], a[:, 0].max() + m), max(b[3], a[:, 1].max() + m)]
+    g = make_frame(np.zeros(1), np.zeros(1), params.pixel, bounds=b, pixel_budget=params.pixel_budget,
+                   force=params.force)
+    return SectionParams(**{**params.as_dict(), "frame": [g.u0, g.v1, g.u1, g.v0]})
+
+
+def _evaluation(res, sl: MeshSlice, ref: np.ndarray, open_mode: str, rule: str, warnings: List[str],
+                seen_m: Optional[float] = None, mode: str = "vertices", model: Optional[dict] = None):
+    """The :class:`MeshEvaluation` of a point section ``res`` against the mesh cut ``sl``
+    filled as ``ref``: metrics, the other open mode's, boundary distances."""
+    from .evaluate import SEEN_M, boundary_distances, compare_masks
+    f = res.frame
     alt = alt_ref = None
     if sl.chains:
         other = "join" if open_mode == "closed" else "closed"
         alt_ref = fill_polygons(sl.polygons(other), f, rule)
         alt = compare_masks(res.mask, alt_ref)
-    return MeshEvaluation(res, ref, compare_masks(res.mask, ref), sl, open_mode, rule,
-                          alt, alt_ref, warnings)
+    bd = boundary_distances(res.mask, ref, f.pixel, res.stages["raw"], SEEN_M if seen_m is None else seen_m)
+    return MeshEvaluation(res, ref, compare_masks(res.mask, ref), sl, open_mode, rule, alt, alt_ref, warnings,
+                          bd, mode, dict(model or {}))
