@@ -28,6 +28,9 @@ if ROOT not in sys.path:
 
 _USER = tempfile.mkdtemp(prefix="xsection-blender-user-")
 os.environ["BLENDER_USER_RESOURCES"] = _USER          # before the first ``import bpy``
+#: where operators write without a folder while the .blend is unsaved (never the home folder here)
+OUTPUT_ROOT = tempfile.mkdtemp(prefix="xsection-blender-out-")
+os.environ["XSECTION_OUTPUT"] = OUTPUT_ROOT
 
 try:
     import bpy  # noqa: F401

@@ -37,7 +37,7 @@ from ..core.io.readers import open_cloud
 from . import cloud as cloud_mod
 from . import coords, nodes
 from . import section as section_mod
-from .util import Log
+from .util import Log, abspath
 
 DENSITY_KEY = "xsection_density"
 EVALUATION_KEY = "xsection_evaluation"
@@ -53,7 +53,7 @@ def _density_source(cloud_obj, use_source: bool, log: Log):
     """(source to analyse, index of the mesh's vertices in it, label)."""
     total = coords.proxy_of(cloud_obj)
     me = cloud_obj.data
-    path = bpy.path.abspath(coords.source_of(cloud_obj))
+    path = abspath(coords.source_of(cloud_obj))
     if total and use_source:
         index = cloud_mod.get_point_attribute(me, cloud_mod.SOURCE_INDEX_ATTR, np.int64)
         if index is None:
@@ -128,7 +128,7 @@ def density(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str 
                "bin_size_m": [float(x) for x in pk["bin_size_m"]], "directory": ""}
     # what can fail (files, the slice image) before the cloud is touched
     if directory:
-        out = os.path.abspath(bpy.path.abspath(directory))
+        out = abspath(directory)
         files = dn.write_density(rep, out, fraction, core_rule)
         summary["directory"] = os.path.dirname(files["density.json"])
     if rep.slice is not None:
@@ -216,7 +216,7 @@ def mesh_cloud(mesh_obj, cloud_obj, depsgraph=None) -> PointCloud:
 def evaluation_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
     """``directory``, else ``evaluation/`` inside the plane's section folder."""
     if directory:
-        return os.path.abspath(bpy.path.abspath(directory))
+        return abspath(directory)
     return os.path.join(section_mod.output_dir(plane_obj, "", log), "evaluation")
 
 
@@ -266,7 +266,7 @@ def evaluate(context, plane_obj, mesh_obj, open_mode: str = 'CLOSED', rule: str 
 def comparison_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
     """``directory``, else ``comparison/`` inside the plane's section folder."""
     if directory:
-        return os.path.abspath(bpy.path.abspath(directory))
+        return abspath(directory)
     return os.path.join(section_mod.output_dir(plane_obj, "", log), "comparison")
 
 

@@ -29,6 +29,7 @@ from ..core.errors import XSectionError
 from ..core.section.plane import Plane
 from ..core.section.raster import Frame
 from . import coords, nodes
+from .util import output_root
 
 #: the camera sits this far in front of the slab's near face (metres)
 STANDOFF = 1.0
@@ -198,7 +199,9 @@ def render_raster(cloud_obj, cam_obj, width: int, height: int, size: float,
         vs.view_transform = 'Standard'
         vs.look = 'None'
         vs.exposure, vs.gamma = 0.0, 1.0
-        fd, path = tempfile.mkstemp(prefix="xsection_raster_", suffix=".png")
+        root = output_root()                   # a transient file, removed below
+        os.makedirs(root, exist_ok=True)
+        fd, path = tempfile.mkstemp(prefix=".xsection_raster_", suffix=".png", dir=root)
         os.close(fd)
         try:
             r.filepath = path

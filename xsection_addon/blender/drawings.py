@@ -43,7 +43,7 @@ from ..core.section.plane import AXIS_NAMES, Plane
 from ..core.section.raster import Frame
 from . import coords
 from . import section as section_mod
-from .util import Log, collection_of, node_tree
+from .util import Log, abspath, collection_of, node_tree
 
 OUTLINE_PREFIX = "Outline "
 BACKDROP_PREFIX = "Backdrop "
@@ -167,10 +167,10 @@ def section_curve(context, plane_obj, tolerance_px: float = 0.5, log: Optional[L
 
 
 # -- exports ------------------------------------------------------------------------------------
-def _out_path(filepath: str, ext: str) -> str:
-    if not filepath:
-        raise XSectionError(f"no file to export to (give a {ext} path)")
-    path = os.path.abspath(bpy.path.abspath(filepath))
+def _out_path(filepath: str, ext: str, default: str) -> str:
+    """``filepath`` made absolute (``//``: the .blend's folder, see :func:`.util.abspath`),
+    else ``default`` (in the section folder)."""
+    path = abspath(filepath) if filepath else default
     if os.path.isdir(path):
         raise XSectionError(f"{path} is a folder: give a {ext} file")
     return path
@@ -187,9 +187,9 @@ def _drawing_outline(cur: Current, tolerance_px: float, backdrop: bool, spec: Op
 def export_svg(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
                backdrop: bool = True, spec: Optional[dict] = None, log: Optional[Log] = None) -> str:
     log = log or Log()
-    path = _out_path(filepath, ".svg")
-    scale = _check_scale(scale)
     cur = Current(plane_obj)
+    path = _out_path(filepath, ".svg", os.path.join(cur.dir, "outline.svg"))
+    scale = _check_scale(scale)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     out = write_outline(outline, cur.meta, cur.dir, svg=path, scale=scale, use_backdrop=backdrop)[0]
     log.info(f"SVG {plane_obj.name} at 1:{scale:g}: {len(outline)} regions"
@@ -201,10 +201,10 @@ def export_dxf(context, plane_obj, filepath: str, scale: float = 100.0, toleranc
                dxf_coords: str = 'BOTH', backdrop: bool = True, spec: Optional[dict] = None,
                log: Optional[Log] = None) -> str:
     log = log or Log()
-    path = _out_path(filepath, ".dxf")
+    cur = Current(plane_obj)
+    path = _out_path(filepath, ".dxf", os.path.join(cur.dir, "outline.dxf"))
     scale = _check_scale(scale)
     coords_mode = DXF_COORDS.get(dxf_coords, str(dxf_coords).lower())
-    cur = Current(plane_obj)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     out = write_outline(outline, cur.meta, cur.dir, dxf=path, scale=scale, dxf_coords=coords_mode,
                         use_backdrop=backdrop)[0]
@@ -264,10 +264,10 @@ def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_sc
     if not (write_pdf or write_png):
         raise XSectionError("choose PDF and/or PNG for the sheet")
     check_sheet(paper, dpi)
-    path = _out_path(filepath, ".pdf")
+    cur = Current(plane_obj)
+    path = _out_path(filepath, ".pdf", os.path.join(cur.dir, "sheet.pdf"))
     stem = os.path.splitext(path)[0]
     need_matplotlib()
-    cur = Current(plane_obj)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     bd = cur.backdrop_image() if backdrop else None
     scale, landscape = pick_layout("fit" if fit_scale else _check_scale(scale), outline, paper, landscape, bd)
@@ -353,7 +353,7 @@ def series_planes(base: Plane, start: float, stop: float, step: float):
 def series_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
     d = directory or plane_obj.xsection.drawing.series_directory
     if d:
-        return os.path.abspath(bpy.path.abspath(d))
+        return abspath(d)
     return section_mod.output_dir(plane_obj, "", log) + "_series"
 
 

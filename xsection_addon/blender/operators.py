@@ -174,7 +174,8 @@ class XSECTION_OT_section(_XSOperator, Operator):
                          description="How the raw raster is made (default: the plane's setting)")
     directory: StringProperty(name="Output Folder", subtype='DIR_PATH', default="",
                               description="Section folder (default: the plane's setting, or "
-                                          "'xsection/<plane>' next to the .blend)")
+                                          "'<plane>' in the output root: 'xsection' next to the .blend, "
+                                          "~/xsection or $XSECTION_OUTPUT while it is unsaved)")
     pack: BoolProperty(name="Pack Image", default=False,
                        description="Pack the section image into the .blend (default: the plane's setting)")
     show_cut: BoolProperty(name="Show Cut Model", default=True,
@@ -212,9 +213,7 @@ class XSECTION_OT_render(_XSOperator, Operator):
     def run(self, context, log, progress):
         ps = context.scene.xsection
         plane_obj = xscene.find_plane(context, self.plane)
-        path = self.filepath or ps.render_path
-        if not path:
-            raise XSectionError("no file to render to")
+        path = self.filepath or ps.render_path or "//xsection_render.png"
         render_mod.render_section(context, plane_obj, path, self.option("view", ps.render_view),
                                   self.option("engine", ps.render_engine),
                                   self.option("resolution", ps.render_resolution), self.samples, log=log,

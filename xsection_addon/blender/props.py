@@ -230,7 +230,8 @@ class XSECTION_PG_section(PropertyGroup):
     method: EnumProperty(name="Raster", items=METHODS, default='CORE')
     directory: StringProperty(
         name="Output Folder", subtype='DIR_PATH', default="",
-        description="Where the section files go (empty: an 'xsection' folder next to the .blend)")
+        description="Where the section files go (empty: '<plane>' in an 'xsection' folder next to the .blend; "
+                    "~/xsection or $XSECTION_OUTPUT while it is unsaved)")
     pack_image: BoolProperty(name="Pack Image", default=False,
                              description="Pack the section image into the .blend")
     show_cut: BoolProperty(name="Show Cut Model", default=True,

@@ -28,7 +28,7 @@ from ..core.errors import XSectionError
 from . import cloud as cloud_mod
 from . import coords, nodes
 from .camera import ensure_camera
-from .util import Log, collection_of, node_tree
+from .util import Log, abspath, collection_of, node_tree
 
 BACKGROUND = (0.93, 0.93, 0.91)     # linear; a warm paper white
 PALETTE_KEY = "xsection_palette"
@@ -201,7 +201,7 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
         backdrop = False
     if backdrop and section_obj is None:
         raise XSectionError(f"the elevation backdrop needs a section: run Section on '{plane_obj.name}' first")
-    path = os.path.abspath(bpy.path.abspath(filepath))
+    path = abspath(filepath)
     folder = os.path.dirname(path)
     try:
         os.makedirs(folder, exist_ok=True)

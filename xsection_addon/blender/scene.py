@@ -38,7 +38,7 @@ from . import extent as extent_mod
 from . import render as render_mod
 from . import section as section_mod
 from .props import PLANE_CHILD_ROLES
-from .util import Log, collection_of
+from .util import Log, abspath, collection_of
 
 VIEWS = {"TOP": "z", "FRONT": "y", "SIDE": "x"}
 #: world axes of the axis views (top, front, side): columns u, v, n
@@ -158,7 +158,7 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
     log = log or Log()
     say = progress or (lambda f, m="": None)
     t0 = time.perf_counter()
-    path = os.path.abspath(bpy.path.abspath(filepath))
+    path = abspath(filepath)
     if max_points < 0:
         raise XSectionError(f"max display points must be >= 0 (0: no limit), got {max_points}")
     say(0.02, "opening")

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from typing import Dict, Optional
 
@@ -37,7 +36,7 @@ from ..core.section.slab import Slab, select_points
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords
-from .util import Log, collection_of, node_tree
+from .util import OUTPUT_ENV, Log, abspath, collection_of, node_tree, output_root
 
 SECTION_PREFIX = "Section "
 CAMERA_PREFIX = "XS Camera "
@@ -96,7 +95,7 @@ def source_for(cloud_obj, log: Optional[Log] = None) -> CloudSource:
     path = coords.source_of(cloud_obj)
     proxy = coords.proxy_of(cloud_obj)
     if cloud_obj.xsection.cloud.use_source and path:
-        full = bpy.path.abspath(path)
+        full = abspath(path)
         if os.path.isfile(full):
             src = open_cloud(full)
             if log is not None and not proxy and src.count != len(cloud_obj.data.vertices):
@@ -115,17 +114,17 @@ def source_for(cloud_obj, log: Optional[Log] = None) -> CloudSource:
 
 
 def output_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
-    """The folder the section files go into (see ``XSECTION_PG_section.directory``)."""
+    """The folder the section files go into: ``directory``, the plane's *Output Folder*, else
+    ``<output root>/<plane>`` (:func:`.util.output_root`: ``xsection/`` next to the saved .blend,
+    ``$XSECTION_OUTPUT`` or ``~/xsection`` while it is unsaved)."""
     d = directory or plane_obj.xsection.section.directory
     if d:
-        return os.path.abspath(bpy.path.abspath(d))
-    if bpy.data.filepath:
-        base = os.path.join(os.path.dirname(bpy.data.filepath), "xsection")
-    else:
-        base = os.path.join(tempfile.gettempdir(), "xsection")
-        if log is not None:
-            log.warning(f"the .blend is not saved: section files go to {base}")
-    return os.path.join(base, safe_name(plane_obj.name))
+        return abspath(d)
+    root = output_root()
+    if not bpy.data.filepath and log is not None:
+        log.warning(f"the .blend is not saved: files go to {root} (save it, set the plane's Output Folder "
+                    f"or ${OUTPUT_ENV})")
+    return os.path.join(root, safe_name(plane_obj.name))
 
 
 def ensure_section_camera(plane_obj):

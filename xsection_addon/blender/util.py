@@ -9,12 +9,14 @@ Nothing here knows about sections; it is the glue that keeps operators thin:
   window to draw it in, and does nothing headless.
 * :func:`transaction` removes every data-block created inside it when the
   block raises, so a failed operator leaves the scene as it was.
+* :func:`output_root` / :func:`abspath`: where files go when nobody said where.
 """
 from __future__ import annotations
 
 import contextlib
 import logging
 import math
+import os
 from typing import Iterator, List, Tuple
 
 import bpy
@@ -99,6 +101,29 @@ def transaction() -> Iterator[None]:
                 except Exception:  # pragma: no cover - already freed with its owner
                     pass
         raise
+
+
+#: the environment variable that names the output folder of an unsaved .blend
+OUTPUT_ENV = "XSECTION_OUTPUT"
+
+
+def output_root() -> str:
+    """The folder xsection writes into when no folder is given: ``xsection/`` next to the
+    .blend once it is saved; for an unsaved .blend ``$XSECTION_OUTPUT`` when set, else
+    ``~/xsection`` (never the process's working directory, never the system temp)."""
+    if bpy.data.filepath:
+        return os.path.join(os.path.dirname(os.path.abspath(bpy.data.filepath)), "xsection")
+    env = os.environ.get(OUTPUT_ENV, "").strip()
+    return os.path.abspath(os.path.expanduser(env)) if env else os.path.join(os.path.expanduser("~"), "xsection")
+
+
+def abspath(path: str) -> str:
+    """An absolute path: ``//`` is the .blend's folder, or :func:`output_root` while the .blend
+    is not saved (Blender's own ``bpy.path.abspath`` would take the working directory)."""
+    p = str(path)
+    if p.startswith("//") and not bpy.data.filepath:
+        return os.path.normpath(os.path.join(output_root(), p[2:]))
+    return os.path.abspath(bpy.path.abspath(p))
 
 
 def clean_float(x: float) -> float:
