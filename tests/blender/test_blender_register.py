@@ -69,9 +69,18 @@ def test_every_class_is_registered_in_the_one_loop():
     assert blender.classes.index(props.XSECTION_PG_object) < blender.classes.index(operators.classes[0])
 
 
-def test_every_operator_is_undoable():
+#: operators that only write files (and leave the presentation cameras): no undo step
+FILE_ONLY = {"xsection.render", "xsection.export_svg", "xsection.export_dxf", "xsection.export_sheet"}
+
+
+def test_operators_that_change_the_scene_are_undoable_and_file_writers_are_not():
     for cls in operators.classes:
-        assert {'REGISTER', 'UNDO'} <= set(cls.bl_options), cls.bl_idname
+        if cls.bl_idname in FILE_ONLY:
+            assert set(cls.bl_options) == {'REGISTER'}, cls.bl_idname
+        else:
+            assert {'REGISTER', 'UNDO'} <= set(cls.bl_options), cls.bl_idname
+    long = {cls.bl_idname for cls in operators.classes if getattr(cls, "job", None) is not None}
+    assert long == {"xsection.import_cloud", "xsection.section", "xsection.density", "xsection.series"}
 
 
 def test_stable_scripting_api_is_there():

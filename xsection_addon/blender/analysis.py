@@ -37,7 +37,7 @@ from ..core.io.readers import open_cloud
 from . import cloud as cloud_mod
 from . import coords, nodes
 from . import section as section_mod
-from .util import Log, abspath
+from .util import Job, Log, abspath
 
 DENSITY_KEY = "xsection_density"
 EVALUATION_KEY = "xsection_evaluation"
@@ -78,9 +78,20 @@ def density(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str 
             sample: int = 0, use_source: bool = True, directory: str = "", slice_plane=None,
             log: Optional[Log] = None, progress=None) -> dict:
     """Spacing statistics, peak density and the key-4 highlight of a cloud object
-    (see the module docstring); returns the summary stored on the object."""
+    (see the module docstring); returns the summary stored on the object
+    (:func:`density_job`, run now)."""
+    job = density_job(context, cloud_obj, fraction, rule, sample, use_source, directory, slice_plane, log)
+    job.listener = progress
+    return job.run()
+
+
+def density_job(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str = 'ROBUST',
+                sample: int = 0, use_source: bool = True, directory: str = "", slice_plane=None,
+                log: Optional[Log] = None) -> Job:
+    """The density analysis as a :class:`~.util.Job`: the analysis and every shown point's
+    spacing in the compute part; the files, the slice image and the attributes in the
+    apply part."""
     log = log or Log()
-    say = progress or (lambda f, m="": None)
     if not 0.0 < fraction <= 1.0:
         raise XSectionError(f"the sparse fraction must be in (0, 1], got {fraction}")
     if rule not in RULES:
@@ -95,62 +106,70 @@ def density(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str 
             raise XSectionError(f"section plane '{slice_plane.name}' belongs to another cloud")
         plane = coords.plane_from_object(slice_plane, cloud_obj)
         params = slice_plane.xsection.section.to_params()
-    rep = dn.analyse(src, plane, params, sample=sample or None, fraction=fraction,
-                     progress=lambda f, m: say(0.85 * f, m), name=cloud_obj.name)
-    ps = rep.spacing
-    thr = dn.sparse_threshold(ps, fraction, core_rule)
-    # every shown point's spacing, in the mesh's vertex order
-    if index is None:
-        spacing = ps.spacing
-    else:
-        spacing = ps.spacing[index].astype(np.float32)
-        todo = ~np.isfinite(spacing)
-        if todo.any():       # sampled out of the statistics: measure those against the whole file
-            from ..core.analysis.neighbours import nn_distance
-            spacing[todo] = nn_distance(rep.xyz, index[todo])
-    with np.errstate(invalid="ignore"):
-        sparse = spacing > thr
     me = cloud_obj.data
-    if len(spacing) != len(me.vertices):      # pragma: no cover - a mesh edited since the import
-        raise XSectionError(f"the mesh has {len(me.vertices)} vertices, the analysis {len(spacing)}")
-    info = rep.info
-    st = info["spacing"]["inliers" if core_rule == "robust" else "all"]
-    pk = info["peak_density"]["robust"]
-    summary = {"used": used, "points": int(info["source"]["points"]),
-               "measured": int(info["spacing"]["measured_points"]),
-               "sampled": bool(info["spacing"]["sampled"]), "rule": core_rule, "fraction": float(fraction),
-               "mode_m": float(st["mode_m"]), "median_m": float(st["median_m"]),
-               "mean_m": float(st["mean_m"]), "p75_m": float(st["p75_m"]), "max_m": float(st["max_m"]),
-               "threshold_m": float(thr), "sparse_shown": int(np.count_nonzero(sparse)),
-               "sparse_points": int(info["sparse"][core_rule]["points"]),
-               "peak_points_per_bin": int(pk["peak_points_per_bin"]),
-               "peak_points_per_m3": float(pk["peak_points_per_m3"]),
-               "bin_size_m": [float(x) for x in pk["bin_size_m"]], "directory": ""}
-    # what can fail (files, the slice image) before the cloud is touched
-    if directory:
-        out = abspath(directory)
-        files = dn.write_density(rep, out, fraction, core_rule)
-        summary["directory"] = os.path.dirname(files["density.json"])
-    if rep.slice is not None:
-        _place_spacing_map(slice_plane, cloud_obj, plane, rep.slice)
-        summary["slice_free_ends"] = int(rep.slice.info["free_ends"])
-        summary["slice_bridge_m"] = float(rep.slice.info["bridge_m"])
-    say(0.95, "attributes")
-    cloud_mod.set_point_attribute(me, nodes.SPACING_ATTR, spacing, 'FLOAT')
-    cloud_mod.set_point_attribute(me, nodes.SPARSE_ATTR, sparse, 'BOOLEAN')
-    cloud_obj[DENSITY_KEY] = summary
-    me.update()
-    cloud_obj.update_tag()
-    what = {"source": "the source file", "proxy": "the display proxy", "mesh": "the mesh"}[used]
-    log.info(f"density {cloud_obj.name} ({what}, {summary['points']:,} points"
-             f"{', spacing of a sample' if summary['sampled'] else ''}): spacing mode "
-             f"{summary['mode_m'] * 100:.2f} cm, median {summary['median_m'] * 100:.2f} cm, "
-             f"mean {summary['mean_m'] * 100:.2f} cm, p75 {summary['p75_m'] * 100:.2f} cm, "
-             f"max {summary['max_m'] * 100:.2f} cm; peak {summary['peak_points_per_m3']:,.0f} points/m³; "
-             f"{summary['sparse_shown']} shown points sparse (> {thr * 100:.2f} cm)"
-             + (f" -> {summary['directory']}" if summary["directory"] else ""))
-    say(1.0, "done")
-    return summary
+    n_vertices = len(me.vertices)
+    out_dir = abspath(directory) if directory else ""
+
+    def compute(progress):
+        rep = dn.analyse(src, plane, params, sample=sample or None, fraction=fraction,
+                         progress=lambda f, m: progress(0.85 * f, m), name=cloud_obj.name)
+        ps = rep.spacing
+        thr = dn.sparse_threshold(ps, fraction, core_rule)
+        # every shown point's spacing, in the mesh's vertex order
+        if index is None:
+            spacing = ps.spacing
+        else:
+            spacing = ps.spacing[index].astype(np.float32)
+            todo = ~np.isfinite(spacing)
+            if todo.any():       # sampled out of the statistics: measure those against the whole file
+                from ..core.analysis.neighbours import nn_distance
+                progress(0.9, "spacing of the shown points")
+                spacing[todo] = nn_distance(rep.xyz, index[todo])
+        with np.errstate(invalid="ignore"):
+            sparse = spacing > thr
+        return rep, thr, spacing, sparse
+
+    def apply(computed):
+        rep, thr, spacing, sparse = computed
+        if len(spacing) != n_vertices or len(me.vertices) != n_vertices:  # pragma: no cover - mesh edited
+            raise XSectionError(f"the mesh has {len(me.vertices)} vertices, the analysis {len(spacing)}")
+        info = rep.info
+        st = info["spacing"]["inliers" if core_rule == "robust" else "all"]
+        pk = info["peak_density"]["robust"]
+        summary = {"used": used, "points": int(info["source"]["points"]),
+                   "measured": int(info["spacing"]["measured_points"]),
+                   "sampled": bool(info["spacing"]["sampled"]), "rule": core_rule, "fraction": float(fraction),
+                   "mode_m": float(st["mode_m"]), "median_m": float(st["median_m"]),
+                   "mean_m": float(st["mean_m"]), "p75_m": float(st["p75_m"]), "max_m": float(st["max_m"]),
+                   "threshold_m": float(thr), "sparse_shown": int(np.count_nonzero(sparse)),
+                   "sparse_points": int(info["sparse"][core_rule]["points"]),
+                   "peak_points_per_bin": int(pk["peak_points_per_bin"]),
+                   "peak_points_per_m3": float(pk["peak_points_per_m3"]),
+                   "bin_size_m": [float(x) for x in pk["bin_size_m"]], "directory": ""}
+        # what can fail (files, the slice image) before the cloud is touched
+        if out_dir:
+            files = dn.write_density(rep, out_dir, fraction, core_rule)
+            summary["directory"] = os.path.dirname(files["density.json"])
+        if rep.slice is not None:
+            _place_spacing_map(slice_plane, cloud_obj, plane, rep.slice)
+            summary["slice_free_ends"] = int(rep.slice.info["free_ends"])
+            summary["slice_bridge_m"] = float(rep.slice.info["bridge_m"])
+        cloud_mod.set_point_attribute(me, nodes.SPACING_ATTR, spacing, 'FLOAT')
+        cloud_mod.set_point_attribute(me, nodes.SPARSE_ATTR, sparse, 'BOOLEAN')
+        cloud_obj[DENSITY_KEY] = summary
+        me.update()
+        cloud_obj.update_tag()
+        what = {"source": "the source file", "proxy": "the display proxy", "mesh": "the mesh"}[used]
+        log.info(f"density {cloud_obj.name} ({what}, {summary['points']:,} points"
+                 f"{', spacing of a sample' if summary['sampled'] else ''}): spacing mode "
+                 f"{summary['mode_m'] * 100:.2f} cm, median {summary['median_m'] * 100:.2f} cm, "
+                 f"mean {summary['mean_m'] * 100:.2f} cm, p75 {summary['p75_m'] * 100:.2f} cm, "
+                 f"max {summary['max_m'] * 100:.2f} cm; peak {summary['peak_points_per_m3']:,.0f} points/m³; "
+                 f"{summary['sparse_shown']} shown points sparse (> {thr * 100:.2f} cm)"
+                 + (f" -> {summary['directory']}" if summary["directory"] else ""))
+        return summary
+
+    return Job(f"Density {cloud_obj.name}", compute, apply)
 
 
 def spacing_rgba(sl) -> np.ndarray:

@@ -43,7 +43,7 @@ from ..core.section.plane import AXIS_NAMES, Plane
 from ..core.section.raster import Frame
 from . import coords
 from . import section as section_mod
-from .util import Log, abspath, collection_of, node_tree
+from .util import Job, Log, abspath, collection_of, node_tree
 
 OUTLINE_PREFIX = "Outline "
 BACKDROP_PREFIX = "Backdrop "
@@ -363,10 +363,21 @@ def series(context, plane_obj, start: float, stop: float, step: float, frame_mod
     """Parallel sections along the plane's normal from ``start`` to ``stop`` (offsets
     in metres) every ``step``, from one pass over the cloud (``core.runs.series.run_series``);
     with ``place='SCENE'`` each section is placed at its cut (a collection
-    ``Series <plane>``).  Returns the core ``SeriesResult``."""
+    ``Series <plane>``).  Returns the core ``SeriesResult`` (:func:`series_job`, run now)."""
+    job = series_job(context, plane_obj, start, stop, step, frame_mode, place, backdrop, directory, stages,
+                     spec, log)
+    job.listener = progress
+    return job.run()
+
+
+def series_job(context, plane_obj, start: float, stop: float, step: float, frame_mode: str = 'COMMON',
+               place: str = 'SCENE', backdrop: bool = False, directory: str = "", stages: bool = True,
+               spec: Optional[dict] = None, log: Optional[Log] = None) -> Job:
+    """The series as a :class:`~.util.Job`: the pass over the cloud and the files (written
+    into a staged folder, moved into place at the end: a cancelled series leaves nothing) in
+    the compute part, the sections placed in the scene in the apply part."""
     from ..core.runs.series import BackdropSpec, run_series
     log = log or Log()
-    say = progress or (lambda f, m="": None)
     cloud_obj = section_mod.plane_cloud(plane_obj)
     base = coords.plane_from_object(plane_obj, cloud_obj)
     planes = series_planes(base, float(start), float(stop), float(step))
@@ -381,22 +392,23 @@ def series(context, plane_obj, start: float, stop: float, step: float, frame_mod
     describe = {"blender_plane": plane_obj.name, "from": float(start), "to": float(stop), "step": float(step),
                 "offsets_along": "normal", "origin": base.origin.tolist(), "normal": base.normal.tolist(),
                 "sectioned": used}
-    res = run_series(src, planes, out, params, frame_mode=frame_mode.lower(), backdrop=bspec,
-                     stages=stages, progress=lambda f, m: say(0.9 * f, m) if place == 'SCENE' else say(f, m),
-                     describe=describe)
-    for w in res.warnings:
-        log.warning(w)
-    placed = []
-    if place == 'SCENE':
-        say(0.9, "placing the sections")
-        placed = place_series(context, plane_obj, cloud_obj, res)
-    n = len(res.sections)
-    empty = sum(1 for e in res.sections if e["empty"])
-    log.info(f"series {plane_obj.name}: {n} sections ({empty} empty) from the "
-             f"{section_mod.source_label(used)}, one scan {res.index['timings_s'].get('scan', 0):.2f} s, "
-             f"frame {frame_mode.lower()}{', placed in the scene' if placed else ''} -> {res.out_dir}")
-    say(1.0, "done")
-    return res
+
+    def compute(progress):
+        return run_series(src, planes, out, params, frame_mode=frame_mode.lower(), backdrop=bspec,
+                          stages=stages, progress=progress, describe=describe)
+
+    def apply(res):
+        for w in res.warnings:
+            log.warning(w)
+        placed = place_series(bpy.context, plane_obj, cloud_obj, res) if place == 'SCENE' else []
+        n = len(res.sections)
+        empty = sum(1 for e in res.sections if e["empty"])
+        log.info(f"series {plane_obj.name}: {n} sections ({empty} empty) from the "
+                 f"{section_mod.source_label(used)}, one scan {res.index['timings_s'].get('scan', 0):.2f} s, "
+                 f"frame {frame_mode.lower()}{', placed in the scene' if placed else ''} -> {res.out_dir}")
+        return res
+
+    return Job(f"Series {plane_obj.name}", compute, apply)
 
 
 def place_series(context, plane_obj, cloud_obj, res) -> list:

@@ -27,7 +27,7 @@ from . import section as section_mod
 from .props import (DISPLAY_MODES, DXF_COORDS, FRAME_MODES, LANDSCAPE, MESH_RULES, METHODS, OPEN_MODES,
                     PAPERS, SERIES_PLACE, SHADES, SPARSE_RULES)
 from .extent import PLAN_HEIGHT
-from .util import Log, Progress, logger, transaction
+from .util import Cancelled, Log, Progress, logger, transaction
 
 VIEW_ITEMS = (('TOP', "Top", "plan: the plane z = c, looking down (preset: 1.2 m above the floor)"),
               ('FRONT', "Front", "the plane y = c, looking along -Y (preset: through the robust centre)"),
@@ -49,33 +49,134 @@ def refresh_formats() -> None:
         default=extensions_glob(), options={'HIDDEN'})
 
 
+def can_run_modal(context) -> bool:
+    """A window to run in (a modal operator needs one; headless runs do the work at once)."""
+    return (not bpy.app.background and getattr(context, "window", None) is not None
+            and getattr(context, "window_manager", None) is not None)
+
+
+def _status(context, text) -> None:
+    ws = getattr(context, "workspace", None)
+    if ws is not None:
+        try:
+            ws.status_text_set(text)
+        except (AttributeError, RuntimeError, TypeError):  # pragma: no cover - no status bar
+            pass
+
+
 class _XSOperator:
-    """Shared execute(): transaction, progress, error reports, log replay."""
+    """Shared execute(): transaction, progress, error reports, log replay.
+
+    Long operators define :meth:`job` (a :class:`~.util.Job`) instead of :meth:`run`:
+    called from a script (``execute``) the job runs at once; invoked from the UI it runs
+    modally (:meth:`invoke`): the compute part in a worker thread, a progress bar and a
+    status line ("… 40 % — Esc to cancel") driven by a timer, Esc cancelling it, and the
+    apply part on the main thread at the end, so a cancelled job changes nothing.
+    """
 
     bl_options = {'REGISTER', 'UNDO'}
 
     def run(self, context, log: Log, progress) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
+    job = None     # long operators: def job(self, context, log) -> Job
+    _job = _timer = _log = None
+
     def option(self, name, fallback):
         return getattr(self, name) if self.properties.is_property_set(name) else fallback
+
+    def _fail(self, log, exc):
+        log.replay(self)
+        if isinstance(exc, XSectionError):
+            self.report({'ERROR'}, str(exc))
+        else:                    # a bug: one line for the user, the traceback in the log
+            logger.error("xsection: %s failed", self.bl_idname, exc_info=exc)
+            self.report({'ERROR'}, f"{self.bl_label} failed: {type(exc).__name__}: "
+                                   f"{' '.join(str(exc).split())}")
+        return {'CANCELLED'}
 
     def execute(self, context):
         log = Log()
         try:
             with Progress(context) as bar, transaction():
-                self.run(context, log, bar)
-        except XSectionError as exc:
-            log.replay(self)
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        except Exception as exc:  # a bug: one line for the user, the traceback in the log
-            logger.exception("xsection: %s failed", self.bl_idname)
-            self.report({'ERROR'}, f"{self.bl_label} failed: {type(exc).__name__}: "
-                                   f"{' '.join(str(exc).split())}")
-            return {'CANCELLED'}
+                if self.job is not None:
+                    job = self.job(context, log)
+                    job.listener = bar
+                    job.run()
+                else:
+                    self.run(context, log, bar)
+        except Exception as exc:
+            return self._fail(log, exc)
         log.replay(self)
         return {'FINISHED'}
+
+    def invoke(self, context, event):
+        if self.job is None or not can_run_modal(context):
+            return self.execute(context)
+        return self.start_modal(context)
+
+    def start_modal(self, context):
+        """Prepare the job here, run its compute part in a thread, poll it from a timer."""
+        self._log = log = Log()
+        try:
+            with transaction():
+                job = self.job(context, log)
+        except Exception as exc:
+            return self._fail(log, exc)
+        if not job.threaded:             # needs bpy throughout: at once, with its progress bar
+            try:
+                with Progress(context) as bar, transaction():
+                    job.listener = bar
+                    job.run()
+            except Exception as exc:
+                return self._fail(log, exc)
+            log.replay(self)
+            return {'FINISHED'}
+        self._job = job
+        job.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, 1000)
+        _status(context, f"{job.label}: starting — Esc to cancel")
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == 'ESC' and event.value == 'PRESS' and not job.done:
+            job.cancel()
+            _status(context, f"{job.label}: cancelling…")
+            return {'RUNNING_MODAL'}
+        if event.type == 'TIMER':
+            if job.done:
+                return self._end_modal(context)
+            context.window_manager.progress_update(int(1000 * job.fraction))
+            if not job.cancelled:
+                _status(context, f"{job.label}: {job.message or 'working'} {100 * job.fraction:.0f} % "
+                                 f"— Esc to cancel")
+        return {'PASS_THROUGH'}
+
+    def _end_modal(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        _status(context, None)
+        log = self._log
+        try:
+            with transaction():
+                self._job.finish()
+        except Cancelled:
+            log.replay(self)
+            self.report({'WARNING'}, f"{self._job.label} cancelled: nothing was changed")
+            return {'CANCELLED'}
+        except Exception as exc:
+            return self._fail(log, exc)
+        log.replay(self)
+        return {'FINISHED'}
+
+
+#: the options of operators that only write files: no undo step
+FILE_ONLY = {'REGISTER'}
 
 
 class XSECTION_OT_import_cloud(_XSOperator, Operator, ImportHelper):
@@ -102,25 +203,30 @@ class XSECTION_OT_import_cloud(_XSOperator, Operator, ImportHelper):
     proxy_seed: IntProperty(name="Proxy Seed", default=0, min=0,
                             description="Random seed of the display proxy's subsample")
 
+    modal_run: BoolProperty(options={'HIDDEN', 'SKIP_SAVE'},
+                            description="Set by invoke: run modally once the file browser returns")
+
     def invoke(self, context, event):
+        self.modal_run = can_run_modal(context)
         return ImportHelper.invoke_popup(self, context)
+
+    def execute(self, context):
+        if self.modal_run and can_run_modal(context):       # from the file browser or a drop
+            return self.start_modal(context)
+        return _XSOperator.execute(self, context)
 
     def paths(self):
         if self.files and self.directory and any(f.name for f in self.files):
             return [os.path.join(self.directory, f.name) for f in self.files if f.name]
         return [self.filepath]
 
-    def run(self, context, log, progress):
+    def job(self, context, log):
         paths = self.paths()
         if not paths or not paths[0]:
             raise XSectionError("no file given to import")
-        kw = self.as_keywords(ignore=("filter_glob", "directory", "files", "filepath"))
-        for i, path in enumerate(paths):
-            sub = progress.sub(i / len(paths), (i + 1) / len(paths))
-            xscene.import_cloud(context, path, radius=kw["point_radius"],
-                                display_ratio=kw["display_ratio"], auto_orient=kw["auto_orient"],
-                                translate_to_origin=kw["translate_to_origin"], log=log, progress=sub,
-                                max_points=kw["max_points"], seed=kw["proxy_seed"])
+        return xscene.import_job(context, paths, radius=self.point_radius, display_ratio=self.display_ratio,
+                                 auto_orient=self.auto_orient, translate_to_origin=self.translate_to_origin,
+                                 log=log, max_points=self.max_points, seed=self.proxy_seed)
 
 
 class XSECTION_OT_add_section_plane(_XSOperator, Operator):
@@ -182,13 +288,12 @@ class XSECTION_OT_section(_XSOperator, Operator):
                            description="Show only the points behind the plane afterwards")
     stages: BoolProperty(name="Stage Images", default=True, description="Also write stage_*.png")
 
-    def run(self, context, log, progress):
+    def job(self, context, log):
         plane_obj = xscene.find_plane(context, self.plane)
         s = plane_obj.xsection.section
-        section_mod.run(context, plane_obj, method=self.option("method", s.method),
-                        directory=self.directory, pack=self.option("pack", s.pack_image),
-                        show_cut=self.option("show_cut", s.show_cut), stages=self.stages,
-                        log=log, progress=progress)
+        return section_mod.section_job(context, plane_obj, method=self.option("method", s.method),
+                                       directory=self.directory, pack=self.option("pack", s.pack_image),
+                                       show_cut=self.option("show_cut", s.show_cut), stages=self.stages, log=log)
 
 
 class XSECTION_OT_render(_XSOperator, Operator):
@@ -196,6 +301,7 @@ class XSECTION_OT_render(_XSOperator, Operator):
 
     bl_idname = "xsection.render"
     bl_label = "Render Section"
+    bl_options = FILE_ONLY          # writes files only: no undo step
 
     filepath: StringProperty(name="File", subtype='FILE_PATH', default="",
                              description="PNG to write (default: the scene's Render File)")
@@ -210,14 +316,71 @@ class XSECTION_OT_render(_XSOperator, Operator):
                            description="Orthographic view: the elevation behind the cut as an image just "
                                        "behind the section (default: the scene's setting)")
 
-    def run(self, context, log, progress):
+    _session = None
+    _handlers = ()
+
+    def _args(self, context):
         ps = context.scene.xsection
         plane_obj = xscene.find_plane(context, self.plane)
         path = self.filepath or ps.render_path or "//xsection_render.png"
-        render_mod.render_section(context, plane_obj, path, self.option("view", ps.render_view),
-                                  self.option("engine", ps.render_engine),
-                                  self.option("resolution", ps.render_resolution), self.samples, log=log,
-                                  backdrop=self.option("backdrop", ps.render_backdrop))
+        return (context, plane_obj, path, self.option("view", ps.render_view), self.option("engine", ps.render_engine),
+                self.option("resolution", ps.render_resolution), self.samples)
+
+    def run(self, context, log, progress):
+        render_mod.render_section(*self._args(context), log=log,
+                                  backdrop=self.option("backdrop", context.scene.xsection.render_backdrop))
+
+    def invoke(self, context, event):
+        """From the UI: Blender's own render job (its window, progress and Esc), the scene put
+        back when it completes or is cancelled."""
+        if not can_run_modal(context):
+            return self.execute(context)
+        self._log = log = Log()
+        try:
+            with transaction():
+                self._session = render_mod.begin_render(
+                    *self._args(context), log=log,
+                    backdrop=self.option("backdrop", context.scene.xsection.render_backdrop))
+        except Exception as exc:
+            return self._fail(log, exc)
+        self._state = []
+        done = lambda *a: self._state.append("done")          # noqa: E731
+        cancelled = lambda *a: self._state.append("cancelled")  # noqa: E731
+        self._handlers = ((bpy.app.handlers.render_complete, done), (bpy.app.handlers.render_cancel, cancelled))
+        for lst, fn in self._handlers:
+            lst.append(fn)
+        if 'RUNNING_MODAL' not in bpy.ops.render.render('INVOKE_DEFAULT', write_still=True):
+            self._unhook()
+            self._session.end()
+            return self._fail(log, XSectionError("the render could not start"))
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def _unhook(self):
+        for lst, fn in self._handlers:
+            if fn in lst:
+                lst.remove(fn)
+        self._handlers = ()
+
+    def modal(self, context, event):
+        if event.type != 'TIMER' or not self._state or bpy.app.is_job_running('RENDER'):
+            return {'PASS_THROUGH'}
+        context.window_manager.event_timer_remove(self._timer)
+        self._unhook()
+        self._session.end()
+        log = self._log
+        if self._state[-1] == "cancelled":
+            log.replay(self)
+            self.report({'WARNING'}, "render cancelled: nothing was written")
+            return {'CANCELLED'}
+        try:
+            self._session.check(log)
+        except Exception as exc:
+            return self._fail(log, exc)
+        log.replay(self)
+        return {'FINISHED'}
 
 
 class XSECTION_OT_auto_orient(_XSOperator, Operator):
@@ -329,17 +492,17 @@ class XSECTION_OT_density(_XSOperator, Operator):
     plane: StringProperty(name="Plane", default="",
                           description="Section plane of the slice map (default: the cloud's preview plane)")
 
-    def run(self, context, log, progress):
+    def job(self, context, log):
         cloud_obj = xscene.find_cloud(context, self.cloud)
         c = cloud_obj.xsection.cloud
         plane_obj = None
         if self.slice_map:
             plane_obj = (xscene.find_plane(context, self.plane) if self.plane
                          else c.plane or xscene.find_plane(context))
-        analysis.density(context, cloud_obj, fraction=self.option("fraction", c.density_fraction),
-                         rule=self.option("rule", c.density_rule), sample=self.sample,
-                         use_source=self.use_source, directory=self.directory, slice_plane=plane_obj,
-                         log=log, progress=progress)
+        return analysis.density_job(context, cloud_obj, fraction=self.option("fraction", c.density_fraction),
+                                    rule=self.option("rule", c.density_rule), sample=self.sample,
+                                    use_source=self.use_source, directory=self.directory, slice_plane=plane_obj,
+                                    log=log)
 
 
 class XSECTION_OT_evaluate(_XSOperator, Operator):
@@ -467,6 +630,7 @@ class XSECTION_OT_export_svg(_DrawingOptions, _XSOperator, Operator, ExportHelpe
 
     bl_idname = "xsection.export_svg"
     bl_label = "Export SVG"
+    bl_options = FILE_ONLY          # writes files only: no undo step
 
     filename_ext = ".svg"
     filter_glob: StringProperty(default="*.svg", options={'HIDDEN'})
@@ -482,6 +646,7 @@ class XSECTION_OT_export_dxf(_DrawingOptions, _XSOperator, Operator, ExportHelpe
 
     bl_idname = "xsection.export_dxf"
     bl_label = "Export DXF"
+    bl_options = FILE_ONLY          # writes files only: no undo step
 
     filename_ext = ".dxf"
     filter_glob: StringProperty(default="*.dxf", options={'HIDDEN'})
@@ -500,6 +665,7 @@ class XSECTION_OT_export_sheet(_DrawingOptions, _XSOperator, Operator, ExportHel
 
     bl_idname = "xsection.export_sheet"
     bl_label = "Export Sheet"
+    bl_options = FILE_ONLY          # writes files only: no undo step
 
     filename_ext = ".pdf"
     filter_glob: StringProperty(default="*.pdf;*.png", options={'HIDDEN'})
@@ -568,13 +734,13 @@ class XSECTION_OT_series(_XSOperator, Operator):
                               description="Default: the plane's setting, else '<section folder>_series'")
     stages: BoolProperty(name="Stage Images", default=False, description="Also write stage_*.png")
 
-    def run(self, context, log, progress):
+    def job(self, context, log):
         plane_obj = xscene.find_plane(context, self.plane)
         d = plane_obj.xsection.drawing
-        draw_mod.series(context, plane_obj, self.option("start", d.series_start), self.option("stop", d.series_stop),
-                        self.option("step", d.series_step), self.option("frame_mode", d.series_frame),
-                        self.option("place", d.series_place), self.option("backdrop", d.series_backdrop),
-                        self.directory, self.stages, log=log, progress=progress)
+        return draw_mod.series_job(context, plane_obj, self.option("start", d.series_start),
+                                   self.option("stop", d.series_stop), self.option("step", d.series_step),
+                                   self.option("frame_mode", d.series_frame), self.option("place", d.series_place),
+                                   self.option("backdrop", d.series_backdrop), self.directory, self.stages, log=log)
 
 
 classes = (

@@ -162,21 +162,13 @@ def fit_presentation_camera(cam_obj, corners_world: np.ndarray, u, v, n, view: s
     cam_obj.matrix_world = coords.matrix_bl(m)
 
 
-def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
+def begin_render(context, plane_obj, filepath: str, view: str = 'ORTHO',
                    engine: str = 'WORKBENCH', resolution: int = 1600, samples: int = 32,
                    point_scale: float = 1.4, antialias: str = 'FXAA',
                    log: Optional[Log] = None, backdrop: bool = False,
-                   backdrop_spec: Optional[dict] = None) -> str:
-    """Render one plane's cut model and section to ``filepath`` (PNG); returns the path.
-
-    ``point_scale`` enlarges the points for the render (closed surfaces from
-    the display radius); ``antialias`` is Workbench's ``render_aa`` ('FXAA'
-    is fast; '8' or '16' are smoother and several times slower here).
-    ``backdrop`` (orthographic view): the elevation behind the cut
-    (:func:`.drawings.place_backdrop`, settings ``backdrop_spec`` or the
-    plane's) as an image just behind the section, so the drawing shows the
-    section-elevation; the *Backdrop <plane>* object stays in the scene.
-    """
+                   backdrop_spec: Optional[dict] = None) -> "RenderSession":
+    """Set the scene up to render one plane's cut model and section to ``filepath`` (PNG);
+    :meth:`RenderSession.end` puts it back.  The arguments are :func:`render_section`'s."""
     log = log or Log()
     scene = context.scene
     if plane_obj is None or plane_obj.xsection.role != 'PLANE':
@@ -246,7 +238,10 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
     c = cloud_obj.xsection.cloud
     old_inputs = {k: nodes.get_input(cloud_obj, k) for k in
                   ("Plane", "Mode", "Palette", "Display Ratio", "Radius", "Thickness")}
-    made = []
+    session = RenderSession(keep, [], cloud_obj, old_inputs, path,
+                            f"rendered {plane_obj.name} ({view.lower()}, {engine.lower()}, {res_x}x{res_y}"
+                            f"{', with the elevation backdrop' if backdrop_obj is not None else ''}) -> {path}")
+    made = session.made
     try:
         # the cut model: only the points behind this plane; other sections hidden
         npts = len(cloud_obj.data.vertices)
@@ -305,18 +300,70 @@ def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
             scene.collection.objects.link(sun)
             light_dir = coords._unit(0.6 * n + 0.5 * u + 0.8 * np.array([0.0, 0.0, 1.0]))
             sun.matrix_world = coords.matrix_bl(_look_at(light_dir * 10.0, np.zeros(3), [0, 0, 1]))
+    except BaseException:
+        session.end()
+        raise
+    return session
+
+
+def render_section(context, plane_obj, filepath: str, view: str = 'ORTHO',
+                   engine: str = 'WORKBENCH', resolution: int = 1600, samples: int = 32,
+                   point_scale: float = 1.4, antialias: str = 'FXAA',
+                   log: Optional[Log] = None, backdrop: bool = False,
+                   backdrop_spec: Optional[dict] = None) -> str:
+    """Render one plane's cut model and section to ``filepath`` (PNG); returns the path.
+
+    ``point_scale`` enlarges the points for the render (closed surfaces from
+    the display radius); ``antialias`` is Workbench's ``render_aa`` ('FXAA'
+    is fast; '8' or '16' are smoother and several times slower here).
+    ``backdrop`` (orthographic view): the elevation behind the cut
+    (:func:`.drawings.place_backdrop`, settings ``backdrop_spec`` or the
+    plane's) as an image just behind the section, so the drawing shows the
+    section-elevation; the *Backdrop <plane>* object stays in the scene.
+    The render runs at once (the operator's modal run hands the same session to
+    Blender's render job instead, see :class:`RenderSession`).
+    """
+    log = log or Log()
+    session = begin_render(context, plane_obj, filepath, view, engine, resolution, samples, point_scale,
+                           antialias, log, backdrop, backdrop_spec)
+    try:
         bpy.ops.render.render(write_still=True)
     finally:
-        keep.restore()
-        for ob in made:
-            data = ob.data
-            bpy.data.objects.remove(ob, do_unlink=True)
-            if data is not None and data.users == 0:
-                bpy.data.lights.remove(data)
-        restore = {k: v for k, v in old_inputs.items() if v is not None or k == "Plane"}
-        nodes.set_inputs(cloud_obj, **restore)
-    if not os.path.isfile(path):
-        raise XSectionError(f"the render did not write {path}")
-    log.info(f"rendered {plane_obj.name} ({view.lower()}, {engine.lower()}, {res_x}x{res_y}"
-             f"{', with the elevation backdrop' if backdrop_obj is not None else ''}) -> {path}")
-    return path
+        session.end()
+    return session.check(log)
+
+
+class RenderSession:
+    """The scene set up for one presentation render: every setting changed is remembered
+    (``keep``), helper objects made (``made``: the Cycles sun) are listed; :meth:`end`
+    puts it all back, once; :meth:`check` reports the file written."""
+
+    def __init__(self, keep: _Restore, made: list, cloud_obj, old_inputs: dict, path: str, message: str):
+        self.keep, self.made, self.cloud_obj, self.old_inputs = keep, made, cloud_obj, old_inputs
+        self.path, self.message = path, message
+        self.ended = False
+
+    def end(self) -> None:
+        if self.ended:
+            return
+        self.ended = True
+        self.keep.restore()
+        for ob in self.made:
+            try:
+                data = ob.data
+                bpy.data.objects.remove(ob, do_unlink=True)
+                if data is not None and data.users == 0:
+                    bpy.data.lights.remove(data)
+            except ReferenceError:  # pragma: no cover - removed by the user meanwhile
+                pass
+        restore = {k: v for k, v in self.old_inputs.items() if v is not None or k == "Plane"}
+        try:
+            nodes.set_inputs(self.cloud_obj, **restore)
+        except ReferenceError:  # pragma: no cover
+            pass
+
+    def check(self, log: Log) -> str:
+        if not os.path.isfile(self.path):
+            raise XSectionError(f"the render did not write {self.path}")
+        log.info(self.message)
+        return self.path

@@ -146,7 +146,7 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
                  auto_orient: bool = False, translate_to_origin: bool = False,
                  log: Optional[Log] = None, progress=None, max_points: int = MAX_DISPLAY_POINTS,
                  seed: int = 0):
-    """A cloud object from a point file; returns the object.
+    """A cloud object from a point file; returns the object (:func:`import_job`, run now).
 
     A file with more than ``max_points`` points (0: no limit) comes in as a
     *display proxy*: a uniform random subsample of ``max_points`` points
@@ -155,25 +155,54 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
     ``obj["xsection_proxy_of"]``.  Sections are computed from the file at
     full resolution (*Use Source File*).
     """
+    job = import_job(context, [filepath], radius, display_ratio, auto_orient, translate_to_origin, log,
+                     max_points, seed)
+    job.listener = progress
+    return job.run()[0]
+
+
+def import_job(context, filepaths: Sequence[str], radius: float = 0.0, display_ratio: float = 1.0,
+               auto_orient: bool = False, translate_to_origin: bool = False, log: Optional[Log] = None,
+               max_points: int = MAX_DISPLAY_POINTS, seed: int = 0):
+    """The import of one or more files as a :class:`~.util.Job`: reading the files in the
+    compute part, the cloud objects (mesh, modifier, material, orientation) in the apply
+    part; returns the objects."""
+    from .util import Job
     log = log or Log()
-    say = progress or (lambda f, m="": None)
-    t0 = time.perf_counter()
-    path = abspath(filepath)
     if max_points < 0:
         raise XSectionError(f"max display points must be >= 0 (0: no limit), got {max_points}")
-    say(0.02, "opening")
-    src = open_cloud(path)
-    total = int(src.count)
-    index = None
-    say(0.1, "reading")
-    if max_points and total > max_points:
-        from ..core.io.index import proxy_points
-        cloud, index = proxy_points(src, int(max_points), seed=int(seed))
-    else:
-        cloud = read_points(src)
-    if len(cloud) == 0:
-        raise XSectionError(f"{os.path.basename(path)} holds no points")
-    say(0.5, "building the mesh")
+    paths = [abspath(p) for p in filepaths]
+
+    def compute(progress):
+        read = []
+        for i, path in enumerate(paths):
+            at = i / len(paths)
+            progress(at, f"reading {os.path.basename(path)}")
+            t0 = time.perf_counter()
+            src = open_cloud(path)
+            total = int(src.count)
+            index = None
+            if max_points and total > max_points:
+                from ..core.io.index import proxy_points
+                cloud, index = proxy_points(src, int(max_points), seed=int(seed))
+            else:
+                cloud = read_points(src)
+            if len(cloud) == 0:
+                raise XSectionError(f"{os.path.basename(path)} holds no points")
+            read.append((path, src, total, cloud, index, time.perf_counter() - t0))
+            progress((i + 1) / len(paths), f"read {os.path.basename(path)}")
+        return read
+
+    def apply(read):              # bpy.context: the caller's context may be gone after a modal run
+        return [_cloud_object(bpy.context, *r, radius, display_ratio, auto_orient, translate_to_origin, log,
+                              max_points) for r in read]
+
+    return Job("Import " + ", ".join(os.path.basename(p) for p in paths), compute, apply)
+
+
+def _cloud_object(context, path, src, total, cloud, index, seconds, radius, display_ratio, auto_orient,
+                  translate_to_origin, log, max_points):
+    t0 = time.perf_counter()
     name = os.path.splitext(os.path.basename(path))[0] or "cloud"
     me = cloud_mod.build_mesh(name, cloud)
     obj = bpy.data.objects.new(name, me)
@@ -192,7 +221,6 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
     c.point_radius = r
     c.display_ratio = display_ratio
     _select_only(context, obj)
-    say(0.9, "done")
     if cloud.dropped_nonfinite:
         log.warning(f"dropped {cloud.dropped_nonfinite} points with NaN/inf coordinates")
     if index is None and src.faces() is not None:
@@ -204,11 +232,10 @@ def import_cloud(context, filepath: str, radius: float = 0.0, display_ratio: flo
              else f"{len(cloud)} points")
     log.info(f"imported {count} from {os.path.basename(path)} "
              f"({src.format}{shift}, attributes: {', '.join(cloud.attributes) or 'none'}) "
-             f"in {time.perf_counter() - t0:.2f} s")
+             f"in {seconds + time.perf_counter() - t0:.2f} s")
     if index is not None:
         log.info(f"sections use the file at full resolution ({total} points); the mesh shows "
                  f"{len(cloud)} (max display points {max_points})")
-    say(1.0, "done")
     return obj
 
 

@@ -36,7 +36,7 @@ from ..core.section.slab import Slab, select_points
 from . import camera as cam_mod
 from . import cloud as cloud_mod
 from . import coords
-from .util import OUTPUT_ENV, Log, abspath, collection_of, node_tree, output_root
+from .util import OUTPUT_ENV, Job, Log, abspath, collection_of, node_tree, output_root
 
 SECTION_PREFIX = "Section "
 CAMERA_PREFIX = "XS Camera "
@@ -362,11 +362,22 @@ def _restore_camera(cam, state) -> None:
 def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
         pack: Optional[bool] = None, show_cut: Optional[bool] = None, stages: bool = True,
         log: Optional[Log] = None, progress=None, params: Optional[SectionParams] = None) -> Outcome:
-    """Section a plane object's cloud; see the module docstring.
+    """Section a plane object's cloud; see the module docstring (:func:`section_job`, run now).
 
     ``params`` overrides the plane's settings (headless use: every core
     parameter, including the ones the panel has no field for).
     """
+    job = section_job(context, plane_obj, method, directory, pack, show_cut, stages, log, params)
+    job.listener = progress
+    return job.run()
+
+
+def section_job(context, plane_obj, method: Optional[str] = None, directory: str = "",
+                pack: Optional[bool] = None, show_cut: Optional[bool] = None, stages: bool = True,
+                log: Optional[Log] = None, params: Optional[SectionParams] = None) -> Job:
+    """The section as a :class:`~.util.Job`: the core section and its files in the compute
+    part (``CORE``; the camera rasters need bpy and run in the apply part), the camera, the
+    textured section and the display in the apply part."""
     log = log or Log()
     cloud_obj = plane_cloud(plane_obj)
     s = plane_obj.xsection.section
@@ -375,39 +386,46 @@ def run(context, plane_obj, method: Optional[str] = None, directory: str = "",
     show_cut = s.show_cut if show_cut is None else show_cut
     plane = coords.plane_from_object(plane_obj, cloud_obj)
     params = s.to_params() if params is None else SectionParams(**params.as_dict())
-    say = progress or (lambda f, m="": None)
     src = source_for(cloud_obj, log)
-    cam = ensure_section_camera(plane_obj)
-    saved = _camera_state(cam)
-    try:
-        if method == 'CORE':
-            result = run_section(src, plane, params, progress=lambda f, m: say(0.9 * f, m))
-        else:
-            result = camera_section(src, plane, params, cloud_obj, cam, method,
-                                    progress=lambda f, m="": say(0.9 * f, m))
-        cam_mod.fit_section_camera(cam, result.plane, result.frame,
-                                   float(result.params["thickness"]), cloud_obj)
+    used = describe_source(cloud_obj, src)
+    out = output_dir(plane_obj, directory, log)
+
+    def compute(progress):
+        if method != 'CORE':
+            return None
+        result = run_section(src, plane, params, progress=lambda f, m: progress(0.9 * f, m))
+        result.source.update(used)
+        return result, write_section(result, out, stages=stages)
+
+    def apply(computed):
+        cam = ensure_section_camera(plane_obj)
+        saved = _camera_state(cam)
+        try:
+            if computed is None:             # through the section camera: bpy, on this thread
+                result = camera_section(src, plane, params, cloud_obj, cam, method)
+                result.source.update(used)
+                files = write_section(result, out, stages=stages)
+            else:
+                result, files = computed
+            cam_mod.fit_section_camera(cam, result.plane, result.frame,
+                                       float(result.params["thickness"]), cloud_obj)
+            obj = place_section(plane_obj, cloud_obj, result, files["section.png"], pack)
+        except BaseException:
+            _restore_camera(cam, saved)
+            raise
         for w in result.warnings:
             log.warning(w)
-        used = describe_source(cloud_obj, src)
-        result.source.update(used)
-        out = output_dir(plane_obj, directory, log)
-        files = write_section(result, out, stages=stages)
-        say(0.95, "placing the section")
-        obj = place_section(plane_obj, cloud_obj, result, files["section.png"], pack)
-    except BaseException:
-        _restore_camera(cam, saved)
-        raise
-    s.last_output = out
-    s.last_source = source_label(used)
-    if show_cut:
-        c = cloud_obj.xsection.cloud
-        c.plane = plane_obj
-        c.display_mode = 'BEHIND'
-    f = result.frame
-    log.info(f"section {plane_obj.name}: {f.width}x{f.height} px at {f.pixel:g} m, "
-             f"{result.slab_points} slab points, {result.stats['section_area_m2']:.2f} m² filled, "
-             f"K={result.params['k']} n={result.params['depth']} t={result.params['thickness']:g} "
-             f"from the {source_label(used)} -> {out}")
-    say(1.0, "done")
-    return Outcome(result, files, obj, out)
+        s.last_output = out
+        s.last_source = source_label(used)
+        if show_cut:
+            c = cloud_obj.xsection.cloud
+            c.plane = plane_obj
+            c.display_mode = 'BEHIND'
+        f = result.frame
+        log.info(f"section {plane_obj.name}: {f.width}x{f.height} px at {f.pixel:g} m, "
+                 f"{result.slab_points} slab points, {result.stats['section_area_m2']:.2f} m² filled, "
+                 f"K={result.params['k']} n={result.params['depth']} t={result.params['thickness']:g} "
+                 f"from the {source_label(used)} -> {out}")
+        return Outcome(result, files, obj, out)
+
+    return Job(f"Section {plane_obj.name}", compute, apply, threaded=(method == 'CORE'))

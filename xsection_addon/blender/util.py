@@ -10,6 +10,12 @@ Nothing here knows about sections; it is the glue that keeps operators thin:
 * :func:`transaction` removes every data-block created inside it when the
   block raises, so a failed operator leaves the scene as it was.
 * :func:`output_root` / :func:`abspath`: where files go when nobody said where.
+* :class:`Job`: long work in three parts, *prepare* (the caller, main thread:
+  reads the scene), *compute* (core only, no bpy: a worker thread when an
+  operator runs modally) and *apply* (main thread: writes the scene).  A
+  :class:`Cancelled` raised from the progress callback (Esc) stops the compute
+  part; nothing is applied, so the scene stays as it was, and the core writes
+  its folders atomically, so no half-made folder is left.
 """
 from __future__ import annotations
 
@@ -17,7 +23,8 @@ import contextlib
 import logging
 import math
 import os
-from typing import Iterator, List, Tuple
+import threading
+from typing import Any, Callable, Iterator, List, Optional, Tuple
 
 import bpy
 import numpy as np
@@ -80,6 +87,84 @@ class Progress:
             self.wm.progress_end()
             self.started = False
         return False
+
+
+class Cancelled(Exception):
+    """The user cancelled a running job (Esc)."""
+
+
+class Job:
+    """Long work: ``compute(progress)`` (core only, no bpy) then ``apply(result)`` (bpy).
+
+    :meth:`run` does both at once (scripts, headless); a modal operator calls
+    :meth:`start` (compute in a worker thread), polls :attr:`done`, :attr:`fraction`
+    and :attr:`message` from a timer, :meth:`cancel` on Esc, and :meth:`finish`
+    (apply, on the main thread) at the end.  ``discard`` (optional) undoes what
+    compute wrote when the job is cancelled or fails (the core's folders are staged
+    and need none).
+    """
+
+    def __init__(self, label: str, compute: Callable[[Callable], Any], apply: Callable[[Any], Any],
+                 discard: Optional[Callable[[], None]] = None, threaded: bool = True):
+        self.label = label
+        self.compute, self.apply, self.discard = compute, apply, discard
+        #: False: the work needs bpy throughout (a camera raster): run it at once, not in a thread
+        self.threaded = threaded
+        #: also told the progress (a progress bar of a synchronous run)
+        self.listener: Optional[Callable] = None
+        self.fraction, self.message = 0.0, ""
+        self.cancelled = False
+        self.result: Any = None
+        self.error: Optional[BaseException] = None
+        self._done = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+
+    def progress(self, fraction: float, message: str = "") -> None:
+        """The compute part's progress callback; raises :class:`Cancelled` once cancelled."""
+        if self.cancelled:
+            raise Cancelled(f"{self.label} cancelled")
+        self.fraction = min(max(float(fraction), 0.0), 1.0)
+        if message:
+            self.message = str(message)
+        if self.listener is not None:
+            self.listener(self.fraction, self.message)
+
+    def _work(self) -> None:
+        try:
+            self.result = self.compute(self.progress)
+        except BaseException as exc:  # handed to the main thread by finish()
+            self.error = exc
+        finally:
+            self._done.set()
+
+    def run(self):
+        """compute and apply now, in this thread."""
+        self._work()
+        return self.finish()
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._work, name=f"xsection {self.label}", daemon=True)
+        self._thread.start()
+
+    @property
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    def cancel(self) -> None:
+        self.cancelled = True
+
+    def wait(self, timeout: Optional[float] = None) -> bool:
+        return self._done.wait(timeout)
+
+    def finish(self):
+        """After the compute part: apply its result (main thread), or raise its error
+        (:class:`Cancelled` when it was cancelled) after discarding what it wrote."""
+        self._done.wait()
+        if self.error is not None:
+            if self.discard is not None:
+                self.discard()
+            raise self.error
+        return self.apply(self.result)
 
 
 def _snapshot():
