@@ -303,6 +303,8 @@ class _LabelLayout:
     def prop(self, *a, **k):
         pass
 
+    prop_search = prop
+
     def operator(self, *a, **k):
         import types
         return types.SimpleNamespace()

@@ -26,6 +26,8 @@ def _evaluated_points(cloud):
             d = inst.object.data
             if type(d).__name__ == "PointCloud" and len(d.points):
                 name = d.materials[0].name if len(d.materials) and d.materials[0] else ""
+                if " palette " in name:          # the Solid colours' palette: the points material
+                    name = nodes.POINTS_MATERIAL
                 out[name] = out.get(name, 0) + len(d.points)
     return out
 

@@ -180,6 +180,10 @@ class _Layout:
         assert name in data.bl_rna.properties, f"{type(data).__name__} has no property {name}"
         self.log.append(("prop", name))
 
+    def prop_search(self, data, name, search_data, search_name, **k):
+        self.prop(data, name)
+        assert search_name in search_data.bl_rna.properties, search_name
+
     def operator(self, idname, **k):
         mod, op = idname.split(".")
         assert hasattr(getattr(bpy.ops, mod), op), idname
@@ -216,4 +220,5 @@ def test_panels_draw_every_setting(room, select):
             assert name in props_drawn, name
         assert ("operator", "xsection.section") in drawn
     if select == "cloud":
-        assert {"point_radius", "display_mode", "display_ratio", "plane"} <= props_drawn
+        assert {"point_radius", "display_mode", "display_ratio", "plane", "size_unit", "color_by",
+                "solid_colors"} <= props_drawn

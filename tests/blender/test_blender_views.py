@@ -25,6 +25,8 @@ def _evaluated_counts(obj):
         if inst.is_instance and inst.parent and inst.parent.original == obj:
             mats = [s.material.name for s in inst.object.material_slots if s.material]
             key = mats[0] if mats else ""
+            if " palette " in key:               # the Solid colours' palette: the points material
+                key = nodes.POINTS_MATERIAL
             out[key] = out.get(key, 0) + len(inst.object.data.points)
     return out
 

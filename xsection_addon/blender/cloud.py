@@ -6,7 +6,9 @@ shift and the source path are IDProperties on the object (see
 
 * ``Col``      BYTE_COLOR, sRGB (from rgb; from intensity when there is no
                colour; a stone grey when there is neither), the active and
-               render colour attribute
+               render colour attribute: the file's colours
+* ``xs_color`` BYTE_COLOR, the colours shown: ``Col``, or a scalar attribute
+               through a colour ramp (:func:`apply_display`)
 * ``normal``   FLOAT_VECTOR (when the file has normals)
 * ``intensity`` and every other scalar field: FLOAT
 
@@ -33,11 +35,14 @@ from ..core.cloud import PointCloud
 from . import coords
 
 COLOR_ATTR = "Col"
+#: the colours shown (BYTE_COLOR): the file's ``Col``, or a scalar attribute through a ramp;
+#: what the point materials read (Material preview, Cycles) and the Solid palette is made from
+DISPLAY_ATTR = "xs_color"
 PALETTE_ATTR = "xs_palette"
 #: display proxies: each vertex's position in the full-resolution source file (INT)
 SOURCE_INDEX_ATTR = "xs_source_index"
 #: names the add-on writes itself (a file's scalar field of that name is renamed src_<name>)
-_RESERVED = ("position", COLOR_ATTR, PALETTE_ATTR, SOURCE_INDEX_ATTR, "xs_spacing", "xs_sparse")
+_RESERVED = ("position", COLOR_ATTR, DISPLAY_ATTR, PALETTE_ATTR, SOURCE_INDEX_ATTR, "xs_spacing", "xs_sparse")
 #: a neutral stone colour for clouds with neither rgb nor intensity
 STONE = (178, 170, 156)
 
@@ -64,10 +69,14 @@ def _fast_enabled() -> bool:
 
 
 def set_byte_colors(mesh, name: str, rgb: np.ndarray):
-    """A BYTE_COLOR POINT attribute from (N, 3) uint8 sRGB; returns it."""
+    """A BYTE_COLOR POINT attribute from (N, 3) uint8 sRGB (replacing one of that name); returns it."""
     rgb = np.asarray(rgb, dtype=np.uint8).reshape(-1, 3)
     n = len(rgb)
-    attr = mesh.color_attributes.new(name, 'BYTE_COLOR', 'POINT')
+    old = mesh.color_attributes.get(name)
+    if old is not None and (old.data_type != 'BYTE_COLOR' or old.domain != 'POINT'):
+        mesh.color_attributes.remove(old)
+        old = None
+    attr = old if old is not None else mesh.color_attributes.new(name, 'BYTE_COLOR', 'POINT')
     rgba = np.empty((n, 4), dtype=np.uint8)
     rgba[:, :3] = rgb
     rgba[:, 3] = 255
@@ -145,6 +154,10 @@ def build_mesh(name: str, cloud: PointCloud):
             rgb[:] = STONE
         col = set_byte_colors(me, COLOR_ATTR, rgb) if n else me.color_attributes.new(
             COLOR_ATTR, 'BYTE_COLOR', 'POINT')
+        if n:
+            set_byte_colors(me, DISPLAY_ATTR, rgb)
+        else:
+            me.color_attributes.new(DISPLAY_ATTR, 'BYTE_COLOR', 'POINT')
         me.color_attributes.active_color = col
         me.color_attributes.render_color_index = me.color_attributes.active_color_index
         for key, arr in attrs.items():
@@ -282,3 +295,132 @@ def get_point_attribute(mesh, name: str, dtype=np.float32) -> Optional[np.ndarra
     out = np.empty(len(attr.data), dtype=dtype)
     attr.data.foreach_get("value", out)
     return out
+
+
+# -- what is shown: colours, ramps, sizes ---------------------------------------------------------
+#: colour ramps (sRGB anchor colours, evenly spaced from low to high)
+RAMPS = {
+    "VIRIDIS": ((68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)),
+    "GREY": ((25, 25, 25), (235, 235, 235)),
+    "HEAT": ((20, 10, 30), (150, 20, 20), (235, 120, 20), (250, 230, 120), (255, 255, 245)),
+    "RAINBOW": ((48, 18, 160), (30, 130, 230), (40, 190, 110), (240, 220, 40), (220, 50, 30)),
+}
+#: the automatic range of a scalar: these percentiles (a few far values do not wash the ramp out)
+AUTO_RANGE = (2.0, 98.0)
+#: Solid shading draws a point cloud in one material colour: this many palette colours
+PALETTE_SIZE = 48
+#: an import turns Solid Colours on up to this many shown points (the palette split costs
+#: about 0.3 s per preview update per million points)
+SOLID_COLOURS_MAX = 1_500_000
+#: what a palette was made from (recomputed when it changes)
+PALETTE_KEY = "xsection_palette"
+PALETTE_OF_KEY = "xsection_palette_of"
+
+
+def ramp(t: np.ndarray, name: str = "VIRIDIS") -> np.ndarray:
+    """(N, 3) uint8 sRGB of ``t`` in 0..1 (clipped; NaN: mid grey) through a ramp of :data:`RAMPS`."""
+    anchors = np.asarray(RAMPS[name], dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    bad = ~np.isfinite(t)
+    x = np.clip(np.nan_to_num(t, nan=0.5), 0.0, 1.0) * (len(anchors) - 1)
+    i = np.minimum(x.astype(np.int64), len(anchors) - 2)
+    f = (x - i)[:, None]
+    out = anchors[i] * (1 - f) + anchors[i + 1] * f
+    out[bad] = (128, 128, 128)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def scalar_range(values: np.ndarray, pct=AUTO_RANGE):
+    """(lo, hi) of the finite values at the ``pct`` percentiles (of a 200 k sample)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[:: max(1, len(v) // 200_000)]
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return 0.0, 1.0
+    lo, hi = np.percentile(v, pct)
+    return float(lo), float(hi if hi > lo else lo + 1e-6)
+
+
+def scalar_attributes(mesh) -> list:
+    """The names of a mesh's FLOAT / INT POINT attributes a cloud can be coloured by."""
+    skip = {"position", PALETTE_ATTR, SOURCE_INDEX_ATTR}
+    return [a.name for a in mesh.attributes if a.domain == 'POINT' and a.data_type in ('FLOAT', 'INT')
+            and a.name not in skip and not a.name.startswith(".")]
+
+
+def display_rgb(obj):
+    """``(rgb (N, 3) uint8, palette_index or None, centres or None, key)`` of what the cloud
+    shows (its ``color_by``: ``Col``, or a scalar through ``color_ramp``)."""
+    c = obj.xsection.cloud
+    me = obj.data
+    name = c.color_by
+    if name in ("", "COL") or name not in me.attributes:
+        rgb = read_byte_colors(me, COLOR_ATTR)
+        if rgb is None:
+            rgb = np.tile(np.array(STONE, np.uint8), (len(me.vertices), 1))
+        return rgb, None, None, "COL"
+    v = get_point_attribute(me, name, np.float64 if me.attributes[name].data_type == 'FLOAT' else np.int64)
+    v = np.asarray(v, dtype=np.float64)
+    lo, hi = scalar_range(v) if c.color_auto_range else (float(c.color_min), float(c.color_max))
+    hi = hi if hi > lo else lo + 1e-9
+    t = (v - lo) / (hi - lo)
+    # the palette of a ramp is exact: PALETTE_SIZE steps of it
+    k = PALETTE_SIZE
+    index = np.clip(np.floor(np.nan_to_num(t, nan=0.5) * k), 0, k - 1).astype(np.int32)
+    centres = ramp((np.arange(k) + 0.5) / k, c.color_ramp)
+    key = f"{name}:{c.color_ramp}:{lo:.9g}:{hi:.9g}"
+    return ramp(t, c.color_ramp), index, centres, key
+
+
+def apply_display(obj, palette: Optional[bool] = None, force: bool = False) -> None:
+    """Write what the cloud shows into ``xs_color`` and make its Solid palette (one material
+    per palette colour, see :mod:`.nodes`) when ``palette`` (default: its *Solid Colours*
+    setting), recomputing only what changed."""
+    from . import nodes
+    c = obj.xsection.cloud
+    me = obj.data
+    want_palette = c.solid_colors if palette is None else palette
+    rgb, index, centres, key = display_rgb(obj)
+    if force or obj.get("xsection_display_of") != key or DISPLAY_ATTR not in me.color_attributes:
+        set_byte_colors(me, DISPLAY_ATTR, rgb)
+        obj["xsection_display_of"] = key
+    if want_palette and (force or obj.get(PALETTE_OF_KEY) != key or PALETTE_ATTR not in me.attributes
+                         or not nodes.has_palette_branch(obj)):
+        if index is None:
+            centres, index = compute_palette(rgb, PALETTE_SIZE)
+        set_int_attribute(me, PALETTE_ATTR, index)
+        obj[PALETTE_KEY] = [int(x) for x in np.asarray(centres).reshape(-1)]
+        obj[PALETTE_OF_KEY] = key
+        nodes.apply_palette(obj, np.asarray(centres, np.uint8))
+    me.update()
+    obj.update_tag()
+
+
+def pixel_size(scene, ext_centre=None) -> float:
+    """Metres per pixel of the scene camera's view at its resolution (orthographic: its
+    scale; perspective: at ``ext_centre``, world), or 0 without a camera."""
+    cam = scene.camera if scene is not None else None
+    if cam is None or cam.type != 'CAMERA':
+        return 0.0
+    r = scene.render
+    res = max(r.resolution_x, r.resolution_y) * r.resolution_percentage / 100.0
+    if res <= 0:
+        return 0.0
+    if cam.data.type == 'ORTHO':
+        return float(cam.data.ortho_scale) / res
+    import math
+    d = 10.0
+    if ext_centre is not None:
+        d = max(float(np.linalg.norm(np.asarray(ext_centre) - np.array(cam.matrix_world.translation))), 0.01)
+    fov = cam.data.angle
+    return 2.0 * d * math.tan(fov / 2.0) / res
+
+
+def display_radius(obj, scene=None, metres_per_pixel: Optional[float] = None) -> float:
+    """The points' radius in metres: *Point Radius*, or with *Size* in pixels half of
+    *Point Size (px)* pixels of the scene camera's view (or of ``metres_per_pixel``)."""
+    c = obj.xsection.cloud
+    if c.size_unit != 'PIXELS':
+        return float(c.point_radius)
+    px = metres_per_pixel if metres_per_pixel is not None else pixel_size(scene or bpy.context.scene)
+    return float(c.point_radius) if px <= 0 else 0.5 * float(c.point_pixels) * px

@@ -21,8 +21,11 @@ Workbench draws a point cloud in a single material colour (its "Attribute"
 colour type falls back to the object colour for non-meshes), so for
 Workbench renders the ``Palette`` input switches to a branch that splits the
 points by their ``xs_palette`` index into one instance per palette
-material (see :func:`.cloud.compute_palette`).  Cycles and EEVEE read the
-``Col`` attribute in every one of these materials.
+material (see :func:`.cloud.compute_palette`); the palette is on in the viewport too
+(*Solid Colours*), so Solid shading shows the cloud's colours.  Cycles and EEVEE
+(Material preview) read the ``xs_color`` attribute (the colours shown: the file's
+``Col`` or a scalar's ramp, :func:`.cloud.apply_display`) in every one of these
+materials.
 """
 from __future__ import annotations
 
@@ -30,7 +33,7 @@ from typing import Dict, Optional, Sequence
 
 import bpy
 
-from .cloud import COLOR_ATTR, PALETTE_ATTR
+from .cloud import DISPLAY_ATTR, PALETTE_ATTR
 from .util import node_tree, srgb_to_linear
 
 MODIFIER_NAME = "XSection Points"
@@ -64,7 +67,7 @@ def _principled_attribute_material(name: str, display_rgb, roughness=0.9):
     bsdf = nt.nodes.get("Principled BSDF")
     attr = nt.nodes.new("ShaderNodeAttribute")
     attr.attribute_type = 'GEOMETRY'
-    attr.attribute_name = COLOR_ATTR
+    attr.attribute_name = DISPLAY_ATTR
     attr.location = (-300, 200)
     nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
     bsdf.inputs["Roughness"].default_value = roughness
@@ -74,7 +77,8 @@ def _principled_attribute_material(name: str, display_rgb, roughness=0.9):
 
 
 def points_material():
-    """The shared point material: base colour from the ``Col`` attribute."""
+    """The shared point material: base colour from the ``xs_color`` attribute (what the cloud
+    shows: its file colours or a scalar's ramp)."""
     mat = bpy.data.materials.get(POINTS_MATERIAL)
     if mat is None:
         mat = _principled_attribute_material(POINTS_MATERIAL, (0.42, 0.40, 0.36))
@@ -301,7 +305,8 @@ def set_palette_branch(ng, materials: Sequence) -> None:
         b.link(sm.outputs[0], join.inputs[0])
         for n in (cmp, s, sm):
             n[_PALETTE_TAG] = 1
-        rest = s.outputs["Inverted"]
+        # every group from the whole geometry: copying each point once (chaining the
+        # inverted rest copied it up to 48 times: 3.5 s instead of 0.x s at 5 M points)
     b.link(join.outputs[0], sw.inputs["True"])
 
 

@@ -33,6 +33,9 @@ DISPLAY_MODES = (('ALL', "All Points", "show every point"),
                  ('BEHIND', "Behind", "show only the points behind the plane: the cut model (key 2)"),
                  ('SPARSE', "Sparse", "highlight the points whose spacing exceeds the sparse threshold "
                   "(75 % of the maximum; key 4; run Density first)"))
+RAMP_ITEMS = (('VIRIDIS', "Viridis", "dark blue - green - yellow (perceptually even)"),
+              ('GREY', "Grey", "dark - light"), ('HEAT', "Heat", "black - red - yellow - white"),
+              ('RAINBOW', "Rainbow", "blue - green - yellow - red"))
 SPARSE_RULES = (('ROBUST', "Robust", "maximum over the points inside the robust extent (far outliers "
                  "do not set it)"),
                 ('THESIS', "Thesis", "maximum over all points, as in the thesis"))
@@ -81,11 +84,23 @@ def _cloud_update(self, context):
     if not isinstance(obj, bpy.types.Object) or nodes.get_modifier(obj) is None:
         return
     plane = self.plane
-    values = {"Radius": float(self.point_radius), "Display Ratio": float(self.display_ratio),
-              "Mode": nodes.MODES[self.display_mode], "Plane": plane}
+    from . import cloud as cloud_mod
+    values = {"Radius": cloud_mod.display_radius(obj, getattr(context, "scene", None)),
+              "Display Ratio": float(self.display_ratio), "Mode": nodes.MODES[self.display_mode], "Plane": plane,
+              "Palette": bool(self.solid_colors and nodes.has_palette_branch(obj))}
     if plane is not None:
         values["Thickness"] = float(plane.xsection.section.thickness)
     nodes.set_inputs(obj, **values)
+
+
+def _display_update(self, context):
+    """Colours, palette and point size: what the cloud shows (see cloud.apply_display)."""
+    obj = self.id_data
+    if not isinstance(obj, bpy.types.Object) or nodes.get_modifier(obj) is None:
+        return
+    from . import cloud as cloud_mod
+    cloud_mod.apply_display(obj)
+    _cloud_update(self, context)
 
 
 def _thickness_update(self, context):
@@ -115,6 +130,28 @@ class XSECTION_PG_cloud(PropertyGroup):
         description="Sparse points: spacing above this share of the maximum spacing (the thesis: 0.75)")
     density_rule: EnumProperty(name="Maximum", items=SPARSE_RULES, default='ROBUST',
                                description="Which maximum the sparse threshold is a share of")
+    color_by: StringProperty(
+        name="Colour By", default="", update=_display_update,
+        description="What the points show: empty or Col = the file's colours; the name of a scalar "
+                    "attribute (intensity, label, xs_spacing, ...) = its values through the Ramp")
+    color_ramp: EnumProperty(name="Ramp", items=RAMP_ITEMS, default='VIRIDIS', update=_display_update)
+    color_auto_range: BoolProperty(name="Auto Range", default=True, update=_display_update,
+                                   description="The ramp spans the 2 %-98 % percentiles of the values "
+                                               "(off: From / To)")
+    color_min: FloatProperty(name="From", default=0.0, update=_display_update,
+                             description="The value at the ramp's low end (Auto Range off)")
+    color_max: FloatProperty(name="To", default=1.0, update=_display_update,
+                             description="The value at the ramp's high end (Auto Range off)")
+    solid_colors: BoolProperty(
+        name="Solid Colours", default=True, update=_display_update,
+        description="Show the colours in Solid shading too (a palette of 48 colours, one material each; "
+                    "costs about 0.3 s per preview update at 1.6 M points: switch off for a faster live preview)")
+    size_unit: EnumProperty(name="Size", default='METRES', update=_cloud_update, items=(
+        ('METRES', "Metres", "Point Radius in metres"),
+        ('PIXELS', "Pixels", "Point Size in pixels of the scene camera's view and of renders")))
+    point_pixels: FloatProperty(name="Point Size (px)", default=2.0, min=0.1, soft_max=20.0,
+                                update=_cloud_update,
+                                description="Size unit Pixels: the points' diameter in pixels")
 
 
 # -- the section parameters: made from SectionParams' field metadata ------------------------------
@@ -325,6 +362,21 @@ class XSECTION_PG_scene(PropertyGroup):
     render_resolution: IntProperty(name="Resolution", default=1600, min=64, max=16384,
                                    description="Longest side of the render in pixels")
     render_path: StringProperty(name="Render File", subtype='FILE_PATH', default="//xsection_render.png")
+    render_poche_auto: BoolProperty(
+        name="Auto Poché", default=True,
+        description="Choose the poché for contrast with the points behind the cut: dark on light points, "
+                    "brick red on dark ones (off: Poché)")
+    render_poche: FloatVectorProperty(name="Poché", subtype='COLOR_GAMMA', size=3, min=0.0, max=1.0,
+                                      default=(0.118, 0.118, 0.118),
+                                      description="The poché colour of renders with Auto Poché off")
+    render_outline: BoolProperty(name="Outline", default=True,
+                                 description="Outline the poché in renders, so it stays distinct from dark points")
+    render_outline_color: FloatVectorProperty(name="Outline Colour", subtype='COLOR_GAMMA', size=3, min=0.0,
+                                              max=1.0, default=(1.0, 1.0, 1.0))
+    render_cavity: FloatProperty(
+        name="Ground Shading", default=0.35, min=0.0, max=2.5, subtype='FACTOR',
+        description="Workbench cavity shading of the points (0: none; Blender's default 1.0 turns floors "
+                    "into a dark lace close to the poché)")
     render_backdrop: BoolProperty(
         name="Elevation Backdrop", default=False,
         description="Orthographic render: the elevation behind the cut (the plane's backdrop settings) "

@@ -28,10 +28,10 @@ from ..core.errors import XSectionError
 from . import cloud as cloud_mod
 from . import coords, nodes
 from .camera import ensure_camera
-from .util import Log, abspath, collection_of, node_tree
+from .util import Log, abspath, collection_of, hex_color, node_tree, srgb_to_linear
 
 BACKGROUND = (0.93, 0.93, 0.91)     # linear; a warm paper white
-PALETTE_KEY = "xsection_palette"
+PALETTE_KEY = cloud_mod.PALETTE_KEY
 #: points drawn at most in a presentation render (display ratio lowered above)
 MAX_RENDER_POINTS = 1_500_000
 
@@ -43,7 +43,12 @@ class _Restore:
         self.saved = []
 
     def set(self, owner, attr, value):
-        self.saved.append((owner, attr, getattr(owner, attr)))
+        old = getattr(owner, attr)
+        if type(old).__name__ in ("Vector", "Color", "Euler", "Quaternion", "Matrix"):
+            old = old.copy()                   # mathutils values are live views of the property
+        elif type(old).__name__ == "bpy_prop_array":
+            old = tuple(old)
+        self.saved.append((owner, attr, old))
         setattr(owner, attr, value)
 
     def restore(self):
@@ -56,20 +61,92 @@ class _Restore:
 
 
 def ensure_palette(cloud_obj, size: int = 48, log: Optional[Log] = None) -> None:
-    """Palette index attribute + materials for Workbench colour renders (cached)."""
+    """Palette index attribute + materials for Workbench colour renders (cached; see
+    :func:`.cloud.apply_display`)."""
+    cloud_mod.apply_display(cloud_obj, palette=True)
+
+
+#: the poché a render chooses for contrast: dark on light points, brick red on dark ones
+POCHE_DARK, POCHE_RED = (0.118, 0.118, 0.118), (0.70, 0.15, 0.12)
+#: points darker than this (median luminance, 0..1) get the red poché
+DARK_POINTS = 0.30
+
+
+def points_luminance(cloud_obj, plane_origin, n, depth: float = 3.0, sample: int = 100_000) -> float:
+    """Median luminance (0..1, Rec. 709 of the sRGB values) of the colours shown of the points
+    up to ``depth`` metres behind the cut: what the poché is seen against."""
     me = cloud_obj.data
-    if PALETTE_KEY in cloud_obj and cloud_mod.PALETTE_ATTR in me.attributes:
-        if not nodes.has_palette_branch(cloud_obj):
-            centres = np.array(cloud_obj[PALETTE_KEY], dtype=np.float64).reshape(-1, 3)
-            nodes.apply_palette(cloud_obj, centres.astype(np.uint8))
-        return
-    rgb = cloud_mod.read_byte_colors(me)
+    rgb = cloud_mod.read_byte_colors(me, cloud_mod.DISPLAY_ATTR)
     if rgb is None:
-        return
-    centres, index = cloud_mod.compute_palette(rgb, size)
-    cloud_mod.set_int_attribute(me, cloud_mod.PALETTE_ATTR, index)
-    cloud_obj[PALETTE_KEY] = [int(x) for x in centres.reshape(-1)]
-    nodes.apply_palette(cloud_obj, centres)
+        rgb = cloud_mod.read_byte_colors(me, cloud_mod.COLOR_ATTR)
+    if rgb is None or len(rgb) == 0:
+        return 0.5
+    step = max(1, len(rgb) // sample)
+    w = cloud_mod.world_sample(cloud_obj, len(rgb) // step)
+    c = rgb[::step][:len(w)].astype(np.float64) / 255.0
+    d = (w[:len(c)] - np.asarray(plane_origin, float)) @ np.asarray(n, float)
+    near = (d <= 0) & (d >= -depth)
+    c = c[near] if np.count_nonzero(near) >= 50 else c
+    return float(np.median(c @ np.array([0.2126, 0.7152, 0.0722])))
+
+
+def poche_color(scene, luminance: float):
+    """sRGB poché of a render: the scene's *Poché* when *Auto Poché* is off, else dark
+    (:data:`POCHE_DARK`) on light points and brick red (:data:`POCHE_RED`) on dark ones."""
+    ps = getattr(scene, "xsection", None)
+    if ps is not None and not ps.render_poche_auto:
+        return tuple(float(x) for x in ps.render_poche)
+    return POCHE_RED if luminance < DARK_POINTS else POCHE_DARK
+
+
+def render_texture(section_png: str, mask_png: str, poche, outline) -> np.ndarray:
+    """(H, W, 4) uint8 of the section for a render: the poché class (``mask.png``) in
+    ``poche`` (sRGB 0..1), its boundary pixels in ``outline`` (None: none), every other
+    visible pixel of ``section.png`` (a class the pipeline may add, such as clutter) kept."""
+    import cv2
+    from ..core.analysis.evaluate import boundary
+    rgba = cv2.imread(section_png, cv2.IMREAD_UNCHANGED)
+    mask = cv2.imread(mask_png, cv2.IMREAD_GRAYSCALE)
+    if rgba is None or mask is None or rgba.shape[:2] != mask.shape:
+        raise XSectionError(f"cannot read the section images of {os.path.dirname(section_png)}")
+    if rgba.ndim == 2:
+        rgba = cv2.cvtColor(rgba, cv2.COLOR_GRAY2BGRA)
+    elif rgba.shape[2] == 3:
+        rgba = cv2.cvtColor(rgba, cv2.COLOR_BGR2BGRA)
+    out = rgba[:, :, [2, 1, 0, 3]].copy()                   # RGBA
+    m = mask > 0
+    out[m, :3] = np.rint(np.asarray(poche, float)[:3] * 255).astype(np.uint8)
+    out[m, 3] = 255
+    if outline is not None:
+        b = boundary(m)
+        out[b, :3] = np.rint(np.asarray(outline, float)[:3] * 255).astype(np.uint8)
+    return out
+
+
+def _render_poche(scene, plane_obj, section_obj, cloud_obj, n, keep: _Restore, log: Log):
+    """Give the section quad a render texture for the render (poché chosen for contrast,
+    outlined; put back by ``keep``); returns the image (removed at the end)."""
+    from .section import image_from_rgba
+    folder = os.path.dirname(str(section_obj.get("xsection_section_json", "")))
+    sec_png, mask_png = os.path.join(folder, "section.png"), os.path.join(folder, "mask.png")
+    mats = [m for m in section_obj.data.materials if m is not None and m.node_tree is not None]
+    tex = [nd for m in mats for nd in m.node_tree.nodes if nd.type == 'TEX_IMAGE']
+    if not tex or not (os.path.isfile(sec_png) and os.path.isfile(mask_png)):
+        return None
+    o = coords.matrix_np(plane_obj.matrix_world)[:3, 3]
+    lum = points_luminance(cloud_obj, o, n)
+    poche = poche_color(scene, lum)
+    ps = scene.xsection
+    outline = tuple(ps.render_outline_color) if ps.render_outline else None
+    img = image_from_rgba(f"XS Render {section_obj.name}", render_texture(sec_png, mask_png, poche, outline))
+    for nd in tex:
+        keep.set(nd, "image", img)
+    lin = srgb_to_linear(poche)
+    for m in mats:
+        keep.set(m, "diffuse_color", (*map(float, lin), 1.0))
+    log.info(f"render poché {hex_color(poche)} (points behind the cut: median luminance {lum:.2f})"
+             f"{', outlined ' + hex_color(outline) if outline else ''}")
+    return img
 
 
 def _presentation_world():
@@ -238,18 +315,34 @@ def begin_render(context, plane_obj, filepath: str, view: str = 'ORTHO',
     c = cloud_obj.xsection.cloud
     old_inputs = {k: nodes.get_input(cloud_obj, k) for k in
                   ("Plane", "Mode", "Palette", "Display Ratio", "Radius", "Thickness")}
+    poche = None
+    if section_obj is not None:
+        poche = _render_poche(scene, plane_obj, section_obj, cloud_obj, n, keep, log)
     session = RenderSession(keep, [], cloud_obj, old_inputs, path,
                             f"rendered {plane_obj.name} ({view.lower()}, {engine.lower()}, {res_x}x{res_y}"
                             f"{', with the elevation backdrop' if backdrop_obj is not None else ''}) -> {path}")
     made = session.made
+    if poche is not None:
+        session.images.append(poche)
     try:
         # the cut model: only the points behind this plane; other sections hidden
         npts = len(cloud_obj.data.vertices)
         ratio = min(float(c.display_ratio), MAX_RENDER_POINTS / max(npts, 1))
-        px = (cam_obj.data.ortho_scale / max(res_x, res_y)) if view == 'ORTHO' else 0.0
-        radius = max(float(c.point_radius) * point_scale, 0.75 * px)
+        if view == 'ORTHO':
+            px = cam_obj.data.ortho_scale / max(res_x, res_y)
+        else:                                   # at the cut model's centre
+            dist = float(np.linalg.norm(ext.centre - np.array(cam_obj.matrix_world.translation)))
+            px = 2.0 * dist * math.tan(cam_obj.data.angle / 2.0) / max(res_x, res_y)
+        if c.size_unit == 'PIXELS':
+            radius = cloud_mod.display_radius(cloud_obj, metres_per_pixel=px)
+        else:
+            radius = max(float(c.point_radius) * point_scale, 0.75 * px if view == 'ORTHO' else 0.0)
         nodes.set_inputs(cloud_obj, Plane=plane_obj, Mode=nodes.MODES['BEHIND'],
                          Palette=(engine == 'WORKBENCH'), **{"Display Ratio": ratio, "Radius": radius})
+        if section_obj is not None:   # points just behind the cut would poke through the poché by their radius
+            loc = section_obj.location.copy()
+            loc.z += 1.05 * radius
+            keep.set(section_obj, "location", loc)
         for ob in scene.objects:
             role = ob.xsection.role
             if ob == backdrop_obj:
@@ -281,8 +374,11 @@ def begin_render(context, plane_obj, filepath: str, view: str = 'ORTHO',
             # the backdrop is a drawing: its own colours, unlit (the points behind it are hidden)
             keep.set(sh, "light", 'FLAT' if backdrop_obj is not None else 'STUDIO')
             keep.set(sh, "color_type", 'TEXTURE')
-            keep.set(sh, "show_cavity", True)
+            cav = float(getattr(scene.xsection, "render_cavity", 0.35))
+            keep.set(sh, "show_cavity", cav > 0)         # ground shading: soft, never a black lace
             keep.set(sh, "cavity_type", 'WORLD')
+            keep.set(sh, "cavity_valley_factor", cav)
+            keep.set(sh, "cavity_ridge_factor", cav)
             keep.set(sh, "show_shadows", False)
             keep.set(sh, "show_object_outline", False)
             keep.set(sh, "show_specular_highlight", False)
@@ -341,6 +437,7 @@ class RenderSession:
     def __init__(self, keep: _Restore, made: list, cloud_obj, old_inputs: dict, path: str, message: str):
         self.keep, self.made, self.cloud_obj, self.old_inputs = keep, made, cloud_obj, old_inputs
         self.path, self.message = path, message
+        self.images: list = []          # the render's own section texture (poché and outline)
         self.ended = False
 
     def end(self) -> None:
@@ -355,6 +452,12 @@ class RenderSession:
                 if data is not None and data.users == 0:
                     bpy.data.lights.remove(data)
             except ReferenceError:  # pragma: no cover - removed by the user meanwhile
+                pass
+        for im in self.images:
+            try:
+                if im.users == 0:
+                    bpy.data.images.remove(im)
+            except ReferenceError:  # pragma: no cover
                 pass
         restore = {k: v for k, v in self.old_inputs.items() if v is not None or k == "Plane"}
         try:

@@ -220,6 +220,13 @@ def _cloud_object(context, path, src, total, cloud, index, seconds, radius, disp
     c = obj.xsection.cloud
     c.point_radius = r
     c.display_ratio = display_ratio
+    if len(cloud) > cloud_mod.SOLID_COLOURS_MAX:  # the palette split would slow every preview update
+        c["solid_colors"] = False                # (item access: no update callback, nothing to redo)
+        log.info(f"Solid Colours is off for {len(cloud):,} points (on, Solid shading shows the colours "
+                 f"through a 48-colour palette at about 0.3 s per preview update per million points)")
+    else:
+        cloud_mod.apply_display(obj)             # the palette: colours in Solid shading too
+    nodes.set_inputs(obj, Palette=bool(c.solid_colors))
     _select_only(context, obj)
     if cloud.dropped_nonfinite:
         log.warning(f"dropped {cloud.dropped_nonfinite} points with NaN/inf coordinates")

@@ -75,9 +75,21 @@ class XSECTION_PT_cloud(_SectionTab, Panel):
         if shift.any():
             box.label(text="shift " + ", ".join(f"{x:.1f}" for x in shift))
         col = layout.column(align=True)
-        col.prop(c, "point_radius")
+        col.prop(c, "size_unit", expand=True)
+        col.prop(c, "point_pixels" if c.size_unit == 'PIXELS' else "point_radius")
         col.prop(c, "display_ratio")
         col.prop(c, "use_source")
+        col = layout.column(align=True)
+        col.prop_search(c, "color_by", cloud.data, "attributes", text="Colour By")
+        if c.color_by not in ("", "Col"):
+            row = col.row(align=True)
+            row.prop(c, "color_ramp", text="")
+            row.prop(c, "color_auto_range")
+            if not c.color_auto_range:
+                row = col.row(align=True)
+                row.prop(c, "color_min")
+                row.prop(c, "color_max")
+        col.prop(c, "solid_colors")
         layout.prop(c, "plane")
         row = layout.row(align=True)
         row.prop(c, "display_mode", expand=True)
@@ -283,6 +295,18 @@ class XSECTION_PT_render(_ClosedTab, Panel):
         layout.prop(ps, "render_resolution")
         layout.prop(ps, "render_path")
         layout.prop(ps, "render_backdrop")
+        col = layout.column(align=True)
+        row = col.row(align=True)
+        row.prop(ps, "render_poche_auto")
+        sub = row.row(align=True)
+        sub.active = not ps.render_poche_auto
+        sub.prop(ps, "render_poche", text="")
+        row = col.row(align=True)
+        row.prop(ps, "render_outline")
+        sub = row.row(align=True)
+        sub.active = ps.render_outline
+        sub.prop(ps, "render_outline_color", text="")
+        col.prop(ps, "render_cavity")
         op = layout.operator("xsection.render", icon='RENDER_STILL')
         op.view, op.engine, op.resolution = ps.render_view, ps.render_engine, ps.render_resolution
         op.filepath = ps.render_path
