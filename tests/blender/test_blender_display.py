@@ -111,6 +111,12 @@ def test_point_size_in_pixels_of_the_camera(two_tone):
     assert nodes.get_input(cloud, "Radius") == pytest.approx(0.5 * 4.0 * 10.0 / 500)
     c.size_unit = 'METRES'
     assert nodes.get_input(cloud, "Radius") == pytest.approx(c.point_radius)
+    # a view preset makes the section camera the scene camera: the size follows it
+    c.size_unit = 'PIXELS'
+    assert bpy.ops.xsection.view_preset(view='TOP') == {'FINISHED'}
+    cam = sc.camera
+    res = max(sc.render.resolution_x, sc.render.resolution_y)
+    assert nodes.get_input(cloud, "Radius") == pytest.approx(0.5 * 4.0 * cam.data.ortho_scale / res, rel=1e-4)
 
 
 def test_renders_keep_the_poche_distinct_from_dark_points(tmp_path, helpers):

@@ -337,6 +337,8 @@ def fit_camera(context, plane_obj, set_scene_camera: bool = False, ext=None) -> 
                                scene=context.scene if set_scene_camera else None)
     if set_scene_camera:
         context.scene.camera = cam
+        if cloud_obj.xsection.cloud.size_unit == 'PIXELS':   # a point size in pixels of this camera
+            nodes.set_inputs(cloud_obj, Radius=cloud_mod.display_radius(cloud_obj, context.scene))
     return cam
 
 
