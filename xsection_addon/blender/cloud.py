@@ -8,7 +8,7 @@ shift and the source path are IDProperties on the object (see
                colour; a stone grey when there is neither), the active and
                render colour attribute: the file's colours
 * ``xs_color`` BYTE_COLOR, the colours shown: ``Col``, or a scalar attribute
-               through a colour ramp (:func:`apply_display`)
+               through a colour ramp (:func:`.nodes.apply_display`)
 * ``normal``   FLOAT_VECTOR (when the file has normals)
 * ``intensity`` and every other scalar field: FLOAT
 
@@ -370,30 +370,6 @@ def display_rgb(obj):
     centres = ramp((np.arange(k) + 0.5) / k, c.color_ramp)
     key = f"{name}:{c.color_ramp}:{lo:.9g}:{hi:.9g}"
     return ramp(t, c.color_ramp), index, centres, key
-
-
-def apply_display(obj, palette: Optional[bool] = None, force: bool = False) -> None:
-    """Write what the cloud shows into ``xs_color`` and make its Solid palette (one material
-    per palette colour, see :mod:`.nodes`) when ``palette`` (default: its *Solid Colours*
-    setting), recomputing only what changed."""
-    from . import nodes
-    c = obj.xsection.cloud
-    me = obj.data
-    want_palette = c.solid_colors if palette is None else palette
-    rgb, index, centres, key = display_rgb(obj)
-    if force or obj.get("xsection_display_of") != key or DISPLAY_ATTR not in me.color_attributes:
-        set_byte_colors(me, DISPLAY_ATTR, rgb)
-        obj["xsection_display_of"] = key
-    if want_palette and (force or obj.get(PALETTE_OF_KEY) != key or PALETTE_ATTR not in me.attributes
-                         or not nodes.has_palette_branch(obj)):
-        if index is None:
-            centres, index = compute_palette(rgb, PALETTE_SIZE)
-        set_int_attribute(me, PALETTE_ATTR, index)
-        obj[PALETTE_KEY] = [int(x) for x in np.asarray(centres).reshape(-1)]
-        obj[PALETTE_OF_KEY] = key
-        nodes.apply_palette(obj, np.asarray(centres, np.uint8))
-    me.update()
-    obj.update_tag()
 
 
 def pixel_size(scene, ext_centre=None) -> float:

@@ -24,7 +24,7 @@ points by their ``xs_palette`` index into one instance per palette
 material (see :func:`.cloud.compute_palette`); the palette is on in the viewport too
 (*Solid Colours*), so Solid shading shows the cloud's colours.  Cycles and EEVEE
 (Material preview) read the ``xs_color`` attribute (the colours shown: the file's
-``Col`` or a scalar's ramp, :func:`.cloud.apply_display`) in every one of these
+``Col`` or a scalar's ramp, :func:`apply_display`) in every one of these
 materials.
 """
 from __future__ import annotations
@@ -32,6 +32,7 @@ from __future__ import annotations
 from typing import Dict, Optional, Sequence
 
 import bpy
+import numpy as np
 
 from .cloud import DISPLAY_ATTR, PALETTE_ATTR
 from .util import node_tree, srgb_to_linear
@@ -422,6 +423,31 @@ def apply_palette(obj, centres) -> list:
     set_palette_branch(mod.node_group, mats)
     obj.update_tag()
     return mats
+
+
+def apply_display(obj, palette: Optional[bool] = None, force: bool = False) -> None:
+    """Write what the cloud shows into ``xs_color`` and make its Solid palette (one material
+    per palette colour) when ``palette`` (default: its *Solid Colours*
+    setting), recomputing only what changed."""
+    from . import cloud as cloud_mod
+    c = obj.xsection.cloud
+    me = obj.data
+    want_palette = c.solid_colors if palette is None else palette
+    rgb, index, centres, key = cloud_mod.display_rgb(obj)
+    if force or obj.get("xsection_display_of") != key or cloud_mod.DISPLAY_ATTR not in me.color_attributes:
+        cloud_mod.set_byte_colors(me, cloud_mod.DISPLAY_ATTR, rgb)
+        obj["xsection_display_of"] = key
+    if want_palette and (force or obj.get(cloud_mod.PALETTE_OF_KEY) != key or PALETTE_ATTR not in me.attributes
+                         or not has_palette_branch(obj)):
+        if index is None:
+            centres, index = cloud_mod.compute_palette(rgb, cloud_mod.PALETTE_SIZE)
+        cloud_mod.set_int_attribute(me, PALETTE_ATTR, index)
+        obj[cloud_mod.PALETTE_KEY] = [int(x) for x in np.asarray(centres).reshape(-1)]
+        obj[cloud_mod.PALETTE_OF_KEY] = key
+        apply_palette(obj, np.asarray(centres, np.uint8))
+    me.update()
+    obj.update_tag()
+
 
 
 RASTER_GROUP = "XSection Raster Points"

@@ -94,12 +94,12 @@ def _cloud_update(self, context):
 
 
 def _display_update(self, context):
-    """Colours, palette and point size: what the cloud shows (see cloud.apply_display)."""
+    """Colours, palette and point size: what the cloud shows (see nodes.apply_display)."""
     obj = self.id_data
     if not isinstance(obj, bpy.types.Object) or nodes.get_modifier(obj) is None:
         return
     from . import cloud as cloud_mod
-    cloud_mod.apply_display(obj)
+    nodes.apply_display(obj)
     _cloud_update(self, context)
 
 

@@ -62,8 +62,8 @@ class _Restore:
 
 def ensure_palette(cloud_obj, size: int = 48, log: Optional[Log] = None) -> None:
     """Palette index attribute + materials for Workbench colour renders (cached; see
-    :func:`.cloud.apply_display`)."""
-    cloud_mod.apply_display(cloud_obj, palette=True)
+    :func:`.nodes.apply_display`)."""
+    nodes.apply_display(cloud_obj, palette=True)
 
 
 #: the poché a render chooses for contrast: dark on light points, brick red on dark ones

@@ -225,7 +225,7 @@ def _cloud_object(context, path, src, total, cloud, index, seconds, radius, disp
         log.info(f"Solid Colours is off for {len(cloud):,} points (on, Solid shading shows the colours "
                  f"through a 48-colour palette at about 0.3 s per preview update per million points)")
     else:
-        cloud_mod.apply_display(obj)             # the palette: colours in Solid shading too
+        nodes.apply_display(obj)             # the palette: colours in Solid shading too
     nodes.set_inputs(obj, Palette=bool(c.solid_colors))
     _select_only(context, obj)
     if cloud.dropped_nonfinite:
