@@ -376,18 +376,22 @@ def _legend(ax, rect, plane, scale, k, has_backdrop, bd_info, Rectangle, Polygon
         ax.text(bx + i * seg, by - 1.4, lab, fontsize=5.5, ha="center", va="top", color=INK)
     ax.text(bx + bar.segments * seg + 2.0, by + 1.1, "m", fontsize=5.5, va="center", color=INK)
     ax.text(bx, by + 5.0, f"SCALE {dw.scale_label(scale)}", fontsize=7, weight="bold", va="bottom", color=INK)
-    # legend swatches
-    ly = y + 5.0
-    ax.add_patch(Rectangle((bx, ly), 6, 3.5, facecolor=fill, edgecolor=INK, linewidth=0.35 * PT_PER_MM))
-    ax.text(bx + 8, ly + 1.75, "cut (poché)", fontsize=5.5, va="center", color=INK)
+    # legend swatches: under the scale bar, or beside it in a low strip (narrow paper), where
+    # under it they would run into the bar's labels
+    low = h < 40.0
+    lx, ly = (bx + bar.segments * seg + 12.0, by) if low else (bx, y + 5.0)
+    ax.add_patch(Rectangle((lx, ly), 6, 3.5, facecolor=fill, edgecolor=INK, linewidth=0.35 * PT_PER_MM))
+    ax.text(lx + 8, ly + 1.75, "cut (poché)", fontsize=5.5, va="center", color=INK)
     if has_backdrop:
+        bx2, by2 = (lx, ly - 6.0) if low else (lx + 32, ly)
         for j, g in enumerate(("#464646", "#8c8c8c", "#d2d2d2")):
-            ax.add_patch(Rectangle((bx + 32 + j * 2.2, ly), 2.2, 3.5, facecolor=g, edgecolor="none"))
+            ax.add_patch(Rectangle((bx2 + j * 2.2, by2), 2.2, 3.5, facecolor=g, edgecolor="none"))
         lim = f"{bd_info['depth_limit']:g} m" if bd_info else ""
-        ax.text(bx + 40, ly + 1.75, f"beyond the cut, to {lim} ({'near dark, far light' if (bd_info or {}).get('shade') != 'rgb' else 'scan colours'})",
+        ax.text(bx2 + 8, by2 + 1.75, f"beyond the cut, to {lim} ({'near dark, far light' if (bd_info or {}).get('shade') != 'rgb' else 'scan colours'})",
                 fontsize=5.5, va="center", color=INK)
-    # orientation symbol at the right end of the strip
-    cx, cy, r = x + w - 17.0, y + h / 2 + 1.0, 9.0
+    # orientation symbol at the right end of the strip (smaller in a low strip: the N inside it)
+    r = 9.0 if not low else min(9.0, (h - 8.0) / 2.6)
+    cx, cy = x + w - 17.0, y + h / 2 + (1.0 if not low else -1.0)
     if dw.is_plan(plane):
         north = dw.north_in_drawing(plane) or (0.0, 1.0)
         _north_arrow(ax, cx, cy, r, north, Polygon, Circle)
