@@ -69,21 +69,33 @@ def test_every_class_is_registered_in_the_one_loop():
     assert blender.classes.index(props.XSECTION_PG_object) < blender.classes.index(operators.classes[0])
 
 
-def test_every_operator_is_undoable():
+#: operators that only write files (and leave the presentation cameras): no undo step
+FILE_ONLY = {"xsection.render", "xsection.export_svg", "xsection.export_dxf", "xsection.export_sheet"}
+
+
+def test_operators_that_change_the_scene_are_undoable_and_file_writers_are_not():
     for cls in operators.classes:
-        assert {'REGISTER', 'UNDO'} <= set(cls.bl_options), cls.bl_idname
+        if cls.bl_idname in FILE_ONLY:
+            assert set(cls.bl_options) == {'REGISTER'}, cls.bl_idname
+        else:
+            assert {'REGISTER', 'UNDO'} <= set(cls.bl_options), cls.bl_idname
+    long = {cls.bl_idname for cls in operators.classes if getattr(cls, "job", None) is not None}
+    assert long == {"xsection.import_cloud", "xsection.section", "xsection.density", "xsection.series"}
 
 
 def test_stable_scripting_api_is_there():
     for name in ("import_cloud", "add_section_plane", "section", "render", "auto_orient",
                  "view_preset", "step_plane", "display_mode", "fit_camera", "density", "evaluate",
-                 "section_curve", "export_svg", "export_dxf", "export_sheet", "backdrop", "series"):
+                 "section_curve", "export_svg", "export_dxf", "export_sheet", "backdrop", "series",
+                 "compare_mesh"):
         assert hasattr(bpy.ops.xsection, name), name
     rna = bpy.ops.xsection.render.get_rna_type().properties
     assert {"filepath", "view", "engine", "backdrop"} <= set(rna.keys())
     want = {"import_cloud": {"max_points", "proxy_seed"},
             "density": {"cloud", "fraction", "rule", "sample", "use_source", "directory", "slice_map", "plane"},
             "evaluate": {"plane", "mesh", "open_mode", "mesh_rule", "directory", "show_overlay"},
+            "compare_mesh": {"plane", "mesh", "open_mode", "mesh_rule", "seen", "directory", "show_overlay"},
+            "add_section_plane": {"plane", "space", "height", "axis", "origin", "normal", "up", "cloud"},
             "section_curve": {"plane", "tolerance_px"},
             "export_svg": {"filepath", "plane", "scale", "tolerance_px", "backdrop", "depth_limit", "shade"},
             "export_dxf": {"filepath", "plane", "scale", "dxf_coords", "backdrop"},
@@ -168,6 +180,10 @@ class _Layout:
         assert name in data.bl_rna.properties, f"{type(data).__name__} has no property {name}"
         self.log.append(("prop", name))
 
+    def prop_search(self, data, name, search_data, search_name, **k):
+        self.prop(data, name)
+        assert search_name in search_data.bl_rna.properties, search_name
+
     def operator(self, idname, **k):
         mod, op = idname.split(".")
         assert hasattr(getattr(bpy.ops, mod), op), idname
@@ -204,4 +220,5 @@ def test_panels_draw_every_setting(room, select):
             assert name in props_drawn, name
         assert ("operator", "xsection.section") in drawn
     if select == "cloud":
-        assert {"point_radius", "display_mode", "display_ratio", "plane"} <= props_drawn
+        assert {"point_radius", "display_mode", "display_ratio", "plane", "size_unit", "color_by",
+                "solid_colors"} <= props_drawn

@@ -12,6 +12,9 @@
   point of the file.  Optionally the density files (``core.analysis.density.write_density``)
   and, with a section plane, the per-pixel spacing map of the slice as an
   image at the cut.
+* :func:`compare` — *Compare with Mesh*: the cloud's point section against the exact
+  cut of a separate mesh object (a model) on the same grid, with the boundary
+  distances where the scan saw it (``core.analysis.meshsection.evaluate_model``);
 * :func:`evaluate` — a mesh object (with faces) against a section plane
   (``core.analysis.meshsection.evaluate_mesh``: the point section of its vertices
   against the exact section of its faces, on the same grid), the evaluation
@@ -34,11 +37,13 @@ from ..core.io.readers import open_cloud
 from . import cloud as cloud_mod
 from . import coords, nodes
 from . import section as section_mod
-from .util import Log
+from .util import Job, Log, abspath
 
 DENSITY_KEY = "xsection_density"
 EVALUATION_KEY = "xsection_evaluation"
 OVERLAY_PREFIX = "Evaluation "
+COMPARISON_KEY = "xsection_comparison"
+COMPARISON_PREFIX = "Comparison "
 SPACING_PREFIX = "Spacing "
 RULES = {'ROBUST': "robust", 'THESIS': "thesis"}
 
@@ -48,7 +53,7 @@ def _density_source(cloud_obj, use_source: bool, log: Log):
     """(source to analyse, index of the mesh's vertices in it, label)."""
     total = coords.proxy_of(cloud_obj)
     me = cloud_obj.data
-    path = bpy.path.abspath(coords.source_of(cloud_obj))
+    path = abspath(coords.source_of(cloud_obj))
     if total and use_source:
         index = cloud_mod.get_point_attribute(me, cloud_mod.SOURCE_INDEX_ATTR, np.int64)
         if index is None:
@@ -73,9 +78,20 @@ def density(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str 
             sample: int = 0, use_source: bool = True, directory: str = "", slice_plane=None,
             log: Optional[Log] = None, progress=None) -> dict:
     """Spacing statistics, peak density and the key-4 highlight of a cloud object
-    (see the module docstring); returns the summary stored on the object."""
+    (see the module docstring); returns the summary stored on the object
+    (:func:`density_job`, run now)."""
+    job = density_job(context, cloud_obj, fraction, rule, sample, use_source, directory, slice_plane, log)
+    job.listener = progress
+    return job.run()
+
+
+def density_job(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str = 'ROBUST',
+                sample: int = 0, use_source: bool = True, directory: str = "", slice_plane=None,
+                log: Optional[Log] = None) -> Job:
+    """The density analysis as a :class:`~.util.Job`: the analysis and every shown point's
+    spacing in the compute part; the files, the slice image and the attributes in the
+    apply part."""
     log = log or Log()
-    say = progress or (lambda f, m="": None)
     if not 0.0 < fraction <= 1.0:
         raise XSectionError(f"the sparse fraction must be in (0, 1], got {fraction}")
     if rule not in RULES:
@@ -90,62 +106,70 @@ def density(context, cloud_obj, fraction: float = dn.SPARSE_FRACTION, rule: str 
             raise XSectionError(f"section plane '{slice_plane.name}' belongs to another cloud")
         plane = coords.plane_from_object(slice_plane, cloud_obj)
         params = slice_plane.xsection.section.to_params()
-    rep = dn.analyse(src, plane, params, sample=sample or None, fraction=fraction,
-                     progress=lambda f, m: say(0.85 * f, m), name=cloud_obj.name)
-    ps = rep.spacing
-    thr = dn.sparse_threshold(ps, fraction, core_rule)
-    # every shown point's spacing, in the mesh's vertex order
-    if index is None:
-        spacing = ps.spacing
-    else:
-        spacing = ps.spacing[index].astype(np.float32)
-        todo = ~np.isfinite(spacing)
-        if todo.any():       # sampled out of the statistics: measure those against the whole file
-            from ..core.neighbours import nn_distance
-            spacing[todo] = nn_distance(rep.xyz, index[todo])
-    with np.errstate(invalid="ignore"):
-        sparse = spacing > thr
     me = cloud_obj.data
-    if len(spacing) != len(me.vertices):      # pragma: no cover - a mesh edited since the import
-        raise XSectionError(f"the mesh has {len(me.vertices)} vertices, the analysis {len(spacing)}")
-    info = rep.info
-    st = info["spacing"]["inliers" if core_rule == "robust" else "all"]
-    pk = info["peak_density"]["robust"]
-    summary = {"used": used, "points": int(info["source"]["points"]),
-               "measured": int(info["spacing"]["measured_points"]),
-               "sampled": bool(info["spacing"]["sampled"]), "rule": core_rule, "fraction": float(fraction),
-               "mode_m": float(st["mode_m"]), "median_m": float(st["median_m"]),
-               "mean_m": float(st["mean_m"]), "p75_m": float(st["p75_m"]), "max_m": float(st["max_m"]),
-               "threshold_m": float(thr), "sparse_shown": int(np.count_nonzero(sparse)),
-               "sparse_points": int(info["sparse"][core_rule]["points"]),
-               "peak_points_per_bin": int(pk["peak_points_per_bin"]),
-               "peak_points_per_m3": float(pk["peak_points_per_m3"]),
-               "bin_size_m": [float(x) for x in pk["bin_size_m"]], "directory": ""}
-    # what can fail (files, the slice image) before the cloud is touched
-    if directory:
-        out = os.path.abspath(bpy.path.abspath(directory))
-        files = dn.write_density(rep, out, fraction, core_rule)
-        summary["directory"] = os.path.dirname(files["density.json"])
-    if rep.slice is not None:
-        _place_spacing_map(slice_plane, cloud_obj, plane, rep.slice)
-        summary["slice_free_ends"] = int(rep.slice.info["free_ends"])
-        summary["slice_bridge_m"] = float(rep.slice.info["bridge_m"])
-    say(0.95, "attributes")
-    cloud_mod.set_point_attribute(me, nodes.SPACING_ATTR, spacing, 'FLOAT')
-    cloud_mod.set_point_attribute(me, nodes.SPARSE_ATTR, sparse, 'BOOLEAN')
-    cloud_obj[DENSITY_KEY] = summary
-    me.update()
-    cloud_obj.update_tag()
-    what = {"source": "the source file", "proxy": "the display proxy", "mesh": "the mesh"}[used]
-    log.info(f"density {cloud_obj.name} ({what}, {summary['points']:,} points"
-             f"{', spacing of a sample' if summary['sampled'] else ''}): spacing mode "
-             f"{summary['mode_m'] * 100:.2f} cm, median {summary['median_m'] * 100:.2f} cm, "
-             f"mean {summary['mean_m'] * 100:.2f} cm, p75 {summary['p75_m'] * 100:.2f} cm, "
-             f"max {summary['max_m'] * 100:.2f} cm; peak {summary['peak_points_per_m3']:,.0f} points/m³; "
-             f"{summary['sparse_shown']} shown points sparse (> {thr * 100:.2f} cm)"
-             + (f" -> {summary['directory']}" if summary["directory"] else ""))
-    say(1.0, "done")
-    return summary
+    n_vertices = len(me.vertices)
+    out_dir = abspath(directory) if directory else ""
+
+    def compute(progress):
+        rep = dn.analyse(src, plane, params, sample=sample or None, fraction=fraction,
+                         progress=lambda f, m: progress(0.85 * f, m), name=cloud_obj.name)
+        ps = rep.spacing
+        thr = dn.sparse_threshold(ps, fraction, core_rule)
+        # every shown point's spacing, in the mesh's vertex order
+        if index is None:
+            spacing = ps.spacing
+        else:
+            spacing = ps.spacing[index].astype(np.float32)
+            todo = ~np.isfinite(spacing)
+            if todo.any():       # sampled out of the statistics: measure those against the whole file
+                from ..core.neighbours import nn_distance
+                progress(0.9, "spacing of the shown points")
+                spacing[todo] = nn_distance(rep.xyz, index[todo])
+        with np.errstate(invalid="ignore"):
+            sparse = spacing > thr
+        return rep, thr, spacing, sparse
+
+    def apply(computed):
+        rep, thr, spacing, sparse = computed
+        if len(spacing) != n_vertices or len(me.vertices) != n_vertices:  # pragma: no cover - mesh edited
+            raise XSectionError(f"the mesh has {len(me.vertices)} vertices, the analysis {len(spacing)}")
+        info = rep.info
+        st = info["spacing"]["inliers" if core_rule == "robust" else "all"]
+        pk = info["peak_density"]["robust"]
+        summary = {"used": used, "points": int(info["source"]["points"]),
+                   "measured": int(info["spacing"]["measured_points"]),
+                   "sampled": bool(info["spacing"]["sampled"]), "rule": core_rule, "fraction": float(fraction),
+                   "mode_m": float(st["mode_m"]), "median_m": float(st["median_m"]),
+                   "mean_m": float(st["mean_m"]), "p75_m": float(st["p75_m"]), "max_m": float(st["max_m"]),
+                   "threshold_m": float(thr), "sparse_shown": int(np.count_nonzero(sparse)),
+                   "sparse_points": int(info["sparse"][core_rule]["points"]),
+                   "peak_points_per_bin": int(pk["peak_points_per_bin"]),
+                   "peak_points_per_m3": float(pk["peak_points_per_m3"]),
+                   "bin_size_m": [float(x) for x in pk["bin_size_m"]], "directory": ""}
+        # what can fail (files, the slice image) before the cloud is touched
+        if out_dir:
+            files = dn.write_density(rep, out_dir, fraction, core_rule)
+            summary["directory"] = os.path.dirname(files["density.json"])
+        if rep.slice is not None:
+            _place_spacing_map(slice_plane, cloud_obj, plane, rep.slice)
+            summary["slice_free_ends"] = int(rep.slice.info["free_ends"])
+            summary["slice_bridge_m"] = float(rep.slice.info["bridge_m"])
+        cloud_mod.set_point_attribute(me, nodes.SPACING_ATTR, spacing, 'FLOAT')
+        cloud_mod.set_point_attribute(me, nodes.SPARSE_ATTR, sparse, 'BOOLEAN')
+        cloud_obj[DENSITY_KEY] = summary
+        me.update()
+        cloud_obj.update_tag()
+        what = {"source": "the source file", "proxy": "the display proxy", "mesh": "the mesh"}[used]
+        log.info(f"density {cloud_obj.name} ({what}, {summary['points']:,} points"
+                 f"{', spacing of a sample' if summary['sampled'] else ''}): spacing mode "
+                 f"{summary['mode_m'] * 100:.2f} cm, median {summary['median_m'] * 100:.2f} cm, "
+                 f"mean {summary['mean_m'] * 100:.2f} cm, p75 {summary['p75_m'] * 100:.2f} cm, "
+                 f"max {summary['max_m'] * 100:.2f} cm; peak {summary['peak_points_per_m3']:,.0f} points/m³; "
+                 f"{summary['sparse_shown']} shown points sparse (> {thr * 100:.2f} cm)"
+                 + (f" -> {summary['directory']}" if summary["directory"] else ""))
+        return summary
+
+    return Job(f"Density {cloud_obj.name}", compute, apply)
 
 
 def spacing_rgba(sl) -> np.ndarray:
@@ -211,7 +235,7 @@ def mesh_cloud(mesh_obj, cloud_obj, depsgraph=None) -> PointCloud:
 def evaluation_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
     """``directory``, else ``evaluation/`` inside the plane's section folder."""
     if directory:
-        return os.path.abspath(bpy.path.abspath(directory))
+        return abspath(directory)
     return os.path.join(section_mod.output_dir(plane_obj, "", log), "evaluation")
 
 
@@ -258,6 +282,72 @@ def evaluate(context, plane_obj, mesh_obj, open_mode: str = 'CLOSED', rule: str 
     return ev
 
 
+def comparison_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
+    """``directory``, else ``comparison/`` inside the plane's section folder."""
+    if directory:
+        return abspath(directory)
+    return os.path.join(section_mod.output_dir(plane_obj, "", log), "comparison")
+
+
+def _check_mesh(mesh_obj) -> None:
+    if mesh_obj is None:
+        raise XSectionError("no mesh to compare with: choose one (Mesh Evaluation > Mesh) or select it")
+    if mesh_obj.xsection.role != 'NONE':
+        raise XSectionError(f"'{mesh_obj.name}' is an xsection {mesh_obj.xsection.role.lower()}, "
+                            f"not a mesh to compare with")
+
+
+def compare(context, plane_obj, mesh_obj, open_mode: str = 'CLOSED', rule: str = 'NONZERO',
+            seen: float = 0.05, directory: str = "", show_overlay: bool = True, log: Optional[Log] = None,
+            progress=None):
+    """*Compare with Mesh*: the point section of the plane's cloud (its source file at full
+    resolution) against the exact cut of any triangle mesh object (an IFC-derived, CAD or
+    photogrammetry model in the cloud's coordinates), on one grid
+    (``core.analysis.meshsection.evaluate_model``): IoU, FP/FN, the boundary distances
+    where the scan saw the model, the files (``write_evaluation``) in ``comparison/`` of
+    the section folder, the result on the plane (``plane["xsection_comparison"]``) and
+    the overlay at the cut (*Comparison <plane>*).  Returns the core ``MeshEvaluation``."""
+    from ..core.analysis.meshsection import evaluate_model, write_evaluation
+    log = log or Log()
+    say = progress or (lambda f, m="": None)
+    cloud_obj = section_mod.plane_cloud(plane_obj)
+    _check_mesh(mesh_obj)
+    plane = coords.plane_from_object(plane_obj, cloud_obj)
+    params = plane_obj.xsection.section.to_params()
+    model = mesh_cloud(mesh_obj, cloud_obj)
+    src = section_mod.source_for(cloud_obj, log)
+    say(0.05, "sectioning")
+    ev = evaluate_model(src, model, plane, params, open_mode=open_mode.lower(), rule=rule.lower(),
+                        seen_m=float(seen), progress=lambda f, m: say(0.05 + 0.75 * f, m))
+    ev.section.source.update(section_mod.describe_source(cloud_obj, src))
+    ev.model["blender_object"] = mesh_obj.name
+    out = comparison_dir(plane_obj, directory, log)
+    files = write_evaluation(ev, out)
+    say(0.9, "placing the overlay")
+    if show_overlay:
+        place_overlay(plane_obj, cloud_obj, ev, COMPARISON_PREFIX)
+    m = ev.metrics
+    bd = ev.boundary.to_dict()
+    seen_d = bd["seen"]
+    plane_obj[COMPARISON_KEY] = {
+        "mesh": mesh_obj.name, "iou": float(m["iou"]), "fp": int(m["fp"]), "fn": int(m["fn"]),
+        "intersection": int(m["intersection"]), "precision": float(m["precision"]),
+        "recall": float(m["recall"]), "seen_share": float(bd["seen_share"]),
+        "seen_pixels": int(seen_d["pixels"]), "median_m": float(seen_d.get("median_m", float("nan"))),
+        "p95_m": float(seen_d.get("p95_m", float("nan"))), "within_5cm": float(seen_d.get("within_5cm", 0.0)),
+        "open_mode": open_mode.lower(), "rule": rule.lower(), "directory": os.path.dirname(files["evaluation.json"])}
+    for w in ev.to_dict()["warnings"]:
+        log.warning(w)
+    where = (f"boundary where the scan saw the mesh ({100 * bd['seen_share']:.0f}% of it): median "
+             f"{seen_d['median_m'] * 100:.1f} cm, p95 {seen_d['p95_m'] * 100:.1f} cm, "
+             f"{100 * seen_d['within_5cm']:.0f}% within 5 cm" if seen_d["pixels"] else
+             "the scan saw none of the mesh's boundary")
+    log.info(f"comparison {cloud_obj.name} / {mesh_obj.name} on {plane_obj.name}: IoU {m['iou']:.4f} "
+             f"(FP {m['fp']}, FN {m['fn']} px); {where} -> {os.path.dirname(files['evaluation.json'])}")
+    say(1.0, "done")
+    return ev
+
+
 def overlay_rgba(ev) -> np.ndarray:
     """The Figure 7 overlay (green both, red point-only, blue mesh-only) with the
     pixels in neither transparent."""
@@ -266,9 +356,9 @@ def overlay_rgba(ev) -> np.ndarray:
     return np.dstack([rgb, alpha])
 
 
-def place_overlay(plane_obj, cloud_obj, ev):
+def place_overlay(plane_obj, cloud_obj, ev, prefix: str = OVERLAY_PREFIX):
     """The overlay as an image quad on the evaluation's frame, just in front of the cut."""
-    name = OVERLAY_PREFIX + plane_obj.name
+    name = prefix + plane_obj.name
     old = bpy.data.objects.get(name)
     image = section_mod.image_from_rgba(name + " (new)", overlay_rgba(ev))
     f = ev.section.frame

@@ -35,14 +35,15 @@ from typing import List, Optional
 import bpy
 import numpy as np
 
-from ..core.drawings.writers import check_sheet, pick_scale, write_outline
+from ..core.drawings.sheet import pick_layout
+from ..core.drawings.writers import check_sheet, write_outline
 from ..core.errors import XSectionError
 from ..core.io.export import read_section
 from ..core.section.plane import AXIS_NAMES, Plane
 from ..core.section.raster import Frame
 from . import coords
 from . import section as section_mod
-from .util import Log, collection_of, node_tree
+from .util import Job, Log, abspath, collection_of, node_tree
 
 OUTLINE_PREFIX = "Outline "
 BACKDROP_PREFIX = "Backdrop "
@@ -166,10 +167,10 @@ def section_curve(context, plane_obj, tolerance_px: float = 0.5, log: Optional[L
 
 
 # -- exports ------------------------------------------------------------------------------------
-def _out_path(filepath: str, ext: str) -> str:
-    if not filepath:
-        raise XSectionError(f"no file to export to (give a {ext} path)")
-    path = os.path.abspath(bpy.path.abspath(filepath))
+def _out_path(filepath: str, ext: str, default: str) -> str:
+    """``filepath`` made absolute (``//``: the .blend's folder, see :func:`.util.abspath`),
+    else ``default`` (in the section folder)."""
+    path = abspath(filepath) if filepath else default
     if os.path.isdir(path):
         raise XSectionError(f"{path} is a folder: give a {ext} file")
     return path
@@ -186,9 +187,9 @@ def _drawing_outline(cur: Current, tolerance_px: float, backdrop: bool, spec: Op
 def export_svg(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
                backdrop: bool = True, spec: Optional[dict] = None, log: Optional[Log] = None) -> str:
     log = log or Log()
-    path = _out_path(filepath, ".svg")
-    scale = _check_scale(scale)
     cur = Current(plane_obj)
+    path = _out_path(filepath, ".svg", os.path.join(cur.dir, "outline.svg"))
+    scale = _check_scale(scale)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     out = write_outline(outline, cur.meta, cur.dir, svg=path, scale=scale, use_backdrop=backdrop)[0]
     log.info(f"SVG {plane_obj.name} at 1:{scale:g}: {len(outline)} regions"
@@ -200,10 +201,10 @@ def export_dxf(context, plane_obj, filepath: str, scale: float = 100.0, toleranc
                dxf_coords: str = 'BOTH', backdrop: bool = True, spec: Optional[dict] = None,
                log: Optional[Log] = None) -> str:
     log = log or Log()
-    path = _out_path(filepath, ".dxf")
+    cur = Current(plane_obj)
+    path = _out_path(filepath, ".dxf", os.path.join(cur.dir, "outline.dxf"))
     scale = _check_scale(scale)
     coords_mode = DXF_COORDS.get(dxf_coords, str(dxf_coords).lower())
-    cur = Current(plane_obj)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     out = write_outline(outline, cur.meta, cur.dir, dxf=path, scale=scale, dxf_coords=coords_mode,
                         use_backdrop=backdrop)[0]
@@ -247,33 +248,37 @@ def need_matplotlib() -> None:
         matplotlib.use("agg")
 
 
-def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_scale: bool = False,
-                 paper: str = "A3", landscape: bool = True, dpi: int = 200, title: str = "",
+def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_scale: bool = True,
+                 paper: str = "A3", landscape: Optional[bool] = None, dpi: int = 200, title: str = "",
                  grid: bool = True, backdrop: bool = True, write_pdf: bool = True, write_png: bool = True,
                  tolerance_px: float = 0.5, spec: Optional[dict] = None,
                  log: Optional[Log] = None) -> List[str]:
-    """A PDF and/or PNG sheet of the current section (``filepath``'s stem for both)."""
+    """A PDF and/or PNG sheet of the current section (``filepath``'s stem for both).
+
+    ``fit_scale``: the largest standard scale at which the drawing (and its backdrop)
+    fits the paper, else ``scale`` (drawn cropped, with a warning, when it does not
+    fit).  ``landscape`` None: the orientation that holds the drawing larger
+    (:func:`~xsection_addon.core.drawings.sheet.pick_layout`)."""
     from ..core.drawings import sheet as sh
     log = log or Log()
     if not (write_pdf or write_png):
         raise XSectionError("choose PDF and/or PNG for the sheet")
     check_sheet(paper, dpi)
-    path = _out_path(filepath, ".pdf")
+    cur = Current(plane_obj)
+    path = _out_path(filepath, ".pdf", os.path.join(cur.dir, "sheet.pdf"))
     stem = os.path.splitext(path)[0]
     need_matplotlib()
-    cur = Current(plane_obj)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     bd = cur.backdrop_image() if backdrop else None
-    if fit_scale:
-        scale = pick_scale("fit", outline, paper, landscape)
-    scale = _check_scale(scale)
+    scale, landscape = pick_layout("fit" if fit_scale else _check_scale(scale), outline, paper, landscape, bd)
     res = sh.render_sheet(outline, cur.meta, pdf=stem + ".pdf" if write_pdf else None,
                           png=stem + ".png" if write_png else None, paper=paper, landscape=landscape,
                           scale=scale, backdrop=bd, backdrop_info=cur.backdrop_info() if bd is not None else None,
                           grid=grid, title=title or None, dpi=dpi, fill=cur.fill)
     for w in res.warnings:
         log.warning(w)
-    log.info(f"sheet {plane_obj.name}: {res.paper} at 1:{res.scale:g} -> {', '.join(res.files)}")
+    log.info(f"sheet {plane_obj.name}: {res.paper} at 1:{res.scale:g}"
+             f"{' (the largest standard scale that fits)' if fit_scale else ''} -> {', '.join(res.files)}")
     return list(res.files)
 
 
@@ -348,7 +353,7 @@ def series_planes(base: Plane, start: float, stop: float, step: float):
 def series_dir(plane_obj, directory: str = "", log: Optional[Log] = None) -> str:
     d = directory or plane_obj.xsection.drawing.series_directory
     if d:
-        return os.path.abspath(bpy.path.abspath(d))
+        return abspath(d)
     return section_mod.output_dir(plane_obj, "", log) + "_series"
 
 
@@ -358,10 +363,21 @@ def series(context, plane_obj, start: float, stop: float, step: float, frame_mod
     """Parallel sections along the plane's normal from ``start`` to ``stop`` (offsets
     in metres) every ``step``, from one pass over the cloud (``core.runs.series.run_series``);
     with ``place='SCENE'`` each section is placed at its cut (a collection
-    ``Series <plane>``).  Returns the core ``SeriesResult``."""
+    ``Series <plane>``).  Returns the core ``SeriesResult`` (:func:`series_job`, run now)."""
+    job = series_job(context, plane_obj, start, stop, step, frame_mode, place, backdrop, directory, stages,
+                     spec, log)
+    job.listener = progress
+    return job.run()
+
+
+def series_job(context, plane_obj, start: float, stop: float, step: float, frame_mode: str = 'COMMON',
+               place: str = 'SCENE', backdrop: bool = False, directory: str = "", stages: bool = True,
+               spec: Optional[dict] = None, log: Optional[Log] = None) -> Job:
+    """The series as a :class:`~.util.Job`: the pass over the cloud and the files (written
+    into a staged folder, moved into place at the end: a cancelled series leaves nothing) in
+    the compute part, the sections placed in the scene in the apply part."""
     from ..core.runs.series import BackdropSpec, run_series
     log = log or Log()
-    say = progress or (lambda f, m="": None)
     cloud_obj = section_mod.plane_cloud(plane_obj)
     base = coords.plane_from_object(plane_obj, cloud_obj)
     planes = series_planes(base, float(start), float(stop), float(step))
@@ -376,22 +392,23 @@ def series(context, plane_obj, start: float, stop: float, step: float, frame_mod
     describe = {"blender_plane": plane_obj.name, "from": float(start), "to": float(stop), "step": float(step),
                 "offsets_along": "normal", "origin": base.origin.tolist(), "normal": base.normal.tolist(),
                 "sectioned": used}
-    res = run_series(src, planes, out, params, frame_mode=frame_mode.lower(), backdrop=bspec,
-                     stages=stages, progress=lambda f, m: say(0.9 * f, m) if place == 'SCENE' else say(f, m),
-                     describe=describe)
-    for w in res.warnings:
-        log.warning(w)
-    placed = []
-    if place == 'SCENE':
-        say(0.9, "placing the sections")
-        placed = place_series(context, plane_obj, cloud_obj, res)
-    n = len(res.sections)
-    empty = sum(1 for e in res.sections if e["empty"])
-    log.info(f"series {plane_obj.name}: {n} sections ({empty} empty) from the "
-             f"{section_mod.source_label(used)}, one scan {res.index['timings_s'].get('scan', 0):.2f} s, "
-             f"frame {frame_mode.lower()}{', placed in the scene' if placed else ''} -> {res.out_dir}")
-    say(1.0, "done")
-    return res
+
+    def compute(progress):
+        return run_series(src, planes, out, params, frame_mode=frame_mode.lower(), backdrop=bspec,
+                          stages=stages, progress=progress, describe=describe)
+
+    def apply(res):
+        for w in res.warnings:
+            log.warning(w)
+        placed = place_series(bpy.context, plane_obj, cloud_obj, res) if place == 'SCENE' else []
+        n = len(res.sections)
+        empty = sum(1 for e in res.sections if e["empty"])
+        log.info(f"series {plane_obj.name}: {n} sections ({empty} empty) from the "
+                 f"{section_mod.source_label(used)}, one scan {res.index['timings_s'].get('scan', 0):.2f} s, "
+                 f"frame {frame_mode.lower()}{', placed in the scene' if placed else ''} -> {res.out_dir}")
+        return res
+
+    return Job(f"Series {plane_obj.name}", compute, apply)
 
 
 def place_series(context, plane_obj, cloud_obj, res) -> list:

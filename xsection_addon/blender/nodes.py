@@ -21,16 +21,20 @@ Workbench draws a point cloud in a single material colour (its "Attribute"
 colour type falls back to the object colour for non-meshes), so for
 Workbench renders the ``Palette`` input switches to a branch that splits the
 points by their ``xs_palette`` index into one instance per palette
-material (see :func:`.cloud.compute_palette`).  Cycles and EEVEE read the
-``Col`` attribute in every one of these materials.
+material (see :func:`.cloud.compute_palette`); the palette is on in the viewport too
+(*Solid Colours*), so Solid shading shows the cloud's colours.  Cycles and EEVEE
+(Material preview) read the ``xs_color`` attribute (the colours shown: the file's
+``Col`` or a scalar's ramp, :func:`apply_display`) in every one of these
+materials.
 """
 from __future__ import annotations
 
 from typing import Dict, Optional, Sequence
 
 import bpy
+import numpy as np
 
-from .cloud import COLOR_ATTR, PALETTE_ATTR
+from .cloud import DISPLAY_ATTR, PALETTE_ATTR
 from .util import node_tree, srgb_to_linear
 
 MODIFIER_NAME = "XSection Points"
@@ -64,7 +68,7 @@ def _principled_attribute_material(name: str, display_rgb, roughness=0.9):
     bsdf = nt.nodes.get("Principled BSDF")
     attr = nt.nodes.new("ShaderNodeAttribute")
     attr.attribute_type = 'GEOMETRY'
-    attr.attribute_name = COLOR_ATTR
+    attr.attribute_name = DISPLAY_ATTR
     attr.location = (-300, 200)
     nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
     bsdf.inputs["Roughness"].default_value = roughness
@@ -74,7 +78,8 @@ def _principled_attribute_material(name: str, display_rgb, roughness=0.9):
 
 
 def points_material():
-    """The shared point material: base colour from the ``Col`` attribute."""
+    """The shared point material: base colour from the ``xs_color`` attribute (what the cloud
+    shows: its file colours or a scalar's ramp)."""
     mat = bpy.data.materials.get(POINTS_MATERIAL)
     if mat is None:
         mat = _principled_attribute_material(POINTS_MATERIAL, (0.42, 0.40, 0.36))
@@ -301,7 +306,8 @@ def set_palette_branch(ng, materials: Sequence) -> None:
         b.link(sm.outputs[0], join.inputs[0])
         for n in (cmp, s, sm):
             n[_PALETTE_TAG] = 1
-        rest = s.outputs["Inverted"]
+        # every group from the whole geometry: copying each point once (chaining the
+        # inverted rest copied it up to 48 times: 3.5 s instead of 0.x s at 5 M points)
     b.link(join.outputs[0], sw.inputs["True"])
 
 
@@ -417,6 +423,31 @@ def apply_palette(obj, centres) -> list:
     set_palette_branch(mod.node_group, mats)
     obj.update_tag()
     return mats
+
+
+def apply_display(obj, palette: Optional[bool] = None, force: bool = False) -> None:
+    """Write what the cloud shows into ``xs_color`` and make its Solid palette (one material
+    per palette colour) when ``palette`` (default: its *Solid Colours*
+    setting), recomputing only what changed."""
+    from . import cloud as cloud_mod
+    c = obj.xsection.cloud
+    me = obj.data
+    want_palette = c.solid_colors if palette is None else palette
+    rgb, index, centres, key = cloud_mod.display_rgb(obj)
+    if force or obj.get("xsection_display_of") != key or cloud_mod.DISPLAY_ATTR not in me.color_attributes:
+        cloud_mod.set_byte_colors(me, cloud_mod.DISPLAY_ATTR, rgb)
+        obj["xsection_display_of"] = key
+    if want_palette and (force or obj.get(cloud_mod.PALETTE_OF_KEY) != key or PALETTE_ATTR not in me.attributes
+                         or not has_palette_branch(obj)):
+        if index is None:
+            centres, index = cloud_mod.compute_palette(rgb, cloud_mod.PALETTE_SIZE)
+        cloud_mod.set_int_attribute(me, PALETTE_ATTR, index)
+        obj[cloud_mod.PALETTE_KEY] = [int(x) for x in np.asarray(centres).reshape(-1)]
+        obj[cloud_mod.PALETTE_OF_KEY] = key
+        apply_palette(obj, np.asarray(centres, np.uint8))
+    me.update()
+    obj.update_tag()
+
 
 
 RASTER_GROUP = "XSection Raster Points"

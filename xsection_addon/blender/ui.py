@@ -75,9 +75,21 @@ class XSECTION_PT_cloud(_SectionTab, Panel):
         if shift.any():
             box.label(text="shift " + ", ".join(f"{x:.1f}" for x in shift))
         col = layout.column(align=True)
-        col.prop(c, "point_radius")
+        col.prop(c, "size_unit", expand=True)
+        col.prop(c, "point_pixels" if c.size_unit == 'PIXELS' else "point_radius")
         col.prop(c, "display_ratio")
         col.prop(c, "use_source")
+        col = layout.column(align=True)
+        col.prop_search(c, "color_by", cloud.data, "attributes", text="Colour By")
+        if c.color_by not in ("", "Col"):
+            row = col.row(align=True)
+            row.prop(c, "color_ramp", text="")
+            row.prop(c, "color_auto_range")
+            if not c.color_auto_range:
+                row = col.row(align=True)
+                row.prop(c, "color_min")
+                row.prop(c, "color_max")
+        col.prop(c, "solid_colors")
         layout.prop(c, "plane")
         row = layout.row(align=True)
         row.prop(c, "display_mode", expand=True)
@@ -213,7 +225,7 @@ class XSECTION_PT_drawings(_PlaneTab, Panel):
         box.prop(d, "dxf_coords")
         row = box.row(align=True)
         row.prop(d, "paper", text="")
-        row.prop(d, "landscape")
+        row.prop(d, "orientation", text="")
         row.prop(d, "fit_scale")
         row = box.row(align=True)
         row.prop(d, "dpi")
@@ -248,12 +260,26 @@ class XSECTION_PT_evaluation(_PlaneTab, Panel):
         row = layout.row(align=True)
         row.prop(d, "eval_open", text="")
         row.prop(d, "eval_rule", text="")
-        layout.operator("xsection.evaluate", icon='CHECKMARK').plane = plane.name
+        layout.prop(d, "compare_seen")
+        row = layout.row(align=True)
+        row.operator("xsection.compare_mesh", icon='MOD_MESHDEFORM').plane = plane.name
+        row.operator("xsection.evaluate", text="Mesh Vertices", icon='CHECKMARK').plane = plane.name
+        cmp = plane.get("xsection_comparison")
+        if cmp is not None:
+            box = layout.box()
+            col = box.column(align=True)
+            col.label(text=f"cloud vs {cmp['mesh']}: IoU {float(cmp['iou']):.4f}")
+            col.label(text=f"FP {int(cmp['fp']):,} px (scan only), FN {int(cmp['fn']):,} px (mesh only)")
+            if int(cmp["seen_pixels"]):
+                col.label(text=f"boundary where seen ({100 * float(cmp['seen_share']):.0f}%): median "
+                               f"{100 * float(cmp['median_m']):.1f} cm, p95 {100 * float(cmp['p95_m']):.1f} cm")
+                col.label(text=f"{100 * float(cmp['within_5cm']):.0f}% within 5 cm")
+            col.label(text=str(cmp["directory"]), icon='FILE_FOLDER')
         ev = plane.get("xsection_evaluation")
         if ev is not None:
             box = layout.box()
             col = box.column(align=True)
-            col.label(text=f"{ev['mesh']}: IoU {float(ev['iou']):.4f}")
+            col.label(text=f"{ev['mesh']} vertices: IoU {float(ev['iou']):.4f}")
             col.label(text=f"FP {int(ev['fp']):,} px (point only), FN {int(ev['fn']):,} px (mesh only)")
             col.label(text=str(ev["directory"]), icon='FILE_FOLDER')
 
@@ -269,6 +295,18 @@ class XSECTION_PT_render(_ClosedTab, Panel):
         layout.prop(ps, "render_resolution")
         layout.prop(ps, "render_path")
         layout.prop(ps, "render_backdrop")
+        col = layout.column(align=True)
+        row = col.row(align=True)
+        row.prop(ps, "render_poche_auto")
+        sub = row.row(align=True)
+        sub.active = not ps.render_poche_auto
+        sub.prop(ps, "render_poche", text="")
+        row = col.row(align=True)
+        row.prop(ps, "render_outline")
+        sub = row.row(align=True)
+        sub.active = ps.render_outline
+        sub.prop(ps, "render_outline_color", text="")
+        col.prop(ps, "render_cavity")
         op = layout.operator("xsection.render", icon='RENDER_STILL')
         op.view, op.engine, op.resolution = ps.render_view, ps.render_engine, ps.render_resolution
         op.filepath = ps.render_path

@@ -100,6 +100,41 @@ def sheet_layout(paper: str, landscape: bool):
     return (W, H), draw, title, legend
 
 
+def pick_layout(scale, outline: Outline, paper: str, landscape: Optional[bool] = None,
+                backdrop=None) -> Tuple[float, bool]:
+    """``(scale, landscape)`` of a sheet.
+
+    ``scale`` is a number (kept: a drawing too big for the paper at it is drawn
+    cropped, with a warning) or ``"fit"``: the largest standard scale at which the
+    drawing's content (the cut plus 0.5 m, and the non-white part of ``backdrop``,
+    the RGB elevation on the outline's frame, as :func:`render_sheet` frames it) fits the drawing area.  ``landscape`` None chooses the orientation: the one
+    whose fitting scale is larger (a tall plan goes on a portrait sheet), landscape
+    when both fit the same; with a number scale, the one the drawing fits at that
+    scale, landscape when both or neither do.
+    """
+    bd = dw.backdrop_bounds(backdrop, outline.frame) if backdrop is not None else None
+    ext = dw.content_extent(outline.bounds(), outline.frame, bd)
+    size = (ext[2] - ext[0], ext[3] - ext[1])
+
+    def area(ls):
+        _, draw, _, _ = sheet_layout(paper, ls)
+        return draw[2] - 2 * PAD, draw[3] - 2 * PAD
+
+    options = [True, False] if landscape is None else [bool(landscape)]
+    if scale != "fit":
+        s = float(scale)
+        fits = [ls for ls in options if all(size[k] * dw.mm_per_m(s) <= area(ls)[k] + 1e-6 for k in (0, 1))]
+        return s, (fits[0] if fits else options[0])
+    best = None
+    for ls in options:                       # landscape first: it wins a tie
+        s = dw.fitting_scale(size, area(ls))
+        if s is not None and (best is None or s < best[0]):
+            best = (s, ls)
+    if best is None:
+        raise XSectionError(f"no standard scale up to 1:10000 fits the section on {paper}")
+    return float(best[0]), best[1]
+
+
 def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: Optional[str] = None,
                  paper: str = "A3", landscape: bool = True, scale: float = 100.0,
                  backdrop: Optional[np.ndarray] = None, backdrop_info: Optional[dict] = None,
@@ -341,18 +376,22 @@ def _legend(ax, rect, plane, scale, k, has_backdrop, bd_info, Rectangle, Polygon
         ax.text(bx + i * seg, by - 1.4, lab, fontsize=5.5, ha="center", va="top", color=INK)
     ax.text(bx + bar.segments * seg + 2.0, by + 1.1, "m", fontsize=5.5, va="center", color=INK)
     ax.text(bx, by + 5.0, f"SCALE {dw.scale_label(scale)}", fontsize=7, weight="bold", va="bottom", color=INK)
-    # legend swatches
-    ly = y + 5.0
-    ax.add_patch(Rectangle((bx, ly), 6, 3.5, facecolor=fill, edgecolor=INK, linewidth=0.35 * PT_PER_MM))
-    ax.text(bx + 8, ly + 1.75, "cut (poché)", fontsize=5.5, va="center", color=INK)
+    # legend swatches: under the scale bar, or beside it in a low strip (narrow paper), where
+    # under it they would run into the bar's labels
+    low = h < 40.0
+    lx, ly = (bx + bar.segments * seg + 12.0, by) if low else (bx, y + 5.0)
+    ax.add_patch(Rectangle((lx, ly), 6, 3.5, facecolor=fill, edgecolor=INK, linewidth=0.35 * PT_PER_MM))
+    ax.text(lx + 8, ly + 1.75, "cut (poché)", fontsize=5.5, va="center", color=INK)
     if has_backdrop:
+        bx2, by2 = (lx, ly - 6.0) if low else (lx + 32, ly)
         for j, g in enumerate(("#464646", "#8c8c8c", "#d2d2d2")):
-            ax.add_patch(Rectangle((bx + 32 + j * 2.2, ly), 2.2, 3.5, facecolor=g, edgecolor="none"))
+            ax.add_patch(Rectangle((bx2 + j * 2.2, by2), 2.2, 3.5, facecolor=g, edgecolor="none"))
         lim = f"{bd_info['depth_limit']:g} m" if bd_info else ""
-        ax.text(bx + 40, ly + 1.75, f"beyond the cut, to {lim} ({'near dark, far light' if (bd_info or {}).get('shade') != 'rgb' else 'scan colours'})",
+        ax.text(bx2 + 8, by2 + 1.75, f"beyond the cut, to {lim} ({'near dark, far light' if (bd_info or {}).get('shade') != 'rgb' else 'scan colours'})",
                 fontsize=5.5, va="center", color=INK)
-    # orientation symbol at the right end of the strip
-    cx, cy, r = x + w - 17.0, y + h / 2 + 1.0, 9.0
+    # orientation symbol at the right end of the strip (smaller in a low strip: the N inside it)
+    r = 9.0 if not low else min(9.0, (h - 8.0) / 2.6)
+    cx, cy = x + w - 17.0, y + h / 2 + (1.0 if not low else -1.0)
     if dw.is_plan(plane):
         north = dw.north_in_drawing(plane) or (0.0, 1.0)
         _north_arrow(ax, cx, cy, r, north, Polygon, Circle)
@@ -403,10 +442,13 @@ def _view_key(ax, cx, cy, r, plane, Polygon, Circle):
 
 def sheet_from_section(section_dir: str, pdf: Optional[str] = None, png: Optional[str] = None,
                        tolerance: Optional[float] = None, use_backdrop: bool = True, **kw) -> SheetResult:
-    """Sheet of a section directory (its ``backdrop.png`` under the poché if present)."""
+    """Sheet of a section directory (its ``backdrop.png`` under the poché if present); ``scale``
+    and ``landscape`` as :func:`pick_layout` (default: the largest fitting scale, either way)."""
     from .backdrop import read_backdrop, read_backdrop_info
     from .vector import outline_from_section
     outline, meta = outline_from_section(section_dir, tolerance)
     bd = read_backdrop(section_dir) if use_backdrop else None
     info = read_backdrop_info(section_dir) if bd is not None else None
+    kw["scale"], kw["landscape"] = pick_layout(kw.get("scale", "fit"), outline, kw.get("paper", "A3"),
+                                               kw.get("landscape"), bd)
     return render_sheet(outline, meta, pdf=pdf, png=png, backdrop=bd, backdrop_info=info, **kw)
