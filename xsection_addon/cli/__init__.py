@@ -18,6 +18,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import warnings
 from typing import List, Optional
 
 from .. import __version__
@@ -37,9 +38,26 @@ def command_modules():
         yield importlib.import_module(f"{__name__}.{name}")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are the one ``error:`` line of every
+    other user error (status 2), not the usage text and a message."""
+
+    def error(self, message):
+        print(f"error: {' '.join(message.split())} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def _streams() -> None:
+    """stdout writes file names that are not UTF-8 back as their bytes (as stderr
+    escapes them) instead of failing on them."""
+    for stream in (sys.stdout,):
+        if hasattr(stream, "reconfigure") and stream.errors == "strict":
+            stream.reconfigure(errors="surrogateescape")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m xsection_addon",
-                                 description="Architectural sections straight from point clouds.")
+    ap = _Parser(prog="python -m xsection_addon",
+                 description="Architectural sections straight from point clouds.")
     ap.add_argument("--version", action="version", version=f"xsection {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
     for mod in command_modules():
@@ -48,13 +66,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    _streams()
     ap = build_parser()
-    a = ap.parse_args(argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    bad = next((x for x in args if "\0" in x), None)
+    if bad is not None:
+        print(f"error: an argument holds a NUL character: {bad!r}", file=sys.stderr)
+        return 2
+    a = ap.parse_args(args)
     if not getattr(a, "command", None):
         ap.print_help()
         return 2
     try:
-        return a.func(a)
+        with warnings.catch_warnings():
+            # NumPy's floating-point RuntimeWarnings on bad data are not messages for
+            # the user: the problems they hint at are checked and reported as one line
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return a.func(a)
     except XSectionError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

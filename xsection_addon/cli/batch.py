@@ -4,6 +4,9 @@ from __future__ import annotations
 import os
 import time
 
+#: the kind of result in the output folder's marker
+KIND = "batch"
+
 
 def register(sub) -> None:
     from .options import add_section_args
@@ -24,6 +27,8 @@ def register(sub) -> None:
 
 def cmd_batch(a) -> int:
     from ..core.errors import XSectionError
+    from ..core.io.export import write_section
+    from ..core.io.outdir import check_target, staged_folder, write_file
     from ..core.runs import batch
     from .options import params_from_args, progress_bar, warn
     t0 = time.perf_counter()
@@ -31,25 +36,29 @@ def cmd_batch(a) -> int:
     jobs = batch.load_planes(a.planes, params.slab_thickness)
     if a.workers < 0:
         raise XSectionError("--workers must be >= 0")
+    if a.tile_points is not None and a.tile_points < 1:
+        raise XSectionError(f"--tile-points must be at least 1, got {a.tile_points}")
+    out = check_target(a.out, KIND)
     with progress_bar(a) as bar:
         res = batch.run_batch(a.clouds, jobs, params, out_dir=None, scheduler=a.scheduler, workers=a.workers,
                               tile_points=a.tile_points or batch.TILE_POINTS, progress=bar)
-    from ..core.io.export import write_section
-    from ..core.io.outdir import write_file
-    out = os.path.abspath(a.out)
     summary = {"format": "xsection-batch", "clouds": [os.path.abspath(c) for c in a.clouds],
                "workers": res.workers, "tiles": res.tiles, "planes": []}
+    lines = []
+    # every plane's folder and batch.json go into --out at once: all of them or none
+    with staged_folder(out, KIND) as tmp:
+        for name, r in res.results.items():
+            write_section(r, os.path.join(tmp, name), stages=not a.no_stages)
+            summary["planes"].append({"name": name, "plane": r.plane.to_dict(), "folder": name,
+                                      "points_in_slab": int(r.slab_points),
+                                      "section_area_m2": r.stats["section_area_m2"], "warnings": r.warnings})
+            lines.append(f"{name}: {r.frame.width}x{r.frame.height} px, {r.slab_points} slab points, "
+                         f"{r.stats['section_area_m2']:.2f} m² -> {os.path.join(out, name)}")
+        summary["seconds"] = round(time.perf_counter() - t0, 3)
+        write_file(os.path.join(tmp, "batch.json"), summary)
     for name, r in res.results.items():
-        files = write_section(r, os.path.join(out, name), stages=not a.no_stages)
-        summary["planes"].append({"name": name, "plane": r.plane.to_dict(), "folder": name,
-                                  "points_in_slab": int(r.slab_points),
-                                  "section_area_m2": r.stats["section_area_m2"], "warnings": r.warnings})
         warn(a, r.warnings, prefix=f"{name}: ")
-        if not a.quiet:
-            print(f"{name}: {r.frame.width}x{r.frame.height} px, {r.slab_points} slab points, "
-                  f"{r.stats['section_area_m2']:.2f} m² -> {os.path.dirname(files['mask.png'])}")
-    summary["seconds"] = round(time.perf_counter() - t0, 3)
-    write_file(os.path.join(out, "batch.json"), summary)
     if not a.quiet:
+        print("\n".join(lines))
         print(f"{len(jobs)} planes, {res.tiles} tiles, {res.workers} ({summary['seconds']:.2f} s)")
     return 0

@@ -14,7 +14,6 @@ Heavy libraries (ezdxf, matplotlib) are imported inside the functions.
 """
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -101,14 +100,11 @@ def cmd_vector(a) -> int:
 # -- backdrop ------------------------------------------------------------------------
 def cmd_backdrop(a) -> int:
     from ..core.drawings.backdrop import check_backdrop_args, make_backdrop, write_backdrop
-    from ..core.io.export import read_section
-    from ..core.section.plane import Plane
-    from ..core.section.raster import Frame
+    from ..core.io.export import read_section, section_geometry
     check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
     t0 = time.perf_counter()
     _, meta = read_section(a.section)
-    frame = Frame.from_geotransform(meta["geotransform"], meta["width"], meta["height"])
-    plane = Plane.from_dict(meta["plane"])
+    frame, plane = section_geometry(meta)
     bd = make_backdrop(a.cloud, plane, frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
     files = write_backdrop(bd, a.section)
     _say(a, f"backdrop: {bd.info['points']} points up to {a.depth_limit:g} m behind the cut, "
@@ -123,6 +119,7 @@ def cmd_sheet(a) -> int:
     from ..core.drawings.sheet import render_sheet
     from ..core.drawings.vector import outline_from_section
     from ..core.drawings.writers import check_sheet, pick_scale
+    from ..core.io.outdir import transaction
     check_sheet(a.paper, a.dpi)
     scale = _resolve_scale(a.scale, allow_fit=True)
     t0 = time.perf_counter()
@@ -132,10 +129,11 @@ def cmd_sheet(a) -> int:
         pdf, png = os.path.join(a.section, "sheet.pdf"), os.path.join(a.section, "sheet.png")
     scale = pick_scale(scale, outline, a.paper, a.landscape)
     bd = read_backdrop(a.section) if not a.no_backdrop else None
-    res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=a.landscape, scale=scale,
-                       backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
-                       grid=not a.no_grid, title=a.title, dpi=a.dpi,
-                       fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
+    with transaction():     # the PDF, the PNG and its world file: all or none
+        res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=a.landscape, scale=scale,
+                           backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
+                           grid=not a.no_grid, title=a.title, dpi=a.dpi,
+                           fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
     warn(a, res.warnings)
     _say(a, f"sheet {res.paper} at 1:{res.scale:g} -> {', '.join(res.files)} ({time.perf_counter() - t0:.2f} s)")
     return 0
@@ -144,14 +142,14 @@ def cmd_sheet(a) -> int:
 # -- drawing -------------------------------------------------------------------------
 def cmd_drawing(a) -> int:
     from ..core.drawings.backdrop import backdrop_files, check_backdrop_args, make_backdrop
-    from ..core.drawings.sheet import render_sheet
-    from ..core.drawings.vector import vectorize
-    from ..core.drawings.writers import check_sheet, pick_scale, write_outline
-    from ..core.io.export import write_section
+    from ..core.drawings.writers import check_sheet
+    from ..core.io.export import KIND
+    from ..core.io.outdir import check_target, staged_folder
     from ..core.section.pipeline import as_source, run_section
     t0 = time.perf_counter()
     plane = plane_from_args(a)
     params = params_from_args(a)
+    out_dir = check_target(a.out, KIND)
     formats = [f.strip().lower() for f in a.formats.split(",") if f.strip()]
     bad = [f for f in formats if f not in FORMATS]
     if bad:
@@ -173,16 +171,35 @@ def cmd_drawing(a) -> int:
     if use_bd:
         bd = make_backdrop(src, plane, result.frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
         extra.update(backdrop_files(bd))
-    files = write_section(result, a.out, stages=not a.no_stages, extra_files=extra)
-    out_dir = os.path.dirname(files["mask.png"])
-    with open(files["section.json"]) as fh:
-        meta = json.load(fh)
+    # the section, its backdrop and every drawing go into --out at once: all or none
+    with staged_folder(out_dir, KIND) as tmp:
+        written, res, outline, scale = _drawing_files(a, result, plane, params, bd, extra, formats, scale,
+                                                      use_bd, tmp)
+    written = [os.path.join(out_dir, os.path.relpath(p, tmp)) for p in written]
+    if res is not None:
+        warn(a, res.warnings)
+    warn(a, result.warnings)
+    _say(a, f"drawing {plane.name} at 1:{scale:g}: {len(outline)} regions, {outline.area:.2f} m² cut"
+            f"{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
+            f"[{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def _drawing_files(a, result, plane, params, bd, extra, formats, scale, use_bd, out_dir):
+    """Write the section files and the drawings of ``drawing`` into ``out_dir``."""
+    from ..core.drawings.sheet import render_sheet
+    from ..core.drawings.vector import vectorize
+    from ..core.drawings.writers import pick_scale, write_outline
+    from ..core.io.export import read_json, write_section
+    files = write_section(result, out_dir, stages=not a.no_stages, extra_files=extra)
+    meta = read_json(files["section.json"], "section.json")
     outline = vectorize(result.mask, result.frame, plane, a.tolerance, a.min_area)
     scale = pick_scale(scale, outline, a.paper, a.landscape)
     written = write_outline(outline, meta, out_dir,
                             svg=os.path.join(out_dir, "drawing.svg") if "svg" in formats else None,
                             dxf=os.path.join(out_dir, "drawing.dxf") if "dxf" in formats else None,
                             scale=scale, dxf_coords=a.dxf_coords, use_backdrop=use_bd)
+    res = None
     if "pdf" in formats or "png" in formats:
         res = render_sheet(outline, meta,
                            pdf=os.path.join(out_dir, "sheet.pdf") if "pdf" in formats else None,
@@ -192,12 +209,7 @@ def cmd_drawing(a) -> int:
                            backdrop_info=bd.to_dict() if bd is not None else None, grid=not a.no_grid,
                            title=a.title, dpi=a.dpi, fill=params.color)
         written += res.files
-        warn(a, res.warnings)
-    warn(a, result.warnings)
-    _say(a, f"drawing {plane.name} at 1:{scale:g}: {len(outline)} regions, {outline.area:.2f} m² cut"
-            f"{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
-            f"[{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
-    return 0
+    return written, res, outline, scale
 
 
 def _frame_with_backdrop(src, plane, params, depth_limit):

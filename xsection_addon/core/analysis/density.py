@@ -458,7 +458,7 @@ def write_density(rep: DensityReport, out_dir: str, fraction: float = SPARSE_FRA
     info["sparse"] = dict(info["sparse"], written_rule=rule, written_points=int(sparse.sum()))
     info["files"] = sorted(list(files) + ["density.json"])
     files["density.json"] = info
-    return write_files(out_dir, files, owned=DENSITY_FILES)
+    return write_files(out_dir, files, kind="density")
 
 
 def _r(a, nd):

@@ -414,7 +414,7 @@ def write_evaluation(ev: MeshEvaluation, out_dir: str) -> Dict[str, str]:
     files["evaluation.json"] = {"format": "xsection-evaluation", "format_version": 1,
                                 "source": ev.section.source, **d,
                                 "files": sorted(list(files) + ["evaluation.json"])}
-    return write_files(out_dir, files, owned=EVALUATION_FILES)
+    return write_files(out_dir, files, kind="evaluation")
 
 
 def mesh_arrays(src):

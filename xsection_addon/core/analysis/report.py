@@ -18,7 +18,6 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import html
-import json
 import os
 from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence
@@ -71,17 +70,15 @@ def data_uri(img: np.ndarray, width: int = MAX_IMAGE_WIDTH) -> str:
 def _read_rgb(path: str) -> Optional[np.ndarray]:
     if not os.path.exists(path):
         return None
-    img = cv2.imread(path, cv2.IMREAD_COLOR)
+    from ..io.export import read_image
+    img = read_image(path, cv2.IMREAD_COLOR)
     return None if img is None else img[..., ::-1].copy()
 
 
 # -- items from folders -----------------------------------------------------------------
 def _load_json(path):
-    try:
-        with open(path) as fh:
-            return json.load(fh)
-    except (OSError, ValueError) as exc:
-        raise XSectionError(f"cannot read {path}: {exc}")
+    from ..io.export import read_json
+    return read_json(path, path)
 
 
 def _one_dir(d: str) -> List[Item]:
@@ -97,7 +94,8 @@ def _one_dir(d: str) -> List[Item]:
         items.append(Item("evaluation", name, meta, imgs, d))
     elif os.path.exists(os.path.join(d, "section.json")) and os.path.exists(os.path.join(d, "mask.png")):
         meta = _load_json(os.path.join(d, "section.json"))
-        mask = cv2.imread(os.path.join(d, "mask.png"), cv2.IMREAD_GRAYSCALE)
+        from ..io.export import read_image
+        mask = read_image(os.path.join(d, "mask.png"), cv2.IMREAD_GRAYSCALE)
         imgs = {"section": mask_image(mask)} if mask is not None else {}
         items.append(Item("section", name, meta, imgs, d))
     if os.path.exists(os.path.join(d, "density.json")):

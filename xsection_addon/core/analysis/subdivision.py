@@ -166,7 +166,7 @@ def write_densify(res: DensifyResult, out_dir: str, meta: Optional[dict] = None,
     files["densify.json"] = {"format": "xsection-densify", "format_version": 1, **(meta or {}),
                              "rows": res.rows, "warnings": res.warnings,
                              "files": sorted(list(files) + ["densify.json"])}
-    return write_files(out_dir, files, owned=DENSIFY_FILES)
+    return write_files(out_dir, files, kind="densify")
 
 
 def densify_experiment(cloud, plane, params=None, levels: int = 4, quantile: float = SPLIT_QUANTILE,

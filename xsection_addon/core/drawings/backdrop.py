@@ -223,19 +223,20 @@ def write_backdrop(bd: Backdrop, section_dir: str) -> dict:
 
 def read_backdrop(section_dir: str) -> Optional[np.ndarray]:
     """RGB backdrop image of a section directory, or None when it has none."""
+    from ..io.export import read_image
     path = os.path.join(section_dir, "backdrop.png")
     if not os.path.exists(path):
         return None
-    img = cv2.imread(path, cv2.IMREAD_COLOR)
+    img = read_image(path, cv2.IMREAD_COLOR)
     if img is None:
-        raise XSectionError(f"cannot read {path}")
+        raise XSectionError(f"cannot read {path} (damaged PNG)")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 def read_backdrop_info(section_dir: str) -> Optional[dict]:
     """backdrop.json of a section directory (its settings and grid), or None when it has none."""
+    from ..io.export import read_json
     path = os.path.join(section_dir, "backdrop.json")
     if not os.path.isfile(path):
         return None
-    with open(path) as fh:
-        return json.load(fh)
+    return read_json(path, "backdrop.json")

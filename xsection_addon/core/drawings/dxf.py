@@ -198,8 +198,8 @@ def dxf_document(outline: Outline, scale: float = 100.0, coords: str = "both",
     fill_rgb = _rgb(fill)
     bdef = None
     if backdrop_path is not None:
-        import cv2
-        img = cv2.imread(backdrop_path, cv2.IMREAD_UNCHANGED)
+        from ..io.export import read_image
+        img = read_image(backdrop_path)
         if img is None:
             raise XSectionError(f"cannot read the backdrop image {backdrop_path}")
         if img.shape[:2] != outline.frame.shape:

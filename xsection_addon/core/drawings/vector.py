@@ -311,10 +311,9 @@ def _to_plane(ring_px: np.ndarray, frame: Frame) -> np.ndarray:
 def outline_from_section(section_dir: str, tolerance: Optional[float] = None,
                          min_area: float = 0.0) -> Tuple[Outline, dict]:
     """Read a section directory (mask.png + section.json) and vectorise it."""
-    from ..io.export import read_section
+    from ..io.export import read_section, section_geometry
     mask, meta = read_section(section_dir)
-    frame = Frame.from_geotransform(meta["geotransform"], meta["width"], meta["height"])
-    plane = Plane.from_dict(meta["plane"])
+    frame, plane = section_geometry(meta)
     return vectorize(mask, frame, plane, tolerance, min_area), meta
 
 

@@ -88,8 +88,15 @@ def write_outline(outline: Outline, meta: dict, section_dir: Optional[str], svg:
     """Write the requested files of ``outline`` (``meta`` = its section.json); the
     section folder's ``backdrop.png``, when there is one and ``use_backdrop``, goes
     under the poché (SVG) or is referenced (DXF).  Returns the paths written."""
-    from ..io.outdir import write_file
+    from ..io.outdir import transaction, write_file
     from .backdrop import read_backdrop
+    with transaction():     # every file asked for, or none
+        return _write_outline(outline, meta, section_dir, svg, dxf, geojson, json_path, scale, dxf_coords,
+                              use_backdrop, caption, write_file, read_backdrop)
+
+
+def _write_outline(outline, meta, section_dir, svg, dxf, geojson, json_path, scale, dxf_coords, use_backdrop,
+                   caption, write_file, read_backdrop) -> List[str]:
     out = []
     bd_path = os.path.join(section_dir, "backdrop.png") if section_dir else None
     has_bd = use_backdrop and bd_path is not None and os.path.exists(bd_path)

@@ -7,7 +7,7 @@
 ``DIR/mask.pgw``, ``DIR/section.pgw``  world files (plan views only)
 
 Everything is written into a temporary directory beside ``DIR`` and then
-renamed into place (:mod:`outdir`), so a failure leaves no partial output.
+swapped into place (:mod:`outdir`), so a failure leaves no partial output.
 """
 from __future__ import annotations
 
@@ -31,6 +31,8 @@ from .outdir import write_files
 
 FORMAT = "xsection-section"
 FORMAT_VERSION = 1
+#: the kind of result in the folder's marker (outdir.MARKER)
+KIND = "section"
 #: zlib level for PNGs (see png.py): level 1, filter none
 PNG_LEVEL = 1
 
@@ -85,9 +87,10 @@ def write_section(result: SectionResult, out_dir: str, stages: bool = True,
                   extra_files: Optional[Dict[str, bytes]] = None) -> Dict[str, str]:
     """Write the contract files into ``out_dir`` atomically; returns name → path.
 
-    Everything goes into a temporary folder beside ``out_dir`` first and is
-    renamed into place (:func:`outdir.write_files`); a rewrite removes the
-    stage images of an earlier run that this one did not write.
+    Everything goes into a temporary folder beside ``out_dir`` first and takes
+    its place in one exchange (:func:`outdir.write_files`): a rewrite replaces
+    the whole earlier section (its marker says it is one), so no stage image
+    or drawing of an earlier run stays behind.
     """
     t0 = time.perf_counter()
     images = {"mask.png": ("gray", result.mask),
@@ -105,16 +108,118 @@ def write_section(result: SectionResult, out_dir: str, stages: bool = True,
     result.timings["write"] = round(time.perf_counter() - t0, 6)
     names = sorted(blobs) + ["section.json"]
     blobs["section.json"] = section_metadata(result, {n: n for n in names})
-    return write_files(out_dir, blobs, owned=("stage_*_*.png",))
+    return write_files(out_dir, blobs, kind=KIND)
+
+
+#: the largest raster side read back from a section folder (pixels)
+MAX_SIDE = 200_000
+#: the largest coordinate magnitude of a plane or frame read back (metres)
+MAX_COORD = 1e9
+
+
+def _quiet_opencv() -> None:
+    """No OpenCV log lines on stderr: an unreadable image is reported once, as an error."""
+    try:
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    except AttributeError:  # pragma: no cover - older OpenCV
+        pass
+
+
+def read_image(path: str, flags: int = cv2.IMREAD_UNCHANGED) -> Optional[np.ndarray]:
+    """An image file decoded, or None when it is missing or cannot be decoded.  The
+    file is read by Python and decoded from memory, so any file name works (OpenCV's
+    own reader takes no name that is not UTF-8)."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError:
+        return None
+    if not data:
+        return None
+    _quiet_opencv()
+    try:
+        return cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    except cv2.error:
+        return None
+
+
+def read_json(path: str, what: str = "") -> dict:
+    """A JSON object from ``path``, strictly: one-line :class:`XSectionError` when it
+    is unreadable, not UTF-8, truncated, holds NaN/Infinity or is not an object."""
+    name = what or os.path.basename(path)
+
+    def bad_constant(token):
+        raise ValueError(f"non-standard number {token}")
+    try:
+        with open(path, "rb") as fh:
+            doc = json.loads(fh.read().decode("utf-8"), parse_constant=bad_constant)
+    except OSError as exc:
+        raise XSectionError(f"cannot read {name}: {exc.strerror or exc}")
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise XSectionError(f"{name} is damaged (not valid JSON: {str(exc)[:80]})")
+    if not isinstance(doc, dict):
+        raise XSectionError(f"{name} is damaged (not a JSON object)")
+    return doc
+
+
+def _vector3(v, what: str) -> np.ndarray:
+    if not isinstance(v, (list, tuple)) or len(v) != 3 or \
+            not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise XSectionError(f"section.json is damaged: {what} is not three numbers")
+    arr = np.asarray(v, dtype=np.float64)
+    if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > MAX_COORD):
+        raise XSectionError(f"section.json is damaged: {what} is not finite")
+    return arr
+
+
+def section_geometry(meta: dict):
+    """The ``(Frame, Plane)`` of a section's metadata, checked: a geotransform of six
+    finite numbers with a positive pixel, a size in pixels, a plane of finite unit
+    vectors.  One-line :class:`XSectionError` on anything else."""
+    from ..section.plane import Plane
+    from ..section.raster import Frame
+    g = meta.get("geotransform")
+    if not isinstance(g, list) or len(g) != 6 or \
+            not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in g):
+        raise XSectionError("section.json is damaged: geotransform is not six numbers")
+    if not all(np.isfinite(g)) or not (0 < g[1] <= 1e3) or abs(g[0]) > MAX_COORD or abs(g[3]) > MAX_COORD:
+        raise XSectionError("section.json is damaged: geotransform is not finite or its pixel is not > 0")
+    w, h = meta.get("width"), meta.get("height")
+    if not all(isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= MAX_SIDE for x in (w, h)):
+        raise XSectionError(f"section.json is damaged: width and height must be whole numbers 1..{MAX_SIDE}")
+    pl = meta.get("plane")
+    if not isinstance(pl, dict):
+        raise XSectionError("section.json is damaged: no plane")
+    vec = {k: _vector3(pl.get(k), f"plane.{k}") for k in ("origin", "normal", "u", "v")}
+    for k in ("normal", "u", "v"):
+        if abs(np.linalg.norm(vec[k]) - 1.0) > 1e-3:
+            raise XSectionError(f"section.json is damaged: plane.{k} is not a unit vector")
+    name = pl.get("name", "custom")
+    plane = Plane.from_dict({**vec, "name": name if isinstance(name, str) else "custom"})
+    return Frame.from_geotransform(g, w, h), plane
 
 
 def read_section(out_dir: str):
-    """Read back ``(mask, metadata)`` from a section directory."""
+    """Read back ``(mask, metadata)`` from a section directory, checked: section.json
+    strict JSON with a valid geometry (:func:`section_geometry`), mask.png an 8-bit
+    one-channel image of the size it gives; one-line :class:`XSectionError` else."""
     meta_path = os.path.join(out_dir, "section.json")
     mask_path = os.path.join(out_dir, "mask.png")
-    if not os.path.exists(meta_path) or not os.path.exists(mask_path):
+    if not os.path.isfile(meta_path) or not os.path.isfile(mask_path):
         raise XSectionError(f"{out_dir} does not hold a section (mask.png + section.json)")
-    with open(meta_path) as fh:
-        meta = json.load(fh)
-    mask = cv2.imread(mask_path, cv2.IMREAD_UNCHANGED)
+    meta = read_json(meta_path, "section.json")
+    frame, _ = section_geometry(meta)
+    params = meta.get("parameters", {})
+    if not isinstance(params, dict):
+        raise XSectionError("section.json is damaged: parameters is not an object")
+    if "color" in params:
+        parse_color(params["color"])
+    mask = read_image(mask_path, cv2.IMREAD_UNCHANGED)
+    if mask is None:
+        raise XSectionError(f"mask.png in {out_dir} cannot be read (damaged PNG)")
+    if mask.ndim != 2 or mask.dtype != np.uint8:
+        raise XSectionError(f"mask.png in {out_dir} is not an 8-bit one-channel image")
+    if mask.shape != frame.shape:
+        raise XSectionError(f"mask.png in {out_dir} is {mask.shape[1]} x {mask.shape[0]} pixels, "
+                            f"section.json says {frame.width} x {frame.height}")
     return mask, meta

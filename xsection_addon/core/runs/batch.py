@@ -74,44 +74,99 @@ def load_planes(spec, default_thickness: float = 0.5) -> List[PlaneJob]:
             raise XSectionError(f"cannot read the planes file: {exc}")
         except ValueError as exc:
             raise XSectionError(f"the planes file is not valid JSON: {exc}")
+    if not isinstance(spec, (dict, list)):
+        raise XSectionError("the planes file must hold a list of planes or an object with 'planes'/'series'")
     entries = spec.get("planes", []) if isinstance(spec, dict) else spec
     if isinstance(spec, dict) and "series" in spec:
-        s = spec["series"]
-        try:
-            vals = np.arange(float(s["from"]), float(s["to"]) + 1e-9, float(s["step"]))
-        except (KeyError, ValueError, TypeError):
-            raise XSectionError("a series needs axis, from, to and step")
-        entries = list(entries) + [{"plane": f"{s.get('axis', 'z')}={v:g}",
-                                    **({"thickness": s["thickness"]} if "thickness" in s else {})}
-                                   for v in vals]
+        entries = list(entries) + _series_entries(spec["series"])
     if not isinstance(entries, list) or not entries:
         raise XSectionError("the planes file lists no planes")
     jobs = []
     names = set()
     for i, e in enumerate(entries):
-        if isinstance(e, str):
-            e = {"plane": e}
-        if not isinstance(e, dict):
-            raise XSectionError(f"plane {i + 1}: expected an object or 'axis=value', got {e!r}")
-        if "plane" in e:
-            plane = parse_plane(e["plane"])
-        elif "origin" in e and "normal" in e:
-            def vec(v, what):
-                return parse_vector(",".join(str(x) for x in v) if not isinstance(v, str) else v, what)
-            plane = Plane.from_normal(vec(e["origin"], "origin"), vec(e["normal"], "normal"),
-                                      vec(e["up"], "up") if e.get("up") is not None else None)
-        else:
-            raise XSectionError(f"plane {i + 1}: give 'plane' (e.g. \"z=1.0\") or 'origin' and 'normal'")
-        t = float(e.get("thickness", default_thickness))
-        if not np.isfinite(t) or t <= 0:
-            raise XSectionError(f"plane {i + 1}: thickness must be > 0")
-        name = str(e.get("name") or f"{i + 1:03d}_{plane.name}")
-        if name in names or "/" in name or name.startswith("."):
-            raise XSectionError(f"plane {i + 1}: name '{name}' is repeated or not a folder name")
-        names.add(name)
-        fr = e.get("frame")
-        jobs.append(PlaneJob(name, plane, t, tuple(float(x) for x in fr) if fr else None))
+        try:
+            job = _job(i, e, default_thickness)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise XSectionError(f"plane {i + 1}: cannot read {_short(e)}: {exc}")
+        if job.name in names:
+            raise XSectionError(f"plane {i + 1}: the name '{job.name}' is repeated")
+        names.add(job.name)
+        jobs.append(job)
     return jobs
+
+
+def _short(e) -> str:
+    text = json.dumps(e, default=str)
+    return text if len(text) < 80 else text[:77] + "..."
+
+
+def _series_entries(s) -> list:
+    """The planes of a planes file's ``series`` (checked as ``series --from/--to/--step``)."""
+    from .series import series_values
+    if not isinstance(s, dict):
+        raise XSectionError("the planes file's series must be an object with axis, from, to and step")
+    try:
+        start, stop, step = float(s["from"]), float(s["to"]), float(s["step"])
+    except (KeyError, ValueError, TypeError):
+        raise XSectionError("a series needs axis, from, to and step (numbers)")
+    axis = s.get("axis", "z")
+    if axis not in ("x", "y", "z"):
+        raise XSectionError(f"a series axis must be x, y or z, got {axis!r}")
+    extra = {"thickness": s["thickness"]} if "thickness" in s else {}
+    return [{"plane": f"{axis}={v!r}", **extra} for v in series_values(start, stop, step)]
+
+
+def _vec(v, what):
+    if isinstance(v, str):
+        return parse_vector(v, what)
+    if not isinstance(v, (list, tuple)):
+        raise XSectionError(f"{what} must be three numbers, got {v!r}")
+    return parse_vector(",".join(str(float(x)) for x in v), what)
+
+
+def _job(i: int, e, default_thickness: float) -> PlaneJob:
+    """One entry of a planes file, checked: plane, thickness, folder name, frame."""
+    from ..io.outdir import check_member
+    if isinstance(e, str):
+        e = {"plane": e}
+    if not isinstance(e, dict):
+        raise XSectionError(f"plane {i + 1}: expected an object or 'axis=value', got {_short(e)}")
+    if "plane" in e:
+        if not isinstance(e["plane"], str):
+            raise XSectionError(f"plane {i + 1}: 'plane' must be text such as \"z=1.0\", got {_short(e['plane'])}")
+        plane = parse_plane(e["plane"])
+    elif "origin" in e and "normal" in e:
+        plane = Plane.from_normal(_vec(e["origin"], "origin"), _vec(e["normal"], "normal"),
+                                  _vec(e["up"], "up") if e.get("up") is not None else None)
+    else:
+        raise XSectionError(f"plane {i + 1}: give 'plane' (e.g. \"z=1.0\") or 'origin' and 'normal'")
+    t = e.get("thickness", default_thickness)
+    if isinstance(t, bool) or not isinstance(t, (int, float, str)):
+        raise XSectionError(f"plane {i + 1}: thickness must be a number, got {_short(t)}")
+    t = float(t)
+    if not np.isfinite(t) or t <= 0:
+        raise XSectionError(f"plane {i + 1}: thickness must be > 0")
+    raw = e.get("name")
+    if raw is not None and not isinstance(raw, str):
+        raise XSectionError(f"plane {i + 1}: name must be text, got {_short(raw)}")
+    name = raw or f"{i + 1:03d}_{plane.name}"
+    if name.startswith(".") or "/" in name or "\\" in name:
+        raise XSectionError(f"plane {i + 1}: name '{name}' is not a folder name")
+    try:
+        os.fsencode(name)
+        check_member(name)
+    except (XSectionError, UnicodeError):
+        raise XSectionError(f"plane {i + 1}: name {name[:40]!r} is not a folder name "
+                            f"(no NUL, '/', '..', at most 255 bytes)")
+    fr = e.get("frame")
+    frame = None
+    if fr:
+        if not isinstance(fr, (list, tuple)) or len(fr) != 4:
+            raise XSectionError(f"plane {i + 1}: frame must be [umin, vmin, umax, vmax], got {_short(fr)}")
+        frame = tuple(float(x) for x in fr)
+        if not all(np.isfinite(frame)) or not (frame[2] > frame[0] and frame[3] > frame[1]):
+            raise XSectionError(f"plane {i + 1}: frame must be finite with umax > umin and vmax > vmin")
+    return PlaneJob(name, plane, t, frame)
 
 
 # -- tiles ------------------------------------------------------------------------

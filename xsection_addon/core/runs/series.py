@@ -36,7 +36,6 @@ for the union of all slabs instead of the column scan.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -50,7 +49,7 @@ import numpy as np
 from ..cloud import BlockSource, CloudSource
 from ..drawings.contact import SectionThumbnail, contact_sheet
 from ..errors import XSectionError
-from ..io.outdir import staged_folder, write_file
+from ..io.outdir import check_target, staged_folder, write_file
 from ..section.plane import Plane
 from ..section.raster import Frame
 from ..section.slab import (LocalWindow, Slab, SlabWindow, check_thickness, column_pass,
@@ -58,7 +57,11 @@ from ..section.slab import (LocalWindow, Slab, SlabWindow, check_thickness, colu
 
 FORMAT = "xsection-series"
 FORMAT_VERSION = 1
+#: the kind of result in the output folder's marker (outdir.MARKER)
+KIND = "series"
 MAX_SECTIONS = 5000
+#: the smallest distance between two planes of a series (metres)
+MIN_STEP = 1e-6
 FRAME_MODES = ("common", "own")
 ProgressFn = Optional[Callable[[float, str], None]]
 
@@ -71,14 +74,20 @@ def series_values(start: float, stop: float, step: float) -> List[float]:
     for name, x in (("--from", start), ("--to", stop), ("--step", step)):
         if not np.isfinite(x):
             raise XSectionError(f"{name} must be finite, got {x}")
-    if step <= 0:
-        raise XSectionError(f"--step must be > 0 metres, got {step}")
+    if step < MIN_STEP:
+        raise XSectionError(f"--step must be at least {MIN_STEP:g} metres, got {step}")
     if stop < start:
         raise XSectionError(f"--to ({stop:g}) must not be below --from ({start:g})")
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    span = (stop - start) / step
+    if span > MAX_SECTIONS:
+        raise XSectionError(f"the series would have over {MAX_SECTIONS} sections; use a larger --step")
+    n = int(math.floor(span + 1e-9)) + 1
     if n > MAX_SECTIONS:
         raise XSectionError(f"the series would have {n} sections (at most {MAX_SECTIONS}); use a larger --step")
-    return [round(start + i * step, 9) for i in range(n)]
+    vals = [round(start + i * step, 9) for i in range(n)]
+    if any(b <= a for a, b in zip(vals, vals[1:])):
+        raise XSectionError(f"--step {step:g} is too small for planes at {start:g}: two planes would coincide")
+    return vals
 
 
 def axis_series(axis: str, start: float, stop: float, step: float) -> List[Tuple[str, Plane]]:
@@ -537,17 +546,14 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
     from ..io.export import write_section
     t0 = time.perf_counter()
     timings: Dict[str, float] = {}
-    out_dir = os.path.abspath(os.fspath(out_dir))
-    if os.path.isdir(out_dir) and os.listdir(out_dir) and not os.path.exists(os.path.join(out_dir, "index.json")):
-        raise XSectionError(f"{out_dir} exists and is not a series folder (no index.json); "
-                            f"choose a new --out")
-    # the section folders of this run and of the earlier one it replaces are the series'
-    owned = [f"{d}/*" for d in _earlier_sections(out_dir)]
+    # an earlier series here is replaced as a whole (its marker says it is one); names
+    # read from its index.json are never followed
+    out_dir = check_target(out_dir, KIND)
     entries: List[dict] = []
     warnings: List[str] = []
     thumbs = []
     frame_info = None
-    with staged_folder(out_dir, owned) as tmp:
+    with staged_folder(out_dir, KIND) as tmp:
         for i, name, plane, res, bd in iter_series(cloud, planes, params, frame_mode, backdrop,
                                                    progress, timings):
             entry = {"name": name, "dir": name, "plane": plane.to_dict(),
@@ -562,7 +568,6 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
                                   extra_files=backdrop_files(bd) if bd is not None else {})
             if vectors and (vectors.get("svg") or vectors.get("dxf")):
                 files.update(_write_vectors(res, os.path.join(tmp, name), bd is not None, vectors))
-            owned.append(f"{name}/*")
             frame_info = frame_info or {"geotransform": res.frame.geotransform, **res.frame.to_dict()}
             entry.update(_section_entry(res, name, files))
             thumbs.append((name, SectionThumbnail(res.mask, bd.image if bd is not None else None)))
@@ -576,16 +581,6 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
         index = _series_index(cloud, entries, warnings, timings, frame_mode, frame_info, backdrop, describe)
         write_file(os.path.join(tmp, "index.json"), index)
     return SeriesResult(out_dir, index, entries, warnings, timings)
-
-
-def _earlier_sections(out_dir: str) -> List[str]:
-    """The section folders an earlier series in ``out_dir`` wrote (that hold a section)."""
-    try:
-        with open(os.path.join(out_dir, "index.json")) as fh:
-            dirs = [e["dir"] for e in json.load(fh).get("sections", []) if e.get("dir")]
-    except (OSError, ValueError, KeyError, TypeError):
-        return []
-    return [d for d in dirs if os.path.exists(os.path.join(out_dir, d, "section.json"))]
 
 
 def _section_entry(res, name: str, files: dict) -> dict:
