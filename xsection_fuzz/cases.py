@@ -517,7 +517,7 @@ def cases(draw, commands: Sequence[str] = tuple(COMMANDS), formats: Sequence[str
             case.outputs += ["w", sec]
         elif cmd == "sheet":
             a.append(sec)
-            a += ["--scale", draw(_scale()), "--dpi", draw(st.sampled_from(("40", "40", "0", "10000000", "-3")))]
+            a += ["--scale", draw(_scale()), "--dpi", draw(st.sampled_from(("50", "50", "0", "10000000", "-3")))]
             a += draw(st.sampled_from((["--png", "w/s.png"], ["--pdf", "w/s.pdf"], [], ["--paper", "B7"],
                                        ["--png", "w/s.png", "--tolerance", "nan"], ["--no-backdrop", "--png", "w/s.png"])))
             case.outputs += ["w", sec]

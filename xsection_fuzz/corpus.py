@@ -48,11 +48,10 @@ def deepest_frame(stderr: str) -> str:
 
 def owner(case: Case, out: Outcome) -> str:
     """``io`` when the failure belongs to the LAS/LAZ/index reader work, else ``""``."""
-    if case.fmt not in LAS_FORMATS:
-        return ""
     frames = re.findall(r'File "([^"]+)"', out.stderr)
-    if not frames or any(m in f for f in frames for m in IO_MODULES) or out.signal or out.timeout \
-            or "memory" in out.kinds:
+    if any(m in f for f in frames for m in IO_MODULES) or "panicked at" in out.stderr:
+        return "io"
+    if case.fmt in LAS_FORMATS and (not frames or out.signal or out.timeout or "memory" in out.kinds):
         return "io"
     return ""
 

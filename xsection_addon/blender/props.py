@@ -146,7 +146,7 @@ def param_property(f, update=None):
     if kind == "color":
         return FloatVectorProperty(subtype='COLOR_GAMMA', size=3, min=0.0, max=1.0, default=_rgb(f.default),
                                    **common)
-    rng = {k: v for k, v in (("min", spec.min), ("soft_max", spec.soft_max)) if v is not None}
+    rng = {k: v for k, v in (("min", spec.min), ("max", spec.max), ("soft_max", spec.soft_max)) if v is not None}
     if kind == "integer":
         return IntProperty(default=f.default, **rng, **common)
     if spec.precision is not None:

@@ -142,6 +142,7 @@ def cmd_sheet(a) -> int:
 # -- drawing -------------------------------------------------------------------------
 def cmd_drawing(a) -> int:
     from ..core.drawings.backdrop import backdrop_files, check_backdrop_args, make_backdrop
+    from ..core.drawings.vector import check_tolerance
     from ..core.drawings.writers import check_sheet
     from ..core.io.export import KIND
     from ..core.io.outdir import check_target, staged_folder
@@ -159,8 +160,7 @@ def cmd_drawing(a) -> int:
     use_bd = not a.no_backdrop
     if use_bd:
         check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
-    if a.tolerance is not None and a.tolerance < 0:
-        raise XSectionError(f"the simplification tolerance must be >= 0 metres, got {a.tolerance}")
+    check_tolerance(a.tolerance, a.min_area)
     src = as_source(a.cloud)
     if use_bd and params.frame is None:
         params = _frame_with_backdrop(src, plane, params, a.depth_limit)

@@ -23,7 +23,12 @@ def cmd_index(a) -> int:
     from ..core.io import index as ix
     from ..core.io.readers import open_cloud
     from .options import Progress
+    from ..core.io.outdir import check_name
     t0 = time.perf_counter()
+    if a.out:
+        check_name(a.out)
+    if a.cache:
+        check_name(a.cache, "cache")
     src = open_cloud(a.cloud)
     if isinstance(src, ix.IndexedSource):
         raise XSectionError(f"{os.path.basename(a.cloud)} is an index already")

@@ -90,7 +90,7 @@ def params_from_args(a, params_cls=None):
     flags (a flag not given keeps the field's default), validated."""
     from ..core.section.params import SectionParams
     from ..core.section.params import kind as kind_of
-    from ..core.section.params import section_fields, spec_of
+    from ..core.section.params import check_range, section_fields, spec_of
     kw = {}
     for f in section_fields(params_cls):
         spec = spec_of(f)
@@ -101,7 +101,9 @@ def params_from_args(a, params_cls=None):
         if kind == "floats":
             val = _floats(val, 4, _flag(f, spec))
         elif spec.cli_scale != 1.0:
-            val = int(val * spec.cli_scale) if kind == "integer" else val * spec.cli_scale
+            val = val * spec.cli_scale
+            check_range(f, val)           # before the int(): NaN and inf have none
+            val = int(val) if kind == "integer" else val
         kw[f.name] = val
     params = (params_cls or SectionParams)(**kw)
     params.validate()

@@ -38,8 +38,8 @@ def cmd_series(a) -> int:
         backdrop = BackdropSpec(a.depth_limit, a.shade, a.fade, a.gap_fill)
     vectors = None
     if a.svg or a.dxf:
-        if a.tolerance is not None and a.tolerance < 0:
-            raise XSectionError(f"the simplification tolerance must be >= 0 metres, got {a.tolerance}")
+        from ..core.drawings.vector import check_tolerance
+        check_tolerance(a.tolerance)
         vectors = {"svg": a.svg, "dxf": a.dxf, "scale": dw.parse_scale(a.scale), "tolerance": a.tolerance,
                    "dxf_coords": a.dxf_coords}
     with progress_bar(a) as bar:

@@ -53,7 +53,7 @@ def choose_shift(sample_xyz: np.ndarray) -> np.ndarray:
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     if max(np.abs(lo).max(), np.abs(hi).max()) < SHIFT_THRESHOLD:
         return np.zeros(3)
-    centre = (lo + hi) / 2.0
+    centre = lo / 2.0 + hi / 2.0          # not (lo + hi) / 2: no overflow near 1e308
     return np.round(centre / SHIFT_ROUNDING) * SHIFT_ROUNDING
 
 

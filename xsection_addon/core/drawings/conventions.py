@@ -29,6 +29,11 @@ THIN_LINE_MM = 0.18
 TEXT_MM = 2.5
 
 
+#: the range of drawing scales 1:N (N from a 100:1 detail to a 1:1,000,000 map)
+MIN_SCALE = 0.01
+MAX_SCALE = 1_000_000
+
+
 def parse_scale(text) -> float:
     """``50``, ``1:50``, ``1/50`` → 50.0 (the N of 1:N)."""
     t = str(text).strip().replace(" ", "")
@@ -49,6 +54,8 @@ def parse_scale(text) -> float:
         raise XSectionError(f"cannot read scale '{text}' (expected e.g. 50 or 1:50)")
     if not math.isfinite(s) or s <= 0:
         raise XSectionError(f"the drawing scale must be a positive 1:N, got '{text}'")
+    if not MIN_SCALE <= s <= MAX_SCALE:
+        raise XSectionError(f"the drawing scale must be between 1:{MIN_SCALE:g} and 1:{MAX_SCALE:g}, got '{text}'")
     return s
 
 

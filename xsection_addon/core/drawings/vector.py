@@ -273,6 +273,20 @@ def _simplify(ring: np.ndarray, eps_px: float) -> np.ndarray:
     return s.astype(np.int64)
 
 
+#: the largest outline simplification and smallest-piece area taken (metres, m²)
+MAX_TOLERANCE = 100.0
+MAX_MIN_AREA = 1e6
+
+
+def check_tolerance(tolerance: Optional[float], min_area: float = 0.0) -> None:
+    """``--tolerance`` (None or 0..100 m) and ``--min-area`` (0..1e6 m²), finite."""
+    if tolerance is not None and not (np.isfinite(tolerance) and 0 <= tolerance <= MAX_TOLERANCE):
+        raise XSectionError(f"the simplification tolerance must be between 0 and {MAX_TOLERANCE:g} metres, "
+                            f"got {tolerance}")
+    if not (np.isfinite(min_area) and 0 <= min_area <= MAX_MIN_AREA):
+        raise XSectionError(f"--min-area must be between 0 and {MAX_MIN_AREA:g} m², got {min_area}")
+
+
 def vectorize(mask: np.ndarray, frame: Frame, plane: Plane, tolerance: Optional[float] = None,
               min_area: float = 0.0) -> Outline:
     """Outline of a section mask in plane metres.
@@ -282,6 +296,7 @@ def vectorize(mask: np.ndarray, frame: Frame, plane: Plane, tolerance: Optional[
     ``min_area`` m² are left out (holes are never dropped: they are the
     mask's own).
     """
+    check_tolerance(tolerance, min_area)
     if mask.shape != frame.shape:
         raise XSectionError(f"mask {mask.shape[1]}x{mask.shape[0]} does not match the frame "
                             f"{frame.width}x{frame.height}")
@@ -312,6 +327,7 @@ def outline_from_section(section_dir: str, tolerance: Optional[float] = None,
                          min_area: float = 0.0) -> Tuple[Outline, dict]:
     """Read a section directory (mask.png + section.json) and vectorise it."""
     from ..io.export import read_section, section_geometry
+    check_tolerance(tolerance, min_area)
     mask, meta = read_section(section_dir)
     frame, plane = section_geometry(meta)
     return vectorize(mask, frame, plane, tolerance, min_area), meta

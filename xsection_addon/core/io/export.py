@@ -119,10 +119,8 @@ MAX_COORD = 1e9
 
 def _quiet_opencv() -> None:
     """No OpenCV log lines on stderr: an unreadable image is reported once, as an error."""
-    try:
-        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
-    except AttributeError:  # pragma: no cover - older OpenCV
-        pass
+    if hasattr(cv2, "setLogLevel"):
+        cv2.setLogLevel(0)                    # LOG_LEVEL_SILENT
 
 
 def read_image(path: str, flags: int = cv2.IMREAD_UNCHANGED) -> Optional[np.ndarray]:

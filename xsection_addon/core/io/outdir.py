@@ -80,7 +80,7 @@ def _bytes(name: str, data: Blob) -> bytes:
     if isinstance(data, dict):
         return (json.dumps(data, indent=1, default=_json_default, allow_nan=False) + "\n").encode()
     if isinstance(data, str):
-        return data.encode()
+        return data.encode("utf-8", "replace")   # a file name that is not UTF-8 shows as U+FFFD
     return bytes(data)
 
 

@@ -10,6 +10,7 @@ field is presented (a switch, a number, a choice, ...).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import asdict, dataclass
 from typing import Optional, Sequence, Tuple
 
@@ -17,11 +18,15 @@ import numpy as np
 
 from ..errors import XSectionError
 from .fill import FILL_RULES
-from .raster import DEFAULT_PIXEL_BUDGET
+from .raster import DEFAULT_PIXEL_BUDGET, MAX_PIXELS
 from .slab import check_thickness
 
 #: slab thickness (m) when none is given (and ``--auto`` does not choose one)
 DEFAULT_THICKNESS = 0.5
+#: the largest pixel budget (pixels): the hard limit of raster.make_frame
+MAX_PIXEL_BUDGET = MAX_PIXELS
+#: the largest magnitude of an explicit frame coordinate (metres)
+MAX_FRAME_COORD = 1e9
 #: the metadata key of a field's :class:`Spec`
 SPEC = "xsection"
 
@@ -39,7 +44,8 @@ class Spec:
     metavar: str = ""
     kind: str = ""                   # see kind(); "" = from the default
     choices: Tuple[Tuple[str, str, str], ...] = ()   # (value, label, description)
-    min: Optional[float] = None      # panel range
+    min: Optional[float] = None      # range: the smallest value (CLI and panel)
+    max: Optional[float] = None      # range: the largest physically sensible value (CLI and panel)
     soft_max: Optional[float] = None
     precision: Optional[int] = None
     zero_off: bool = False           # 0 switches it off
@@ -93,12 +99,13 @@ class SectionParams:
 
     thickness: Optional[float] = param(
         None, "slab thickness t", label="Thickness t", group=SLAB, unit="m", short="-t", min=0.001,
-        soft_max=2.0, precision=3, default_text=f"{DEFAULT_THICKNESS:g}; with --auto, chosen from the spacing")
+        max=50.0, soft_max=2.0, precision=3, default_text=f"{DEFAULT_THICKNESS:g}; with --auto, chosen from the spacing")
     pixel: float = param(0.02, "pixel size of the raster", label="Pixel Size", group=SLAB, unit="m", short="-p",
-                         min=0.0005, soft_max=0.2, precision=4)
+                         min=0.0005, max=10.0, soft_max=0.2, precision=4)
     k: int = param(1, "structuring element half-size K: a (2K+1)x(2K+1) square", label="K", group=CLOSING,
-                   flag="--k", short="-k", min=0, soft_max=10)
-    depth: int = param(3, "n dilations, then n erosions", label="n", group=CLOSING, short="-n", min=0, soft_max=20)
+                   flag="--k", short="-k", min=0, max=50,
+                   soft_max=10)
+    depth: int = param(3, "n dilations, then n erosions", label="n", group=CLOSING, short="-n", min=0, max=100, soft_max=20)
     extra_closing: bool = param(False, "one more closing round of depth 1 after the n dilations and erosions",
                                 group=CLOSING)
     fill_rule: str = param(
@@ -107,19 +114,20 @@ class SectionParams:
             ("area", "Area", "fill holes smaller than the maximum hole area"),
             ("none", "None", "no hole filling")))
     max_wall: float = param(1.2, "widest wall cavity filled (inscribed rule)", label="Max Wall Thickness",
-                            group=HOLES, unit="m", min=0.0)
-    max_hole_area: float = param(2.0, "largest hole filled (area rule)", group=HOLES, unit="m²", min=0.0)
+                            group=HOLES, unit="m", min=0.0, max=50.0)
+    max_hole_area: float = param(2.0, "largest hole filled (area rule)", group=HOLES, unit="m²", min=0.0,
+                                 max=1e6)
     leak_gap: float = param(0.8, "also fill cavities whose outline has gaps up to this width", group=HOLES,
-                            unit="m", min=0.0, zero_off=True)
+                            unit="m", min=0.0, max=20.0, zero_off=True)
     bridge_gap: float = param(2.5, "join facing free ends of broken outlines up to this gap", group=HOLES,
-                              unit="m", min=0.0, zero_off=True)
+                              unit="m", min=0.0, max=50.0, zero_off=True)
     context: bool = param(False, "also fill cavities that the slabs just in front of and behind agree on, next "
                                  "to broken outlines (for patchy scans; see docs/pipeline.md)", group=HOLES)
     context_offset: Optional[float] = param(
         None, "offset of the neighbouring slabs of the context fill (0: the thickness)", group=HOLES,
-        unit="m", min=0.0, default_text="the thickness")
+        unit="m", min=0.0, max=50.0, default_text="the thickness")
     denoise_area: float = param(0.01, "remove specks below this area", group=POST, unit="m²", min=0.0,
-                                precision=4, zero_off=True)
+                                max=1e6, precision=4, zero_off=True)
     thesis_erosion: bool = param(False, "denoise by one erosion of depth 1 instead of removing specks by area",
                                  label="Erosion Denoise", group=POST)
     ground: Optional[bool] = param(
@@ -128,16 +136,16 @@ class SectionParams:
             ("auto", "Auto", "ground line and base for vertical planes only"),
             ("on", "On", "always bridge ground gaps and form the base"),
             ("off", "Off", "never")))
-    ground_gap: float = param(2.0, "widest ground gap bridged", group=POST, unit="m", min=0.0)
+    ground_gap: float = param(2.0, "widest ground gap bridged", group=POST, unit="m", min=0.0, max=100.0)
     subpixel: bool = param(True, "remove the half-pixel outward bias of the point splat", label="Sub-pixel",
                            group=POST, off_help="keep the half-pixel outward bias of the splat")
-    margin: float = param(0.5, "frame margin around the slab", group=SLAB, unit="m", min=0.0)
+    margin: float = param(0.5, "frame margin around the slab", group=SLAB, unit="m", min=0.0, max=1000.0)
     frame: Optional[Sequence[float]] = param(
         None, "explicit frame in plane metres instead of the slab's extent", group=SLAB, kind="floats",
         metavar="UMIN,VMIN,UMAX,VMAX", panel=False)
     auto: bool = param(False, "choose K and n (and t, unless given) from the slab's point spacing", group=CLOSING)
     pixel_budget: int = param(DEFAULT_PIXEL_BUDGET, "largest raster in megapixels", group=SLAB, cli_scale=1e6,
-                              default_text=f"{DEFAULT_PIXEL_BUDGET / 1e6:g}", panel=False)
+                              min=1, max=MAX_PIXEL_BUDGET, default_text=f"{DEFAULT_PIXEL_BUDGET / 1e6:g}", panel=False)
     force: bool = param(False, "allow a raster over the pixel budget", group=SLAB, panel=False)
     color: str = param("#1e1e1e", "fill colour of the section (poché, section.png)", label="Colour", group=POST,
                        kind="color")
@@ -160,6 +168,8 @@ class SectionParams:
                 raise XSectionError(f"{name} must be a whole number >= 0, got {val}")
         if self.margin < 0:
             raise XSectionError(f"margin must be >= 0 metres, got {self.margin}")
+        for f in section_fields(type(self)):
+            check_range(f, getattr(self, f.name))
         parse_color(self.color)
 
     def as_dict(self) -> dict:
@@ -167,6 +177,39 @@ class SectionParams:
         if d["frame"] is not None:
             d["frame"] = [float(x) for x in d["frame"]]
         return d
+
+
+def check_range(f: dataclasses.Field, val) -> None:
+    """A number of a field finite and within its :class:`Spec` range (``min``..``max``),
+    an explicit frame four finite numbers in order; one-line :class:`XSectionError`
+    naming the CLI flag otherwise.  Checked before any work."""
+    s = spec_of(f)
+    k = kind(f)
+    flag = s.flag or "--" + f.name.replace("_", "-")
+    if k == "floats" and val is not None:
+        try:
+            vals = [float(x) for x in val]
+        except (TypeError, ValueError):
+            raise XSectionError(f"{flag} must be numbers, got {val!r}")
+        if len(vals) != 4 or not all(math.isfinite(x) and abs(x) <= MAX_FRAME_COORD for x in vals):
+            raise XSectionError(f"{flag} must be four finite numbers within ±{MAX_FRAME_COORD:g} m, got {val!r}")
+        if not (vals[2] > vals[0] and vals[3] > vals[1]):
+            raise XSectionError(f"{flag} must have u_max > u_min and v_max > v_min, got {val!r}")
+        return
+    if k not in ("number", "optional_number", "integer") or val is None:
+        return
+    if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)):
+        raise XSectionError(f"{flag} must be a number, got {val!r}")
+    scale = s.cli_scale if s.cli else 1.0
+    shown = val / scale
+    unit = {"m": " m", "m²": " m²"}.get(s.unit, "")
+    if not math.isfinite(val):
+        raise XSectionError(f"{flag} must be a finite number, got {shown:g}")
+    lo, hi = s.min, s.max
+    if (lo is not None and val < lo) or (hi is not None and val > hi):
+        rng = (f"between {lo / scale:g} and {hi / scale:g}{unit}" if lo is not None and hi is not None
+               else f">= {lo / scale:g}{unit}" if lo is not None else f"<= {hi / scale:g}{unit}")
+        raise XSectionError(f"{flag} must be {rng}, got {shown:g}")
 
 
 def parse_color(text: str) -> tuple:

@@ -28,6 +28,11 @@ from ..errors import XSectionError
 
 #: rasters larger than this many pixels are refused unless forced
 DEFAULT_PIXEL_BUDGET = 50_000_000
+#: the hard limits of a raster, with --force too: its side and its pixels
+MAX_SIDE = 200_000
+MAX_PIXELS = 200_000_000
+#: the largest distance of a framed point from the plane's origin (metres)
+MAX_EXTENT = 1e9
 #: robust extent: quantile trimmed on each side, and widening of the span
 EXTENT_TRIM = 0.001
 EXTENT_WIDEN = 0.10
@@ -131,6 +136,15 @@ def make_frame(u: np.ndarray, v: np.ndarray, pixel: float, margin: float = 0.5,
         umin, umax = robust_bounds(u)
         vmin, vmax = robust_bounds(v)
         m = float(margin)
+    cols, rows = (umax - umin + 2 * m) / pixel, (vmax - vmin + 2 * m) / pixel
+    if not all(math.isfinite(x) and abs(x) < MAX_EXTENT for x in (umin, umax, vmin, vmax)):
+        raise XSectionError(f"the slab's points lie {max(abs(umin), abs(umax), abs(vmin), abs(vmax)):.3g} m "
+                            f"from the plane's origin, beyond {MAX_EXTENT:g} m: check the coordinates")
+    if not all(math.isfinite(x) for x in (cols, rows)) or max(cols, rows) > MAX_SIDE or cols * rows > MAX_PIXELS:
+        raise XSectionError(
+            f"the raster of a {umax - umin:.3g} x {vmax - vmin:.3g} m extent at {pixel:g} m pixels would be "
+            f"{cols:.3g} x {rows:.3g} px, beyond what any section takes (at most {MAX_SIDE} px a side and "
+            f"{MAX_PIXELS / 1e6:g} Mpx, even with --force); check the coordinates or use a larger --pixel")
     u0 = math.floor((umin - m) / pixel + 1e-9) * pixel
     v0 = math.ceil((vmax + m) / pixel - 1e-9) * pixel
     width = max(1, int(math.ceil((umax + m - u0) / pixel - 1e-9)))

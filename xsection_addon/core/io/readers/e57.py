@@ -55,6 +55,11 @@ class E57Source(StreamSource):
             raise XSectionError(f"cannot read {name}: E57 needs the 'pye57' package, which is not installed "
                                 f"here ({_IMPORT_ERROR})")
         try:
+            os.fsencode(path).decode("utf-8")
+        except UnicodeDecodeError:
+            raise XSectionError(f"cannot read {name}: the E57 library takes only UTF-8 file names; "
+                                f"rename the file")
+        try:
             self._e57 = pye57.E57(path)
             n = self._e57.scan_count
             headers = [self._e57.get_header(i) for i in range(n)]

@@ -61,7 +61,7 @@ class ObjSource(CloudSource):
             flat = [t.split(b"/", 1)[0] for row in rows for t in row]
             try:
                 idx = np.array(flat, dtype=np.int64).reshape(-1, k)
-            except ValueError as exc:
+            except (ValueError, OverflowError) as exc:
                 raise XSectionError(f"malformed OBJ face line: {exc}")
             idx = np.where(idx < 0, nverts + idx, idx - 1)
             tris.append(fan(idx))

@@ -62,6 +62,7 @@ class PlySource(CloudSource):
             if c not in vprops:
                 raise XSectionError(f"PLY vertex element has no '{c}' property "
                                     f"(properties: {', '.join(vprops)})")
+        self._check_counts(header, os.path.getsize(path) - data_offset)
         self._faces: Optional[np.ndarray] = None
         self._face_raw = None
         if self.text:
@@ -70,6 +71,26 @@ class PlySource(CloudSource):
             self._vertex, self._face_raw = self._read_binary()
         self._cols = (self._vertex["x"], self._vertex["y"], self._vertex["z"])
         self._attr_map = self._map_attributes(vprops)
+
+    def _check_counts(self, header, data_bytes: int) -> None:
+        """Every element count of the header against the bytes that follow it, before
+        anything is allocated: a negative count or more records than the file can hold
+        is one line (binary: the records' size; ASCII: two characters a value)."""
+        need = 0
+        for elt in header.elements:
+            if elt.count < 0:
+                raise XSectionError(f"malformed PLY header in {os.path.basename(self.path)}: "
+                                    f"element '{elt.name}' has a negative count ({elt.count})")
+            if self.text:
+                per = 2 * max(1, len(elt.properties))
+            else:
+                per = sum(np.dtype(p.len_dtype).itemsize if isinstance(p, plyfile.PlyListProperty)
+                          else np.dtype(p.val_dtype).itemsize for p in elt.properties)
+            need += elt.count * max(per, 1)
+            if need > data_bytes:
+                raise XSectionError(
+                    f"truncated PLY: the header of {os.path.basename(self.path)} declares {elt.count} "
+                    f"'{elt.name}' records, more than its {data_bytes} bytes of data can hold")
 
     # -- reading --------------------------------------------------------------
     def _read_binary(self):
@@ -214,7 +235,12 @@ class PlySource(CloudSource):
 
     def faces(self):
         if self._faces is None and self._face_raw is not None:
-            self._faces = _triangulate(self._face_raw)
+            faces = _triangulate(self._face_raw)
+            n = len(self._cols[0])
+            if faces is not None and len(faces) and (faces.min() < 0 or faces.max() >= n):
+                raise XSectionError(f"malformed PLY {os.path.basename(self.path)}: a face refers to a vertex "
+                                    f"that does not exist (the file has {n})")
+            self._faces = faces
         return self._faces
 
 

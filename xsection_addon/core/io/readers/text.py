@@ -236,7 +236,7 @@ class TextSource(StreamSource):
             seg = chunk[last:m.start()]
             pieces.append(seg)
             rows_before += _rows_in(seg)
-            self._count_line(int(m.group().strip()), first_row + rows_before, state)
+            self._count_line(self._count_of(m.group()), first_row + rows_before, state)
             last = m.end()
         pieces.append(chunk[last:])
         body = b"".join(pieces) if len(pieces) > 1 else chunk
@@ -249,6 +249,13 @@ class TextSource(StreamSource):
         if vals.size and vals.shape[1] != self._ncol:
             self._fail(f"data line {first_row + 1} has {vals.shape[1]} columns, expected {self._ncol}")
         return vals.reshape(-1, self._ncol)
+
+    def _count_of(self, text: bytes) -> int:
+        """A point-count line's number; one that no file could hold is an error."""
+        digits = text.strip()
+        if len(digits) > 15:
+            self._fail(f"a point count line says {digits[:20].decode()}... points, more than any file holds")
+        return int(digits)
 
     def _count_line(self, count: int, row: int, state: dict):
         if state.get("expect") is not None and row != state["expect"]:
@@ -269,7 +276,7 @@ class TextSource(StreamSource):
         with open(self.path, "rb") as f:
             head = f.read(self._data_offset) if self._data_offset else b""
         for m in _COUNT_RE.finditer(head):
-            self._count_line(int(m.group().strip()), 0, state)
+            self._count_line(self._count_of(m.group()), 0, state)
         checkpoints = []
         for pos, chunk in self._slices():
             checkpoints.append((row, pos, dict(state)))

@@ -1,0 +1,201 @@
+"""The bad inputs that once crashed, hung, blew up memory or wrote what they should not,
+as named cases: each runs the command line in its own process (4 GB cap, 30 s) and is
+judged like a fuzz case (xsection_fuzz.runner.judge), plus the message it must give.
+
+``IO_PENDING`` lists the cases of the LAS/LAZ/COPC readers and the spatial index,
+expected to fail until their validation lands."""
+import os
+
+import pytest
+
+from xs_testutil import ROOT  # noqa: F401  (the repository root on sys.path)
+
+from xsection_fuzz import inputs
+from xsection_fuzz.cases import Case
+from xsection_fuzz.runner import Runner
+
+IO_PENDING = "LAS/LAZ/index validation lands with the io branch"
+PLY = inputs.base_file("ply")
+
+
+@pytest.fixture(scope="module")
+def runner():
+    with Runner("fork") as r:
+        yield r
+
+
+def case(argv, files=None, outputs=("w",), protected=(), fmt="ply", command=None, dirs=()):
+    return Case(command or argv[0], fmt, " ".join(argv)[:80], dict(files or {"in/c.ply": PLY}), list(dirs),
+                list(argv), list(outputs), {}, list(protected))
+
+
+def check(runner, c, status=2, fragment=""):
+    out = runner.run(c)
+    assert out.ok, (out.failures, out.stderr[-1500:])
+    assert out.status == status, (out.status, out.stderr)
+    if fragment:
+        assert fragment in out.stderr, out.stderr
+    return out
+
+
+def section(*flags, src="in/c.ply"):
+    return ["section", src, "--plane", "z=1.0", *flags, "--out", "w/out"]
+
+
+# -- PLY headers ---------------------------------------------------------------------------
+@pytest.mark.parametrize("count,fragment", [("1e30", "expected integer count"), ("-1", "negative count"),
+                                            ("1000000000000", "more than its"),
+                                            ("18446744073709551616", "more than its")])
+@pytest.mark.parametrize("fmt", ["ply", "ply_ascii"])
+def test_ply_vertex_counts_are_checked_against_the_file(runner, fmt, count, fragment):
+    data = inputs.mutate(fmt, inputs.base_file(fmt), [("ply_count", "vertex", count)])
+    check(runner, case(section(), {"in/c.ply": data}, fmt=fmt), fragment=fragment)
+
+
+def test_ply_count_larger_than_the_file_says_so(runner):
+    data = inputs.mutate("ply", PLY, [("truncate", 0.5)])
+    check(runner, case(section(), {"in/c.ply": data}), fragment="truncated PLY")
+
+
+# -- parameters ----------------------------------------------------------------------------
+@pytest.mark.parametrize("flag,value", [
+    ("--pixel", "1e308"), ("--pixel", "1e-320"), ("--pixel", "nan"), ("--margin", "nan"),
+    ("--pixel-budget", "nan"), ("--max-wall", "inf"), ("--ground-gap", "nan"), ("--denoise-area", "inf"),
+    ("--max-hole-area", "nan"), ("--bridge-gap", "inf"), ("--leak-gap", "nan"), ("--leak-gap", "1e308"),
+    ("--max-wall", "1e9"), ("--bridge-gap", "1e6"), ("--thickness", "1e308"), ("--k", "1000000"),
+    ("--depth", "-1"), ("--context-offset", "inf"), ("--frame", "0,0,1e308,1"), ("--frame", "nan,0,1,1")])
+def test_every_number_is_finite_and_in_range_before_any_work(runner, flag, value):
+    out = check(runner, case(section(flag, value)))
+    assert flag.lstrip("-").split("-")[0] in out.stderr or "frame" in out.stderr or "pixel" in out.stderr
+
+
+def test_an_obj_vertex_of_1e308(runner):
+    data = inputs.mutate("obj", inputs.base_file("obj"), [("obj_all", "1e308")])
+    out = runner.run(case(section(src="in/c.obj"), {"in/c.obj": data}, fmt="obj"))
+    assert out.ok, out.failures
+
+
+def test_an_obj_face_index_past_int64(runner):
+    data = inputs.mutate("obj", inputs.base_file("obj", mesh=True), [("obj_face", 0.5, 3, "99999999999999999999", 0)])
+    check(runner, case(["evaluate", "in/c.obj", "--plane", "z=0.6", "--out", "w/out"], {"in/c.obj": data},
+                       fmt="obj"), fragment="malformed OBJ face")
+
+
+def test_a_huge_point_count_line_in_a_text_file(runner):
+    data = inputs.mutate("pts", inputs.base_file("pts"), [("txt_first_line", "9" * 5000)])
+    check(runner, case(section(src="in/c.pts"), {"in/c.pts": data}, fmt="pts"), fragment="point count")
+
+
+# -- batch plane files and series -------------------------------------------------------------
+@pytest.mark.parametrize("planes,fragment", [
+    (b'{"series": {"axis": "z", "from": 0.5, "to": 1.5, "step": 0}}', "--step must be"),
+    (b'{"series": {"axis": "z", "from": "a", "to": 1.5, "step": 0.5}}', "from, to and step"),
+    (b'[["z=1.0"]]', "expected an object"), (b'[{"plane": 5}]', "'plane' must be text"),
+    (b'[{"name": "a\\u0000b", "plane": "z=1.0"}]', "not a folder name"),
+    (b'[{"name": "a", "plane": "z=1.0"}, {"name": "' + b"b" * 300 + b'", "plane": "z=1.2"}]',
+     "not a folder name"),
+    (b'[{"name": "../escape", "plane": "z=1.0"}]', "not a folder name"),
+    (b'[{"plane": "z=1.0", "frame": [0, 0, "x", 1]}]', "cannot read"),
+    (b'[{"plane": "z=1.0", "thickness": NaN}]', "thickness"), (b"\xff\xfe", "not valid JSON")])
+def test_batch_plane_files(runner, planes, fragment):
+    c = case(["batch", "in/c.ply", "--planes", "in/planes.json", "--out", "w/out"],
+             {"in/c.ply": PLY, "in/planes.json": planes})
+    check(runner, c, fragment=fragment)
+
+
+@pytest.mark.parametrize("step", ["0.7", "0.33", "0.3"])
+def test_series_step_that_does_not_divide_the_range(runner, step):
+    check(runner, case(["series", "in/c.ply", "--axis", "z", "--from", "0.5", "--to", "1.5", "--step", step,
+                        "--out", "w/out"]), status=0)
+
+
+@pytest.mark.parametrize("step,fragment", [("1e-320", "--step must be"), ("0", "--step must be"),
+                                           ("nan", "finite")])
+def test_series_impossible_steps(runner, step, fragment):
+    check(runner, case(["series", "in/c.ply", "--axis", "z", "--from", "0.5", "--to", "1.5", "--step", step,
+                        "--out", "w/out"]), fragment=fragment)
+
+
+# -- damaged section folders --------------------------------------------------------------------
+def _section_folder(name="sec", damage=()):
+    from xsection_fuzz.cases import damage_section
+    files = damage_section(inputs.base_section("z=1.0", backdrop=True), list(damage))
+    return {f"{name}/{n}": d for n, d in files.items()}
+
+
+DAMAGES = [[("json_truncate", 0.5)], [("json_replace", "\xff\xfe")], [("json_set", "geotransform.1", "__NaN__")],
+           [("json_set", "width", "x")], [("json_set", "plane.normal", [0, 0, 0])], [("png", "mask.png", "garbage")],
+           [("png", "mask.png", "truncate")], [("png", "mask.png", "big")], [("png", "mask.png", "16bit")],
+           [("png", "backdrop.png", "garbage")], [("bdjson", "x")], [("missing", "mask.png")]]
+
+
+@pytest.mark.parametrize("damage", DAMAGES, ids=lambda d: f"{d[0][0]}-{d[0][1]}"[:30])
+@pytest.mark.parametrize("command", ["vector", "sheet", "backdrop"])
+def test_commands_on_a_damaged_section_folder(runner, command, damage):
+    files = _section_folder(damage=damage)
+    argv = {"vector": ["vector", "sec", "--svg", "w/o.svg", "--dxf", "w/o.dxf"],
+            "sheet": ["sheet", "sec", "--png", "w/s.png", "--dpi", "50"],
+            "backdrop": ["backdrop", "in/c.ply", "sec"]}[command]
+    out = runner.run(case(argv, {"in/c.ply": PLY, **files}, outputs=("w", "sec"), fmt="section"))
+    assert out.ok, (out.failures, out.stderr[-800:])
+    if "backdrop" not in str(damage) and "bdjson" not in str(damage):
+        assert out.status == 2, out.stderr        # a damaged backdrop is rewritten (backdrop) or not read
+
+
+@pytest.mark.parametrize("command", ["vector", "sheet", "backdrop"])
+def test_a_section_folder_with_a_non_utf8_name(runner, command):
+    name = os.fsdecode(b"sec\xff\xfe")
+    argv = {"vector": ["vector", name], "sheet": ["sheet", name, "--dpi", "50"],
+            "backdrop": ["backdrop", "in/c.ply", name]}[command]
+    check(runner, case(argv, {"in/c.ply": PLY, **_section_folder(name)}, outputs=(name,), fmt="section"),
+          status=0)
+
+
+def test_vector_writes_nothing_when_one_of_its_files_fails(runner):
+    c = case(["vector", "sec", "--svg", "w/o.svg", "--dxf", "w/" + "g" * 300 + ".dxf"],
+             {"in/c.ply": PLY, **_section_folder()}, outputs=("w", "sec"), fmt="section")
+    check(runner, c, fragment="longer than 255 bytes")
+
+
+def test_drawing_with_scale_1e308_writes_nothing(runner):
+    check(runner, case(["drawing", "in/c.ply", "--plane", "z=1.0", "--scale", "1e308", "--out", "w/out"]),
+          fragment="scale")
+
+
+def test_a_numpy_warning_never_reaches_stderr(runner):
+    """NaN coordinates: dropped with one warning line (in section.json too), no RuntimeWarning."""
+    data = inputs.mutate("ply", PLY, [("ply_values", 0.2, 200, "nan")])
+    out = check(runner, case(section(), {"in/c.ply": data}), status=0)
+    assert "RuntimeWarning" not in out.stderr and out.stderr.startswith("warning: ")
+
+
+# -- LAS / LAZ / COPC / index: pending ----------------------------------------------------------
+LAS_CASES = {
+    "las-vlr-count-0xffffffff": ("las", [("las_field", "vlr_count", "4294967295")], "section"),
+    "index-of-a-non-utf8-name": ("las", [], "index-nonutf8"),
+    "xsidx-attributes-not-a-list": ("xsidx", [("xsidx_meta", "attributes", None)], "info"),
+    "xsidx-attribute-width-object": ("xsidx", [("xsidx_meta", "attributes.0.width", {})], "section"),
+    "xsidx-shift-too-short": ("xsidx", [("xsidx_meta", "shift", [1, 2])], "section"),
+    "index-cache-of-a-legal-long-name": ("ply", [], "index-long"),
+}
+
+
+@pytest.mark.xfail(reason=IO_PENDING, strict=False)
+@pytest.mark.parametrize("name", sorted(LAS_CASES))
+def test_las_laz_and_index_inputs(runner, name):
+    fmt, ops, how = LAS_CASES[name]
+    data = inputs.mutate(fmt, inputs.base_file(fmt), ops)
+    src = "in/c." + inputs.extension(fmt)
+    if how == "index-nonutf8":
+        src = os.fsdecode(b"in/c\xff." + inputs.extension(fmt).encode())
+    if how == "index-long":
+        src = "in/" + "c" * 236 + ".ply"
+    argv = {"info": ["info", src], "index-long": ["index", src, "--cache", "w/cache"],
+            "index-nonutf8": ["index", src, "--cache", "w/cache"]}.get(
+        how, ["section", src, "--plane", "z=1.0", "--out", "w/out"])
+    runner.timeout = 10                  # a hang is one as well at 10 s; the slice keeps 30 s
+    try:
+        out = runner.run(case(argv, {src: data}, fmt=fmt))
+    finally:
+        runner.timeout = 30.0
+    assert out.ok, out.failures
