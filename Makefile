@@ -16,8 +16,8 @@ COMPAT_CI_STAMPS  := $(foreach v,$(COMPAT_CI),$(COMPAT_DIR)/$(v)/.installed)
 COMPAT_ALL_STAMPS := $(foreach v,$(COMPAT_ALL),$(COMPAT_DIR)/$(v)/.installed)
 EXT_VERSION := $(shell sed -n 's/^__version__ *= *"\(.*\)"/\1/p' xsection_addon/__init__.py)
 
-.PHONY: setup demo test test-compat compat-venvs bench bench-fidelity bench-speed bench-calibration bench-density \
-        bench-evaluation bench-series bench-bigdata bench-import bench-splat clean
+.PHONY: setup demo test test-compat compat-venvs fuzz bench bench-fidelity bench-speed bench-calibration bench-density \
+        bench-evaluation bench-series bench-bigdata bench-import bench-splat bench-fuzz clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,12 @@ demo: setup
 # newest supported Blender; `make test-compat` builds dist/ and runs it in all of them.
 test: setup $(COMPAT_CI_STAMPS)
 	XSECTION_COMPAT="$(COMPAT_CI)" $(VPY) -m pytest -q tests
+
+# An unbounded fuzz campaign (docs/fuzzing.md); new failures become regression files in
+# tests/fuzz_corpus/.  FUZZ_ARGS narrows it, e.g. FUZZ_ARGS="--commands section,info --formats ply,obj".
+FUZZ_ARGS ?=
+fuzz: setup
+	$(VPY) -m xsection_fuzz $(FUZZ_ARGS)
 
 # Benchmarks print their figures and rewrite their block of docs/benchmarks.md.
 # `make bench` runs the ones that fit in minutes; bench-bigdata generates 15 GB and takes hours.
@@ -61,6 +67,9 @@ bench-evaluation: setup
 
 bench-series: setup
 	$(VPY) benchmarks/series.py
+
+bench-fuzz: setup
+	$(VPY) benchmarks/fuzz.py
 
 bench-import: setup
 	$(VPY) benchmarks/blender_import.py

@@ -97,6 +97,8 @@ def test_core_depends_on_no_outer_layer():
         # the extension ships without the generators: only the CLI's sample/demo name them (lazily)
         if name != "xsection_addon.cli.samples":
             assert not any(t.startswith("xsection_synth") for t in targets), name
+        # nor the fuzzer: it drives the command line from outside
+        assert not any(t.startswith("xsection_fuzz") for t in targets), name
 
 
 def test_no_long_function_in_the_section_stages():

@@ -136,13 +136,13 @@ def test_write_is_atomic_on_failure(tmp_path, monkeypatch, room):
     xyz, _ = room
     res = run_section(PointCloud(xyz=xyz), Plane.axis("z", 1.0), SectionParams(pixel=0.05))
     import xsection_addon.core.io.outdir as od
-    real = od._bytes
+    real = od.blob_bytes
 
     def boom(name, data):          # the disk fills up at the last file
         if name == "section.json":
             raise OSError(28, "No space left on device")
         return real(name, data)
-    monkeypatch.setattr(od, "_bytes", boom)
+    monkeypatch.setattr(od, "blob_bytes", boom)
     with pytest.raises(XSectionError, match="No space left"):
         write_section(res, str(tmp_path / "out"))
     assert os.listdir(tmp_path) == []

@@ -1,6 +1,9 @@
 """The Blender operators on fuzz inputs: each reports one error and leaves the scene as it
-was — objects, meshes, images, materials, collections and the undo history (a cancelled
-operator pushes no undo step; the count of every data-block collection is compared).
+was — the names of every object, mesh, image, material, collection, camera, node group,
+texture, world and curve are compared before and after.  The undo history cannot be read
+in Blender as a module (there is no undo stack without a window: print_undo_steps
+crashes), so it is covered by what Blender guarantees: an operator that ends CANCELLED —
+as each one here does, by its error report — pushes no undo step.
 
 The inputs are a sample of the fuzz corpus (tests/fuzz_corpus/: every regression case
 that carries a point file) and damaged files of every format made by the fuzzer's

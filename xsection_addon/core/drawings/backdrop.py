@@ -22,7 +22,6 @@ counts) go into the section directory, plus ``backdrop.pgw`` for plans.
 """
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -33,7 +32,7 @@ import numpy as np
 
 from ..errors import XSectionError
 from ..io import georef
-from ..io.outdir import write_file
+from ..io.outdir import blob_bytes, write_file
 from ..section.plane import Plane
 from ..section.raster import Frame
 from ..section.slab import select_points
@@ -207,7 +206,7 @@ def backdrop_files(bd: Backdrop) -> dict:
     ok, png = cv2.imencode(".png", cv2.cvtColor(bd.image, cv2.COLOR_RGB2BGR))
     if not ok:  # pragma: no cover
         raise XSectionError("could not encode backdrop.png")
-    files = {"backdrop.png": png.tobytes(), "backdrop.json": json.dumps(bd.to_dict(), indent=1).encode()}
+    files = {"backdrop.png": png.tobytes(), "backdrop.json": blob_bytes("backdrop.json", bd.to_dict())}
     wf = georef.frame_world_file(bd.plane, bd.frame)
     if wf is not None:
         files["backdrop.pgw"] = georef.world_file_text(wf).encode()

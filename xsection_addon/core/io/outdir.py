@@ -76,9 +76,11 @@ def _step(name: str) -> None:
 
 
 # -- bytes ---------------------------------------------------------------------------
-def _bytes(name: str, data: Blob) -> bytes:
+def blob_bytes(name: str, data: Blob) -> bytes:
+    """The bytes written for ``data``: JSON (strict, NaN as null) for a dict, UTF-8 for text."""
     if isinstance(data, dict):
-        return (json.dumps(data, indent=1, default=_json_default, allow_nan=False) + "\n").encode()
+        # strict JSON: a measurement that could not be made (NaN) is written as null
+        return (json.dumps(strict_json(data), indent=1, default=_json_default, allow_nan=False) + "\n").encode()
     if isinstance(data, str):
         return data.encode("utf-8", "replace")   # a file name that is not UTF-8 shows as U+FFFD
     return bytes(data)
@@ -379,7 +381,7 @@ def write_files(out_dir: str, files: Dict[str, Blob], kind: str = "files") -> Di
             path = os.path.join(tmp, rel)
             os.makedirs(os.path.dirname(path), exist_ok=True)
             with open(path, "wb") as fh:
-                fh.write(_bytes(name, files[name]))
+                fh.write(blob_bytes(name, files[name]))
             _step("file")
     return {n: os.path.join(target, rel) for rel, n in names.items()}
 
@@ -461,7 +463,7 @@ def write_file(path: str, data: Blob) -> str:
     """Write one file (bytes / text / JSON dict) atomically; returns its absolute path."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            fh.write(_bytes(os.path.basename(path), data))
+            fh.write(blob_bytes(os.path.basename(path), data))
     return os.path.abspath(os.fspath(path))
 
 
