@@ -45,27 +45,40 @@ def leftovers(parent):
     return [n for n in os.listdir(parent) if n.startswith(".xs-") or ".partial" in n]
 
 
-def is_complete_section(folder, pixel):
-    """A whole result of one run: the marker lists exactly the files there, and the
-    section.json is the one of a run at ``pixel``."""
+def is_complete(folder, new):
+    """A whole result of one run: the marker lists exactly the files there, and ``new``
+    (given the files) says it is the new run's."""
     files = tree(folder)
     marker = json.loads(files.pop(".xsection"))
-    meta = json.loads(files["section.json"])
-    return sorted(files) == marker["files"] and meta["pixel"] == pixel
+    return sorted(files) == marker["files"] and new(files)
+
+
+#: old run, new run, "is it the new one" of each kind of result
+KINDS = {
+    "section": (lambda c, o: ["section", c, "--plane", "z=1.0", "--pixel", "0.04", "--out", o],
+                lambda c, o: ["section", c, "--plane", "z=1.0", "--pixel", "0.05", "--no-stages", "--out", o],
+                lambda f: json.loads(f["section.json"])["pixel"] == 0.05),
+    "series": (lambda c, o: ["series", c, "--axis", "z", "--from", "0.8", "--to", "1.2", "--step", "0.4",
+                             "--no-stages", "--out", o],
+               lambda c, o: ["series", c, "--axis", "z", "--from", "0.8", "--to", "1.2", "--step", "0.2",
+                             "--no-stages", "--out", o],
+               lambda f: json.loads(f["index.json"])["count"] == 3),
+}
 
 
 # -- kill -9 at every step -------------------------------------------------------------------
-@pytest.mark.parametrize("exchange", [True, False], ids=["exchange", "move-aside"])
-def test_kill9_at_every_step_leaves_old_or_new(tmp_path, cloud, exchange):
+@pytest.mark.parametrize("kind,exchange", [("section", True), ("section", False), ("series", True)],
+                         ids=["section-exchange", "section-move-aside", "series-exchange"])
+def test_kill9_at_every_step_leaves_old_or_new(tmp_path, cloud, kind, exchange):
+    old_args, new_args, is_new = KINDS[kind]
     out = tmp_path / "out"
     env = {} if exchange else {"XSECTION_TEST_NO_EXCHANGE": "1"}
-    r = run("section", cloud, "--plane", "z=1.0", "--pixel", "0.04", "--out", out, env=env)
+    r = run(*old_args(cloud, out), env=env)
     assert r.returncode == 0, r.stderr
     old = tree(out)
     steps = 0
-    for k in range(1, 60):
-        r = run("section", cloud, "--plane", "z=1.0", "--pixel", "0.05", "--no-stages", "--out", out,
-                env=dict(env, XSECTION_TEST_KILL_AT=str(k)))
+    for k in range(1, 80):
+        r = run(*new_args(cloud, out), env=dict(env, XSECTION_TEST_KILL_AT=str(k)))
         if r.returncode == 0:
             steps = k - 1
             break
@@ -74,15 +87,14 @@ def test_kill9_at_every_step_leaves_old_or_new(tmp_path, cloud, exchange):
             # without an exchange the old folder was moved aside: the next run puts it back
             from xsection_addon.core.io.outdir import recover
             recover(str(out))
-        now = tree(out)
-        assert now == old or is_complete_section(out, 0.05), f"a mix after a kill at step {k}"
+        assert tree(out) == old or is_complete(out, is_new), f"a mix after a kill at step {k}"
         # the next run (any write beside it) removes what the killed one left
-        r2 = run("section", cloud, "--plane", "z=1.0", "--pixel", "0.04", "--out", out, env=env)
+        r2 = run(*old_args(cloud, out), env=env)
         assert r2.returncode == 0, r2.stderr
         assert not leftovers(tmp_path), (k, leftovers(tmp_path))
         old = tree(out)
     assert steps >= 4                     # files, marker, exchange/rename, clean-up: each one was hit
-    assert is_complete_section(out, 0.05) and not leftovers(tmp_path)
+    assert is_complete(out, is_new) and not leftovers(tmp_path)
 
 
 def test_kill9_of_a_new_folder_leaves_nothing_after_the_next_run(tmp_path, cloud):

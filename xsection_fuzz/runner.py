@@ -263,18 +263,18 @@ class Runner:
             p = subprocess.Popen([sys.executable, "-m", "xsection_addon", *argv], cwd=cwd, env=full,
                                  stdin=subprocess.DEVNULL, stdout=so, stderr=se, preexec_fn=limit)
             timed_out = False
-            try:
-                p.wait(self.timeout)
-            except subprocess.TimeoutExpired:
-                timed_out = True
-                os.killpg(p.pid, 9)
-                p.wait()
-        rss = 0
-        try:
-            import resource as r
-            rss = r.getrusage(r.RUSAGE_CHILDREN).ru_maxrss
-        except Exception:
-            pass
-        code = p.returncode
-        return {"status": code, "signal": -code if code < 0 else 0, "timeout": timed_out,
-                "maxrss_kb": rss, "seconds": round(time.monotonic() - t0, 3)}
+            while True:                       # wait4: this child's own peak memory
+                got, status, usage = os.wait4(p.pid, os.WNOHANG)
+                if got:
+                    break
+                if time.monotonic() - t0 > self.timeout:
+                    timed_out = True
+                    os.killpg(p.pid, 9)
+                    got, status, usage = os.wait4(p.pid, 0)
+                    break
+                time.sleep(0.01)
+            p.returncode = 0                  # reaped here, not by Popen
+        sig = os.WTERMSIG(status) if os.WIFSIGNALED(status) else 0
+        code = os.WEXITSTATUS(status) if os.WIFEXITED(status) else -sig
+        return {"status": code, "signal": sig, "timeout": timed_out, "maxrss_kb": usage.ru_maxrss,
+                "seconds": round(time.monotonic() - t0, 3)}

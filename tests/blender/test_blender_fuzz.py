@@ -59,10 +59,10 @@ def _scene_state():
 
 
 def _inputs():
-    """Damaged files and the corpus sample; those of the LAS/LAZ/COPC/index readers are
-    expected to fail until their validation lands."""
-    out = [(f"{fmt}:{ops}", "c." + inputs.extension(fmt), inputs.mutate(fmt, inputs.base_file(fmt), ops),
-            "io" if fmt in inputs.LAS_FORMATS else "") for fmt, ops in DAMAGED]
+    """Damaged files and the corpus sample; the corpus cases of the LAS/LAZ/COPC/index
+    readers are expected to fail until their validation lands."""
+    out = [(f"{fmt}:{ops}", "c." + inputs.extension(fmt), inputs.mutate(fmt, inputs.base_file(fmt), ops), "")
+           for fmt, ops in DAMAGED]
     return [pytest.param(label, name, data, id=label,
                          marks=[pytest.mark.xfail(reason=IO_PENDING, strict=False)] if owner else [])
             for label, name, data, owner in out + _corpus_sample()]
