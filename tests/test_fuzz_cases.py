@@ -199,3 +199,11 @@ def test_las_laz_and_index_inputs(runner, name):
     finally:
         runner.timeout = 30.0
     assert out.ok, out.failures
+
+
+@pytest.mark.parametrize("where", ["input", "out"])
+def test_a_nul_in_a_path_argument(runner, where):
+    """No shell passes a NUL, but a caller of main() can: one line, nothing written."""
+    argv = section(src="in/c\0.ply") if where == "input" else ["section", "in/c.ply", "--plane", "z=1.0",
+                                                                "--out", "w/o\0ut"]
+    check(runner, case(argv), fragment="NUL")

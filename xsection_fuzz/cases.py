@@ -383,6 +383,13 @@ def section_input(draw, case: Case, backdrop: bool = False) -> str:
     return name
 
 
+@st.composite
+def extra(draw, options, most: int = 2) -> List[str]:
+    """0..``most`` of a command's own option groups (each a list of argv words), together."""
+    picked = draw(st.lists(st.sampled_from(list(options)), max_size=most))
+    return [w for group in picked for w in group]
+
+
 def _scale():
     return st.sampled_from(("100", "50", "1:50", "fit", "1e308", "0", "-5", "nan", "inf", "1:0", "abc", "1e-320",
                             "200", "1/20"))
@@ -408,18 +415,18 @@ def cases(draw, commands: Sequence[str] = tuple(COMMANDS), formats: Sequence[str
             a += draw(plane_args())
         a += draw(section_flags(few=cmd != "section"))
         if cmd == "density":
-            a += draw(st.sampled_from(([], ["--sample", "500"], ["--sample", "1"], ["--fraction", "0"],
+            a += draw(extra(([], ["--sample", "500"], ["--sample", "1"], ["--fraction", "0"],
                                        ["--fraction", "nan"], ["--fraction", "0.5"], ["--seed", "-1"],
                                        ["--sample", "99999999999"], ["--rule", "thesis"])))
         if cmd == "densify":
             a += ["--levels", draw(st.sampled_from(("0", "1", "1", "-1", "9", "x")))]
-            a += draw(st.sampled_from(([], ["--quantile", "nan"], ["--quantile", "1"], ["--max-vertices", "0"],
+            a += draw(extra(([], ["--quantile", "nan"], ["--quantile", "1"], ["--max-vertices", "0"],
                                        ["--max-vertices", "-5"], ["--open", "join"])))
         if cmd == "drawing":
             a += ["--scale", draw(_scale())]
             a += ["--formats", draw(st.sampled_from(("svg,dxf", "svg", "dxf", "svg,dxf,png", "pdf", "bogus", "")))]
             a += ["--dpi", draw(st.sampled_from(("50", "50", "0", "-1", "100000", "72")))]
-            a += draw(st.sampled_from(([], ["--no-backdrop"], ["--depth-limit", "nan"], ["--depth-limit", "1e308"],
+            a += draw(extra(([], ["--no-backdrop"], ["--depth-limit", "nan"], ["--depth-limit", "1e308"],
                                        ["--fade", "2"], ["--gap-fill", "99"], ["--tolerance", "-1"],
                                        ["--tolerance", "1e308"], ["--min-area", "nan"], ["--paper", "A9"],
                                        ["--shade", "rgb"], ["--depth-limit", "1e-320"], ["--tolerance", "nan"])))
@@ -434,7 +441,7 @@ def cases(draw, commands: Sequence[str] = tuple(COMMANDS), formats: Sequence[str
         step = draw(st.sampled_from(("0.5", "0.7", "0.3", "0", "-0.5", "1e-320", "nan", "1e-9", "0.33")))
         a += ["--from", start, "--to", stop, "--step", step]
         a += draw(section_flags(few=True))
-        a += draw(st.sampled_from(([], ["--backdrop"], ["--svg"], ["--frame-mode", "own"], ["--dxf", "--scale", "0"],
+        a += draw(extra(([], ["--backdrop"], ["--svg"], ["--frame-mode", "own"], ["--dxf", "--scale", "0"],
                                    ["--backdrop", "--depth-limit", "nan"])))
         a += ["--out", out]
         case.outputs.append(out)
@@ -470,7 +477,7 @@ def cases(draw, commands: Sequence[str] = tuple(COMMANDS), formats: Sequence[str
         case.files["in/planes.json"] = text
         a += ["--planes", "in/planes.json"]
         a += draw(section_flags(few=True))
-        a += draw(st.sampled_from(([], ["--workers", "-1"], ["--tile-points", "0"], ["--tile-points", "-5"],
+        a += draw(extra(([], ["--workers", "-1"], ["--tile-points", "0"], ["--tile-points", "-5"],
                                    ["--tile-points", "1000"])))
         a += ["--out", out]
         case.outputs.append(out)
@@ -491,7 +498,7 @@ def cases(draw, commands: Sequence[str] = tuple(COMMANDS), formats: Sequence[str
             a += ["--cache", "w/cache"]
             case.outputs.append("w/cache")
             shape = "none"
-        a += draw(st.sampled_from(([], ["--cell", "0.5"], ["--cell", "nan"], ["--cell", "1e-320"], ["--cell", "1e308"],
+        a += draw(extra(([], ["--cell", "0.5"], ["--cell", "nan"], ["--cell", "1e-320"], ["--cell", "1e308"],
                                    ["--cell", "0.001"])))
     elif cmd in ("vector", "sheet", "backdrop", "report"):
         if cmd == "backdrop" or (cmd == "report" and draw(st.booleans())):
@@ -502,14 +509,14 @@ def cases(draw, commands: Sequence[str] = tuple(COMMANDS), formats: Sequence[str
         sec = draw(section_input(case, backdrop=cmd == "sheet"))
         if cmd == "backdrop":
             a += [src, sec]
-            a += draw(st.sampled_from(([], ["--depth-limit", "nan"], ["--depth-limit", "1e308"], ["--fade", "-1"],
+            a += draw(extra(([], ["--depth-limit", "nan"], ["--depth-limit", "1e308"], ["--fade", "-1"],
                                        ["--gap-fill", "-1"], ["--shade", "rgb"], ["--depth-limit", "1e-320"],
                                        ["--depth-limit", "3"])))
             case.outputs.append(sec)
         elif cmd == "vector":
             a.append(sec)
             a += ["--scale", draw(_scale())]
-            a += draw(st.sampled_from(([], ["--svg", "w/o.svg"], ["--dxf", "w/o.dxf", "--json", "w/o.json"],
+            a += draw(extra(([], ["--svg", "w/o.svg"], ["--dxf", "w/o.dxf", "--json", "w/o.json"],
                                        ["--geojson", "w/o.geojson"], ["--svg", "w/a/b/" + "g" * 300 + ".svg"],
                                        ["--tolerance", "nan"], ["--tolerance", "1e308"], ["--min-area", "-1"],
                                        ["--svg", "w/o.svg", "--dxf", os.fsdecode(b"w/o\xff.dxf")],

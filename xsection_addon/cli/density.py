@@ -18,10 +18,12 @@ def cmd_density(a) -> int:
     from ..core.errors import XSectionError
     from .options import params_from_args, plane_from_args, progress_bar
     t0 = time.perf_counter()
-    if a.fraction <= 0 or a.fraction > 1:
+    if not 0 < a.fraction <= 1:                      # NaN too
         raise XSectionError(f"--fraction must be in (0, 1], got {a.fraction}")
     if a.sample is not None and a.sample < 2:
         raise XSectionError(f"--sample must be at least 2 points, got {a.sample}")
+    if a.seed < 0:
+        raise XSectionError(f"--seed must be a whole number >= 0, got {a.seed}")
     plane = plane_from_args(a) if (a.plane or a.origin or a.normal) else None
     params = params_from_args(a)
     with progress_bar(a) as bar:
