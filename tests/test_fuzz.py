@@ -23,8 +23,8 @@ from xsection_fuzz.campaign import run
 from xsection_fuzz.runner import Runner
 
 IO_PENDING = "LAS/LAZ/index validation lands with the io branch"
-#: the slice: cases and seed (about a minute on two shared cores)
-SLICE_CASES = int(os.environ.get("XSECTION_FUZZ_SLICE", "160"))
+#: the slice: cases and seed (about 45 s on two shared cores)
+SLICE_CASES = int(os.environ.get("XSECTION_FUZZ_SLICE", "400"))
 SLICE_SEED = 20240611
 
 
