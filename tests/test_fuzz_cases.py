@@ -172,6 +172,8 @@ def test_a_numpy_warning_never_reaches_stderr(runner):
 # -- LAS / LAZ / COPC / index: pending ----------------------------------------------------------
 LAS_CASES = {
     "las-vlr-count-0xffffffff": ("las", [("las_field", "vlr_count", "4294967295")], "section"),
+    "laz-chunk-table-asks-for-25-gb": ("laz", [("duplicate", 0.7614736291496094, 17), ("append", "deadbeef" * 8),
+                                               ("duplicate", 0.7614736291496094, 17)], "density"),
     "index-of-a-non-utf8-name": ("las", [], "index-nonutf8"),
     "xsidx-attributes-not-a-list": ("xsidx", [("xsidx_meta", "attributes", None)], "info"),
     "xsidx-attribute-width-object": ("xsidx", [("xsidx_meta", "attributes.0.width", {})], "section"),
@@ -191,6 +193,7 @@ def test_las_laz_and_index_inputs(runner, name):
     if how == "index-long":
         src = "in/" + "c" * 236 + ".ply"
     argv = {"info": ["info", src], "index-long": ["index", src, "--cache", "w/cache"],
+            "density": ["density", src, "--out", "w/out"],
             "index-nonutf8": ["index", src, "--cache", "w/cache"]}.get(
         how, ["section", src, "--plane", "z=1.0", "--out", "w/out"])
     runner.timeout = 10                  # a hang is one as well at 10 s; the slice keeps 30 s

@@ -185,3 +185,16 @@ def test_drawing_with_an_impossible_scale_leaves_nothing(tmp_path, cloud):
     r = run("drawing", cloud, "--plane", "z=1.0", "--scale", "1e308", "--out", tmp_path / "d")
     assert one_line_error(r, "scale")
     assert os.listdir(tmp_path) == []
+
+
+def test_temporaries_of_a_killed_drawing_are_not_foreign(tmp_path, cloud):
+    """vector killed while writing into a section folder leaves its temporary file; the
+    next section run replaces the folder anyway (the temporary is xsection's own)."""
+    out = tmp_path / "out"
+    assert run("section", cloud, "--plane", "z=1.0", "--out", out).returncode == 0
+    r = run("vector", out, env={"XSECTION_TEST_KILL_AT": "1"})
+    assert r.returncode == -9
+    assert any(n.startswith(".xs-") for n in os.listdir(out))
+    r = run("section", cloud, "--plane", "z=1.0", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert not any(n.startswith(".xs-") for n in os.listdir(out)) and not leftovers(tmp_path)

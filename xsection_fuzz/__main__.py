@@ -42,10 +42,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-store", action="store_true", help="do not write regression files")
     ap.add_argument("--replay", action="store_true", help="replay tests/fuzz_corpus/ and report")
     ap.add_argument("--corpus", default=corpus.CORPUS, help="regression folder (default tests/fuzz_corpus)")
+    ap.add_argument("--target", metavar="DIR", help="run the cases on the xsection_addon of another checkout "
+                                                   "(e.g. an older commit, to find what it got wrong)")
     a = ap.parse_args(argv)
     commands = _list(a.commands, list(COMMANDS), "command")
     formats = _list(a.formats, list(inputs.CLOUD_FORMATS) + ["section"], "format")
-    runners = [Runner("exec" if a.exec else "fork", timeout=a.timeout, mem=int(a.mem * 2 ** 30))
+    runners = [Runner("exec" if a.exec else "fork", timeout=a.timeout, mem=int(a.mem * 2 ** 30), target=a.target)
                for _ in range(max(1, a.workers))]
     runner = runners[0]
     try:

@@ -29,7 +29,7 @@ def traceback_head(stderr: str) -> str:
     a panic message, else the last line."""
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     for ln in lines:
-        if "panicked at" in ln:
+        if "panicked at" in ln or "memory allocation of" in ln:
             return ln.strip()[:200]
     if "Traceback (most recent call last)" in stderr:
         for ln in reversed(lines):

@@ -36,7 +36,7 @@ TIMEOUT = 30.0
 #: failure kinds, in the order a case is classified
 KINDS = ("hang", "signal", "memory", "traceback", "status", "stderr", "partial", "outside", "temporary",
          "json")
-OOM_MARKERS = ("MemoryError", "out of memory", "Insufficient memory", "bad_alloc", "memory allocation failed",
+OOM_MARKERS = ("MemoryError", "out of memory", "Insufficient memory", "bad_alloc", "memory allocation of",
                "Cannot allocate memory", "capacity overflow")
 
 
@@ -164,8 +164,11 @@ class Runner:
     """Runs cases, each in a fresh sandbox under ``workdir`` (a temporary folder by default)."""
 
     def __init__(self, mode: str = "fork", workdir: Optional[str] = None, timeout: float = TIMEOUT,
-                 mem: int = MEMORY_CAP, keep: bool = False):
+                 mem: int = MEMORY_CAP, keep: bool = False, target: Optional[str] = None):
         self.mode = mode
+        #: a checkout whose xsection_addon runs the cases (default: this one), e.g. an older commit
+        self.target = target
+        self.pythonpath = os.pathsep.join([p for p in (target, ROOT) if p])
         self.timeout = timeout
         self.mem = mem
         self.keep = keep
@@ -176,7 +179,7 @@ class Runner:
 
     # -- the server ------------------------------------------------------------
     def _start(self):
-        env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        env = dict(os.environ, PYTHONPATH=self.pythonpath + os.pathsep + os.environ.get("PYTHONPATH", ""),
                    MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1")
         self._server = subprocess.Popen([sys.executable, "-m", "xsection_fuzz.server"], cwd=ROOT, env=env,
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -257,7 +260,7 @@ class Runner:
             if self.mem:
                 resource.setrlimit(resource.RLIMIT_AS, (self.mem, self.mem))
             resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-        full = dict(os.environ, PYTHONPATH=ROOT, **env)
+        full = dict(os.environ, PYTHONPATH=self.pythonpath, **env)
         t0 = time.monotonic()
         with open(os.path.join(logs, "stdout"), "wb") as so, open(os.path.join(logs, "stderr"), "wb") as se:
             p = subprocess.Popen([sys.executable, "-m", "xsection_addon", *argv], cwd=cwd, env=full,

@@ -28,7 +28,7 @@ DAMAGED = [
     ("las", [("las_field", "legacy_count", "4294967295")]), ("laz", [("chunk_bytes", 0.4, 32)]),
     ("copc", [("copc_info", "root_offset", "0")]), ("xsidx", [("truncate", 0.6)]),
 ]
-CLOUD_COMMANDS = ("section", "info", "drawing", "density", "series", "index", "backdrop")
+CLOUD_COMMANDS = ("section", "info", "drawing", "density", "series", "backdrop")
 
 
 IO_PENDING = "LAS/LAZ/index validation lands with the io branch"
@@ -38,8 +38,8 @@ def _corpus_sample(limit=12):
     """(name, file name, bytes, owner) of the point files of regression cases that failed on one."""
     got = []
     for name, case, doc in corpus.load():
-        if case.command not in CLOUD_COMMANDS:
-            continue
+        if case.command not in CLOUD_COMMANDS or case.command == "index":
+            continue                      # (index failures are about writing the index, not the input)
         for rel, data in case.files.items():
             ext = rel.rsplit(".", 1)[-1].lower()
             if rel.startswith("in/") and ext in ("ply", "obj", "xyz", "pts", "csv", "txt", "e57", "las", "laz",

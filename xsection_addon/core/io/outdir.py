@@ -201,7 +201,9 @@ def check_target(out_dir: str, kind: str) -> str:
         raise XSectionError(f"output path exists and is not a directory: {target}")
     if os.path.isdir(target):
         try:
-            present = [f for f in _files_under(target) if f != MARKER]
+            # the marker and temporaries of xsection's own interrupted writes are not foreign
+            present = [f for f in _files_under(target)
+                       if f not in (MARKER, MARKER + ".tmp") and not os.path.basename(f).startswith(_TMP_PREFIX)]
             empty = not os.listdir(target)
         except OSError as exc:
             raise XSectionError(f"cannot read the output folder {target}: {exc.strerror or exc}")
@@ -279,13 +281,21 @@ def recover(target: str) -> None:
         path = os.path.join(parent, n)
         if n.endswith(".old") and not os.path.lexists(target):
             os.rename(path, target)
-        elif os.path.isdir(path) and not os.path.islink(path):
-            shutil.rmtree(path, ignore_errors=True)
+        elif os.path.isdir(path):
+            _remove_tree(path)
         else:
             try:
                 os.remove(path)
             except OSError:
                 pass
+
+
+def _remove_tree(path: str) -> None:
+    """Remove a folder (or a link to one, not what it points to)."""
+    if os.path.islink(path):
+        os.unlink(path)
+    else:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def _make_parents(folder: str) -> List[str]:
@@ -355,7 +365,7 @@ def _commit(tmp: str, target: str, kind: str) -> None:
     check_target(target, kind)                   # nothing foreign arrived meanwhile
     if _exchange(tmp, target):
         _step("exchanged")
-        shutil.rmtree(tmp, ignore_errors=True)   # tmp now holds the old result
+        _remove_tree(tmp)                        # tmp now holds the old result
         _step("cleaned")
         return
     old = _new_tmp_name(target, ".old")
@@ -363,7 +373,7 @@ def _commit(tmp: str, target: str, kind: str) -> None:
     _step("moved-aside")
     os.rename(tmp, target)
     _step("renamed")
-    shutil.rmtree(old, ignore_errors=True)
+    _remove_tree(old)
     _step("cleaned")
 
 
