@@ -53,14 +53,19 @@ REGRESSIONS = list(corpus.load())
 
 
 def _param(name, case, doc):
-    marks = [pytest.mark.xfail(reason=IO_PENDING, strict=False)] if doc.get("owner") == "io" else []
-    return pytest.param(case, id=name[:-5], marks=marks)
+    pending = doc.get("owner") == "io"
+    marks = [pytest.mark.xfail(reason=IO_PENDING, strict=False)] if pending else []
+    return pytest.param(case, pending, id=name[:-5], marks=marks)
 
 
-@pytest.mark.parametrize("case", [_param(*r) for r in REGRESSIONS] or
-                         [pytest.param(None, marks=pytest.mark.skip(reason="no regression files"))])
-def test_regression(runners, case):
-    out = runners[0].run(case)
+@pytest.mark.parametrize("case,pending", [_param(*r) for r in REGRESSIONS] or
+                         [pytest.param(None, False, marks=pytest.mark.skip(reason="no regression files"))])
+def test_regression(runners, case, pending):
+    runners[0].timeout = 10 if pending else 30    # a pending hang shows as one at 10 s as well
+    try:
+        out = runners[0].run(case)
+    finally:
+        runners[0].timeout = 30
     assert out.ok, f"{case.command} {case.fmt} [{case.label[:160]}]: {out.failures}\n{out.stderr[-2000:]}"
 
 

@@ -180,7 +180,7 @@ class Runner:
     # -- the server ------------------------------------------------------------
     def _start(self):
         env = dict(os.environ, PYTHONPATH=self.pythonpath + os.pathsep + os.environ.get("PYTHONPATH", ""),
-                   MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1")
+                   MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1", XSECTION_FUZZ_TARGET=self.target or "")
         self._server = subprocess.Popen([sys.executable, "-m", "xsection_fuzz.server"], cwd=ROOT, env=env,
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         ready = self._server.stdout.readline()

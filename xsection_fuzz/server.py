@@ -118,6 +118,9 @@ def run_one(req: dict) -> dict:
 
 
 def main() -> None:
+    target = os.environ.get("XSECTION_FUZZ_TARGET")
+    if target:                  # before this checkout (the server's own folder comes first otherwise)
+        sys.path.insert(0, target)
     os.environ.setdefault("MPLBACKEND", "Agg")
     _preload()
     sys.stdout.write(json.dumps({"ready": True}) + "\n")

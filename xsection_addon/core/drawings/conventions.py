@@ -218,36 +218,56 @@ def describe_plane(plane: Plane) -> str:
     return f"origin ({o}), normal ({n})"
 
 
+def printable(text) -> str:
+    """``text`` as it can be drawn: a file name that is not UTF-8 shows U+FFFD where its
+    odd bytes are, control characters become spaces."""
+    t = str(text).encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+    return "".join(c if c.isprintable() else " " for c in t)
+
+
+def _number(v, fmt: str, scale: float = 1.0, default: str = "-") -> str:
+    """A metadata value formatted, or ``default`` when it is not a finite number."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return default
+    return format(v * scale, fmt)
+
+
+def _unit(text: str, unit: str) -> str:
+    return text if text == "-" else f"{text} {unit}"
+
+
 def title_fields(meta: dict, scale: float, paper: str = "", title: Optional[str] = None) -> List[Tuple[str, str]]:
-    """(label, value) pairs of a title block, from a ``section.json``."""
+    """(label, value) pairs of a title block, from a ``section.json`` (any value of the
+    wrong type shows as "-": the metadata of a damaged folder does not stop a sheet)."""
     plane = Plane.from_dict(meta["plane"])
-    par = meta.get("parameters", {})
-    src = meta.get("source", {})
-    path = src.get("path") or ""
+    par = meta.get("parameters") if isinstance(meta.get("parameters"), dict) else {}
+    src = meta.get("source") if isinstance(meta.get("source"), dict) else {}
+    path = src.get("path") if isinstance(src.get("path"), str) else ""
     site = title or (os.path.splitext(os.path.basename(path))[0] if path else "section")
-    created = meta.get("created", "")
+    created = meta.get("created") if isinstance(meta.get("created"), str) else ""
     try:
         date = _dt.datetime.fromisoformat(created).date().isoformat() if created else ""
     except ValueError:
         date = created[:10]
     if not date:
         date = _dt.date.today().isoformat()
-    area = meta.get("stats", {}).get("section_area_m2")
+    stats = meta.get("stats") if isinstance(meta.get("stats"), dict) else {}
+    t = meta.get("thickness", par.get("thickness"))
     fields = [
         ("site / file", site),
         ("source", os.path.basename(path) if path else "-"),
         ("plane", describe_plane(plane)),
         ("view", view_description(plane)),
-        ("slab t", f"{float(meta.get('thickness', par.get('thickness', 0))):g} m"),
-        ("closing", f"K = {par.get('k', '?')}, n = {par.get('depth', '?')}"),
-        ("pixel", f"{float(meta.get('pixel', 0)) * 1000:g} mm"),
+        ("slab t", _unit(_number(t, "g"), "m")),
+        ("closing", f"K = {_number(par.get('k'), 'g', default='?')}, n = {_number(par.get('depth'), 'g', default='?')}"),
+        ("pixel", _unit(_number(meta.get("pixel"), "g", 1000), "mm")),
         ("scale", scale_label(scale) + (f"  ({paper})" if paper else "")),
-        ("points in slab", f"{int(meta.get('points_in_slab', 0)):,}"),
-        ("cut area", f"{area:.2f} m²" if area is not None else "-"),
+        ("points in slab", _number(meta.get("points_in_slab"), ",.0f")),
+        ("cut area", _unit(_number(stats.get("section_area_m2"), ".2f"), "m²")),
         ("date", date),
         ("software", f"xsection {meta.get('xsection_version', '')}".strip()),
     ]
-    return fields
+    return [(label, printable(value)) for label, value in fields]
 
 
 def content_extent(outline_bounds, frame, backdrop_bounds=None, margin: float = 0.5):
