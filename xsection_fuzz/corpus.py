@@ -2,7 +2,8 @@
 ``tests/test_fuzz.py``.
 
 A regression file is one :class:`~.cases.Case` as JSON (inputs zlib + base64, paths
-that are not ASCII in base64), with what it did when it was found (``found``) and,
+that are not ASCII in base64), with what it did when it was found (``found``; ``on``:
+which code it was found on, when that is not the code it was stored from) and,
 for a failure in the LAS/LAZ/COPC readers or the spatial index, ``owner: "io"``
 (those cases are expected to fail until the reader work that validates them lands).
 The file name is the failure's signature, so the same failure is stored once.

@@ -31,15 +31,14 @@ DAMAGED = [
 CLOUD_COMMANDS = ("section", "info", "drawing", "density", "series", "backdrop")
 
 
-IO_PENDING = "LAS/LAZ/index validation lands with the io branch"
-
-
 def _corpus_sample(limit=12):
     """(name, file name, bytes, owner) of the point files of regression cases that failed on one."""
     got = []
     for name, case, doc in corpus.load():
-        if case.command not in CLOUD_COMMANDS or case.command == "index":
-            continue                      # (index failures are about writing the index, not the input)
+        if case.command not in CLOUD_COMMANDS or doc.get("owner"):
+            # pending cases of the LAS/LAZ/index readers can hang or abort: in Blender's own
+            # process nothing would stop them (the command-line replay runs them, capped)
+            continue
         for rel, data in case.files.items():
             ext = rel.rsplit(".", 1)[-1].lower()
             if rel.startswith("in/") and ext in ("ply", "obj", "xyz", "pts", "csv", "txt", "e57", "las", "laz",
@@ -59,13 +58,10 @@ def _scene_state():
 
 
 def _inputs():
-    """Damaged files and the corpus sample; the corpus cases of the LAS/LAZ/COPC/index
-    readers are expected to fail until their validation lands."""
+    """Damaged files of every format and the corpus sample."""
     out = [(f"{fmt}:{ops}", "c." + inputs.extension(fmt), inputs.mutate(fmt, inputs.base_file(fmt), ops), "")
            for fmt, ops in DAMAGED]
-    return [pytest.param(label, name, data, id=label,
-                         marks=[pytest.mark.xfail(reason=IO_PENDING, strict=False)] if owner else [])
-            for label, name, data, owner in out + _corpus_sample()]
+    return [pytest.param(label, name, data, id=label) for label, name, data, _ in out + _corpus_sample()]
 
 
 def _one_error(exc):
