@@ -126,20 +126,26 @@ def _section_folder(name="sec", damage=()):
 DAMAGES = [[("json_truncate", 0.5)], [("json_replace", "\xff\xfe")], [("json_set", "geotransform.1", "__NaN__")],
            [("json_set", "width", "x")], [("json_set", "plane.normal", [0, 0, 0])], [("png", "mask.png", "garbage")],
            [("png", "mask.png", "truncate")], [("png", "mask.png", "big")], [("png", "mask.png", "16bit")],
-           [("png", "backdrop.png", "garbage")], [("bdjson", "x")], [("missing", "mask.png")]]
+           [("png", "backdrop.png", "garbage")], [("png", "backdrop.png", "flip")], [("bdjson", "x")],
+           [("missing", "mask.png")], [("json_set", "stats", "x")], [("json_set", "parameters", [])],
+           [("json_set", "plane", "x")], [("json_set", "source", 5)]]
 
 
 @pytest.mark.parametrize("damage", DAMAGES, ids=lambda d: f"{d[0][0]}-{d[0][1]}"[:30])
-@pytest.mark.parametrize("command", ["vector", "sheet", "backdrop"])
+@pytest.mark.parametrize("command", ["vector", "sheet", "backdrop", "report"])
 def test_commands_on_a_damaged_section_folder(runner, command, damage):
     files = _section_folder(damage=damage)
     argv = {"vector": ["vector", "sec", "--svg", "w/o.svg", "--dxf", "w/o.dxf"],
             "sheet": ["sheet", "sec", "--png", "w/s.png", "--dpi", "50"],
-            "backdrop": ["backdrop", "in/c.ply", "sec"]}[command]
+            "backdrop": ["backdrop", "in/c.ply", "sec"], "report": ["report", "sec", "--out", "w/r.html"]}[command]
     out = runner.run(case(argv, {"in/c.ply": PLY, **files}, outputs=("w", "sec"), fmt="section"))
     assert out.ok, (out.failures, out.stderr[-800:])
-    if "backdrop" not in str(damage) and "bdjson" not in str(damage):
-        assert out.status == 2, out.stderr        # a damaged backdrop is rewritten (backdrop) or not read
+    # what every command needs: the JSON itself, the geometry, the mask (a report shows a folder
+    # without its image, and no command needs stats, source or parameters to be right)
+    needed = damage[0][0] in ("json_truncate", "json_replace") or damage[0][1] in (
+        "geotransform.1", "width", "plane.normal", "plane", "mask.png")
+    if needed and command != "report":
+        assert out.status == 2, out.stderr
 
 
 @pytest.mark.parametrize("command", ["vector", "sheet", "backdrop"])

@@ -21,7 +21,7 @@ import time
 def cmd_report(a) -> int:
     from ..core.analysis import report as rp
     from ..core.errors import XSectionError
-    from ..core.io.outdir import write_file
+    from ..core.io.outdir import check_name, check_target, write_file
     from ..core.section.plane import parse_plane
     from .options import params_from_args, progress_bar
     t0 = time.perf_counter()
@@ -29,9 +29,11 @@ def cmd_report(a) -> int:
         raise XSectionError("--plane, --origin/--normal, --density and --save need --cloud")
     if not a.dirs and not a.cloud:
         raise XSectionError("a report needs output folders (DIR ...) and/or --cloud with --plane")
-    out = os.path.abspath(a.out)
+    out = check_name(a.out)
     if os.path.isdir(out):
         raise XSectionError(f"--out must be a file (report.html), not a folder: {out}")
+    if a.save:
+        check_target(a.save, rp.SAVE_KIND)
     items = []
     for d in a.dirs:
         items += rp.load_dir(d)

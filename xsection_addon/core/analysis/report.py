@@ -133,6 +133,10 @@ def load_dir(path: str) -> List[Item]:
 
 
 # -- items from a run ---------------------------------------------------------------------------
+#: the kind of the --save folder in its marker
+SAVE_KIND = "report-sections"
+
+
 def plane_label(plane) -> str:
     k = plane.axis_index
     if k is not None:
@@ -160,6 +164,7 @@ def run_items(cloud, planes: Sequence, params=None, density: bool = False, mesh:
         raise XSectionError(f"{src.path or 'the input'} has no faces: no mesh reference possible")
     use_mesh = has_mesh if mesh is None else bool(mesh)
     items: List[Item] = []
+    saved = []
     name = os.path.basename(src.path or "cloud")
     dens = None
     if density:
@@ -185,11 +190,16 @@ def run_items(cloud, planes: Sequence, params=None, density: bool = False, mesh:
             items.append(Item("section", label, section_metadata(res, {}),
                               {"section": mask_image(res.mask)}, "run"))
         if save_dir:
-            write_section(res, os.path.join(save_dir, _slug(label)), stages=False)
+            saved.append((_slug(label), res))
         if dens is not None:
             sl = slice_spacing(src, plane, p, section=res, spacing=dens.spacing.spacing, xyz=dens.xyz)
             items.append(Item("density", label, {"slice": sl.info, "name": name},
                               {"spacing map of the slice": sl.image()}, "run"))
+    if save_dir:            # every section folder at once: all of them or none
+        from ..io.outdir import staged_folder
+        with staged_folder(save_dir, SAVE_KIND) as tmp:
+            for slug, res in saved:
+                write_section(res, os.path.join(tmp, slug), stages=False)
     say(1.0, "done")
     return items
 
@@ -334,6 +344,58 @@ def _densify_block(it: Item) -> str:
                   rows)
 
 
+def _item_parts(it: Item) -> List[str]:
+    """The HTML of one item below the tables."""
+    parts: List[str] = []
+    if it.kind in ("section", "evaluation"):
+        d = it.data
+        parts.append(f"<h3>{_e(it.title)}</h3>")
+        p = _params_of(d)
+        facts = [["plane", _e(_plane_text(d))],
+                 ["raster", f"{_fmt(d.get('width'))} × {_fmt(d.get('height'))} px at {_fmt(p.get('pixel'))} m"],
+                 ["slab", f"t = {_fmt(p.get('thickness'))} m, "
+                          f"{_fmt(d.get('points_in_slab') or d.get('point_section', {}).get('slab_points'))} points"],
+                 ["closing", f"K = {p.get('k')}, n = {p.get('depth')} (reach {p.get('k', 0) * p.get('depth', 0)} px)"],
+                 ["hole fill", f"{_e(p.get('fill_rule'))}, max wall {_fmt(p.get('max_wall'))} m"]]
+        if it.kind == "evaluation":
+            ref = d.get("reference", {})
+            facts.append(["mesh reference", f"{_fmt(ref.get('loops'))} closed loops, "
+                                             f"{_fmt(ref.get('open_chains'))} open chains "
+                                             f"({_fmt(ref.get('open_length_m'))} m), mode {_e(ref.get('open_mode'))}"])
+            facts.append(["IoU", f"<b>{_fmt(d.get('iou'))}</b> (intersection {_fmt(d.get('intersection'))}, "
+                                 f"FP {_fmt(d.get('fp'))}, FN {_fmt(d.get('fn'))} px)"])
+            if d.get("alternative"):
+                a = d["alternative"]
+                facts.append(["IoU, open chains " + _e(a["open_mode"]), _fmt(a["iou"])])
+        parts.append(_facts(facts))
+        for w in d.get("warnings", []) or []:
+            parts.append(f"<p class='warn'>warning: {_e(w)}</p>")
+        parts.append(_figures(it))
+    elif it.kind == "density":
+        if "peak_density" in it.data:
+            parts.append(f"<h2>Density — {_e(it.title)}</h2>")
+        else:       # a slice analysis: belongs to the section above it
+            parts.append(f"<h4>Spacing in the slice — {_e(it.title)}</h4>")
+        parts.append(_density_block(it))
+        parts.append(_figures(it))
+    elif it.kind == "densify":
+        parts.append(f"<h2>Densification — {_e(it.title)}</h2>")
+        parts.append(_densify_block(it))
+        parts.append(_figures(it))
+    return parts
+
+
+def _from_folder(it: Item, render):
+    """``render(it)``; for an item read from a folder, metadata of the wrong shape (a
+    damaged or foreign JSON file) is one line naming the folder, not a traceback."""
+    if it.source == "run":
+        return render(it)
+    try:
+        return render(it)
+    except (TypeError, AttributeError, KeyError, ValueError, IndexError) as exc:
+        raise XSectionError(f"the {it.kind} metadata in {it.source} is damaged ({type(exc).__name__}: {exc})")
+
+
 def build_html(items: List[Item], title: str = "Sections", note: str = "",
                command: str = "") -> str:
     """The report page (a string of HTML)."""
@@ -348,48 +410,15 @@ def build_html(items: List[Item], title: str = "Sections", note: str = "",
     if secs:
         parts.append("<h2>Sections</h2>")
         parts.append(_table(["section", "plane", "t (m)", "pixel (m)", "K × n", "closing", "area (m²)",
-                             "mesh area (m²)", "IoU", "FP px", "FN px"], [_section_row(it) for it in secs], 2))
+                             "mesh area (m²)", "IoU", "FP px", "FN px"],
+                            [_from_folder(it, _section_row) for it in secs], 2))
         if any(it.kind == "evaluation" for it in secs):
             parts.append("<p class='key'>IoU against the exact mesh section on the same grid "
                          "(no registration). Overlay:<span style='background:#28a03c'></span>both"
                          "<span style='background:#dc2828'></span>point section only (FP)"
                          "<span style='background:#2850dc'></span>mesh only (FN, the thesis's “TN”)</p>")
     for it in items:
-        if it.kind in ("section", "evaluation"):
-            d = it.data
-            parts.append(f"<h3>{_e(it.title)}</h3>")
-            p = _params_of(d)
-            facts = [["plane", _e(_plane_text(d))],
-                     ["raster", f"{_fmt(d.get('width'))} × {_fmt(d.get('height'))} px at {_fmt(p.get('pixel'))} m"],
-                     ["slab", f"t = {_fmt(p.get('thickness'))} m, "
-                              f"{_fmt(d.get('points_in_slab') or d.get('point_section', {}).get('slab_points'))} points"],
-                     ["closing", f"K = {p.get('k')}, n = {p.get('depth')} (reach {p.get('k', 0) * p.get('depth', 0)} px)"],
-                     ["hole fill", f"{_e(p.get('fill_rule'))}, max wall {_fmt(p.get('max_wall'))} m"]]
-            if it.kind == "evaluation":
-                ref = d.get("reference", {})
-                facts.append(["mesh reference", f"{_fmt(ref.get('loops'))} closed loops, "
-                                                 f"{_fmt(ref.get('open_chains'))} open chains "
-                                                 f"({_fmt(ref.get('open_length_m'))} m), mode {_e(ref.get('open_mode'))}"])
-                facts.append(["IoU", f"<b>{_fmt(d.get('iou'))}</b> (intersection {_fmt(d.get('intersection'))}, "
-                                     f"FP {_fmt(d.get('fp'))}, FN {_fmt(d.get('fn'))} px)"])
-                if d.get("alternative"):
-                    a = d["alternative"]
-                    facts.append(["IoU, open chains " + _e(a["open_mode"]), _fmt(a["iou"])])
-            parts.append(_facts(facts))
-            for w in d.get("warnings", []) or []:
-                parts.append(f"<p class='warn'>warning: {_e(w)}</p>")
-            parts.append(_figures(it))
-        elif it.kind == "density":
-            if "peak_density" in it.data:
-                parts.append(f"<h2>Density — {_e(it.title)}</h2>")
-            else:       # a slice analysis: belongs to the section above it
-                parts.append(f"<h4>Spacing in the slice — {_e(it.title)}</h4>")
-            parts.append(_density_block(it))
-            parts.append(_figures(it))
-        elif it.kind == "densify":
-            parts.append(f"<h2>Densification — {_e(it.title)}</h2>")
-            parts.append(_densify_block(it))
-            parts.append(_figures(it))
+        parts += _from_folder(it, _item_parts)
     parts.append("<hr><p class='meta'>Section method after the thesis: slab of thickness t → orthographic "
                  "binary raster → closing with a (2K+1)² square, n dilations then n erosions → cavity hole "
                  "fill → clean-up. Peak density: 100 bins per bounding-box dimension. Spacing: exact "

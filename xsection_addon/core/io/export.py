@@ -123,16 +123,42 @@ def _quiet_opencv() -> None:
         cv2.setLogLevel(0)                    # LOG_LEVEL_SILENT
 
 
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_intact(data: bytes) -> bool:
+    """Whether ``data`` is a whole PNG: the signature, then chunks whose checksums
+    match, IHDR first and IEND last.  (A damaged PNG is refused here, before libpng
+    would print its complaint on stderr.)"""
+    import zlib
+    if not data.startswith(_PNG_SIGNATURE):
+        return False
+    pos, first = len(_PNG_SIGNATURE), True
+    while pos + 12 <= len(data):
+        n = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        end = pos + 12 + n
+        if end > len(data) or (first and kind != b"IHDR"):
+            return False
+        crc = int.from_bytes(data[end - 4:end], "big")
+        if zlib.crc32(data[pos + 4:end - 4]) != crc:
+            return False
+        if kind == b"IEND":
+            return True
+        pos, first = end, False
+    return False
+
+
 def read_image(path: str, flags: int = cv2.IMREAD_UNCHANGED) -> Optional[np.ndarray]:
-    """An image file decoded, or None when it is missing or cannot be decoded.  The
-    file is read by Python and decoded from memory, so any file name works (OpenCV's
-    own reader takes no name that is not UTF-8)."""
+    """A PNG file decoded, or None when it is missing, damaged (:func:`png_intact`) or
+    cannot be decoded.  The file is read by Python and decoded from memory, so any file
+    name works (OpenCV's own reader takes no name that is not UTF-8)."""
     try:
         with open(path, "rb") as fh:
             data = fh.read()
     except OSError:
         return None
-    if not data:
+    if not png_intact(data):
         return None
     _quiet_opencv()
     try:
