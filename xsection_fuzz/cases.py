@@ -293,8 +293,8 @@ def damage_section(files: Dict[str, bytes], ops) -> Dict[str, bytes]:
             elif how == "missing":
                 files.pop(target, None)
             else:
-                img = cv2.imdecode(np.frombuffer(d, np.uint8), cv2.IMREAD_UNCHANGED)
-                if img is None:
+                img = cv2.imdecode(np.frombuffer(d, np.uint8), cv2.IMREAD_UNCHANGED) if d else None
+                if img is None:             # an earlier damage left nothing to resize
                     continue
                 if how == "big":
                     img = cv2.resize(img, (img.shape[1] * 2 + 1, img.shape[0] + 3), interpolation=cv2.INTER_NEAREST)
