@@ -22,6 +22,7 @@ the distinct failures, and regenerates the ``fuzz`` block of docs/benchmarks.md.
 """
 import argparse
 import os
+import re
 import sys
 import time
 
@@ -61,11 +62,14 @@ def main(argv=None) -> int:
         if not out.failures:
             return
         who = corpus.owner(case, out)
-        for k in dict.fromkeys(out.kinds):
-            owned[who][k] = owned[who].get(k, 0) + 1
+        for label, kinds in ROWS:            # a case counts once in each row it falls in
+            if any(k in kinds for k in out.kinds):
+                owned[who][label] = owned[who].get(label, 0) + 1
         sig = corpus.signature(case, out)
         if sig not in distinct:
-            distinct[sig] = (who, case.command, case.fmt, corpus.traceback_head(out.stderr) or out.failures[0])
+            head = corpus.traceback_head(out.stderr) or out.failures[0]
+            head = re.sub(r"/\S*xsfuzz-run-[^/]+/case\d+/", ".../", head)     # the case's sandbox
+            distinct[sig] = (who, case.command, case.fmt, head)
             print(f"[{tally.cases}] {'io ' if who else ''}{sig}", flush=True)
         if a.store:
             corpus.store(case, out)
@@ -81,8 +85,8 @@ def main(argv=None) -> int:
             r.close()
     seconds = time.time() - t0
     rows = []
-    for label, kinds in ROWS:
-        rows.append([label, sum(owned[""].get(k, 0) for k in kinds), sum(owned["io"].get(k, 0) for k in kinds)])
+    for label, _ in ROWS:
+        rows.append([label, owned[""].get(label, 0), owned["io"].get(label, 0)])
     failing_cases = len(tally.failures)
     io_cases = sum(1 for c, o in tally.failures if corpus.owner(c, o) == "io")
     print(md_table(["outcome", "cases", "LAS/LAZ/index (pending)"], rows))
