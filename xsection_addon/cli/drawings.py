@@ -16,7 +16,6 @@ Heavy libraries (ezdxf, matplotlib) are imported inside the functions.
 """
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -111,14 +110,11 @@ def cmd_vector(a) -> int:
 # -- backdrop ------------------------------------------------------------------------
 def cmd_backdrop(a) -> int:
     from ..core.drawings.backdrop import check_backdrop_args, make_backdrop, write_backdrop
-    from ..core.io.export import read_section
-    from ..core.section.plane import Plane
-    from ..core.section.raster import Frame
+    from ..core.io.export import read_section, section_geometry
     check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
     t0 = time.perf_counter()
     _, meta = read_section(a.section)
-    frame = Frame.from_geotransform(meta["geotransform"], meta["width"], meta["height"])
-    plane = Plane.from_dict(meta["plane"])
+    frame, plane = section_geometry(meta)
     bd = make_backdrop(a.cloud, plane, frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
     files = write_backdrop(bd, a.section)
     _say(a, f"backdrop: {bd.info['points']} points up to {a.depth_limit:g} m behind the cut, "
@@ -134,6 +130,7 @@ def cmd_sheet(a) -> int:
     from ..core.drawings.vector import outline_from_section
     from ..core.drawings.sheet import pick_layout
     from ..core.drawings.writers import check_sheet
+    from ..core.io.outdir import transaction
     check_sheet(a.paper, a.dpi)
     scale = _resolve_scale(a.scale, allow_fit=True)
     t0 = time.perf_counter()
@@ -144,10 +141,11 @@ def cmd_sheet(a) -> int:
     bd = read_backdrop(a.section) if not a.no_backdrop else None
     fitted = scale == "fit"
     scale, landscape = pick_layout(scale, outline, a.paper, a.landscape, bd)
-    res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=landscape, scale=scale,
-                       backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
-                       grid=not a.no_grid, title=a.title, dpi=a.dpi,
-                       fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
+    with transaction():     # the PDF, the PNG and its world file: all or none
+        res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=landscape, scale=scale,
+                           backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
+                           grid=not a.no_grid, title=a.title, dpi=a.dpi,
+                           fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
     warn(a, res.warnings)
     _say(a, f"sheet {res.paper} at 1:{res.scale:g}{_FITTED if fitted else ''} -> {', '.join(res.files)} "
             f"({time.perf_counter() - t0:.2f} s)")
@@ -157,15 +155,15 @@ def cmd_sheet(a) -> int:
 # -- drawing -------------------------------------------------------------------------
 def cmd_drawing(a) -> int:
     from ..core.drawings.backdrop import backdrop_files, check_backdrop_args, make_backdrop
-    from ..core.drawings.sheet import render_sheet
-    from ..core.drawings.vector import vectorize
-    from ..core.drawings.sheet import pick_layout
-    from ..core.drawings.writers import check_sheet, write_outline
-    from ..core.io.export import write_section
+    from ..core.drawings.vector import check_tolerance
+    from ..core.drawings.writers import check_sheet
+    from ..core.io.export import KIND
+    from ..core.io.outdir import check_target, staged_folder
     from ..core.section.pipeline import as_source, run_section
     t0 = time.perf_counter()
     plane = plane_from_args(a)
     params = params_from_args(a)
+    out_dir = check_target(a.out, KIND)
     formats = [f.strip().lower() for f in a.formats.split(",") if f.strip()]
     bad = [f for f in formats if f not in FORMATS]
     if bad:
@@ -175,8 +173,7 @@ def cmd_drawing(a) -> int:
     use_bd = not a.no_backdrop
     if use_bd:
         check_backdrop_args(a.depth_limit, a.shade, a.fade, a.gap_fill)
-    if a.tolerance is not None and a.tolerance < 0:
-        raise XSectionError(f"the simplification tolerance must be >= 0 metres, got {a.tolerance}")
+    check_tolerance(a.tolerance, a.min_area)
     src = as_source(a.cloud)
     if use_bd and params.frame is None:
         params = _frame_with_backdrop(src, plane, params, a.depth_limit)
@@ -187,17 +184,37 @@ def cmd_drawing(a) -> int:
     if use_bd:
         bd = make_backdrop(src, plane, result.frame, a.depth_limit, a.shade, a.fade, a.gap_fill)
         extra.update(backdrop_files(bd))
-    files = write_section(result, a.out, stages=not a.no_stages, extra_files=extra)
-    out_dir = os.path.dirname(files["mask.png"])
-    with open(files["section.json"]) as fh:
-        meta = json.load(fh)
+    # the section, its backdrop and every drawing go into --out at once: all or none
+    with staged_folder(out_dir, KIND) as tmp:
+        fitted = scale == "fit"
+        written, res, outline, scale, landscape = _drawing_files(a, result, plane, params, bd, extra, formats,
+                                                                 scale, use_bd, tmp)
+    written = [os.path.join(out_dir, os.path.relpath(p, tmp)) for p in written]
+    if res is not None:
+        warn(a, res.warnings)
+    warn(a, result.warnings)
+    on = f" on {a.paper.upper()} {'landscape' if landscape else 'portrait'}" if {"pdf", "png"} & set(formats) else ""
+    _say(a, f"drawing {plane.name} at 1:{scale:g}{_FITTED if fitted else ''}{on}: {len(outline)} regions, "
+            f"{outline.area:.2f} m² cut{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} "
+            f"-> {out_dir} [{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def _drawing_files(a, result, plane, params, bd, extra, formats, scale, use_bd, out_dir):
+    """Write the section files and the drawings of ``drawing`` into ``out_dir``."""
+    from ..core.drawings.sheet import pick_layout, render_sheet
+    from ..core.drawings.vector import vectorize
+    from ..core.drawings.writers import write_outline
+    from ..core.io.export import read_json, write_section
+    files = write_section(result, out_dir, stages=not a.no_stages, extra_files=extra)
+    meta = read_json(files["section.json"], "section.json")
     outline = vectorize(result.mask, result.frame, plane, a.tolerance, a.min_area)
-    fitted = scale == "fit"
     scale, landscape = pick_layout(scale, outline, a.paper, a.landscape, bd.image if bd is not None else None)
     written = write_outline(outline, meta, out_dir,
                             svg=os.path.join(out_dir, "drawing.svg") if "svg" in formats else None,
                             dxf=os.path.join(out_dir, "drawing.dxf") if "dxf" in formats else None,
                             scale=scale, dxf_coords=a.dxf_coords, use_backdrop=use_bd)
+    res = None
     if "pdf" in formats or "png" in formats:
         res = render_sheet(outline, meta,
                            pdf=os.path.join(out_dir, "sheet.pdf") if "pdf" in formats else None,
@@ -207,13 +224,7 @@ def cmd_drawing(a) -> int:
                            backdrop_info=bd.to_dict() if bd is not None else None, grid=not a.no_grid,
                            title=a.title, dpi=a.dpi, fill=params.color)
         written += res.files
-        warn(a, res.warnings)
-    warn(a, result.warnings)
-    on = f" on {a.paper.upper()} {'landscape' if landscape else 'portrait'}" if {"pdf", "png"} & set(formats) else ""
-    _say(a, f"drawing {plane.name} at 1:{scale:g}{_FITTED if fitted else ''}{on}: {len(outline)} regions, "
-            f"{outline.area:.2f} m² cut{', backdrop %d px' % bd.info['pixels_covered'] if bd is not None else ''} -> {out_dir} "
-            f"[{', '.join(os.path.basename(p) for p in written)}] ({time.perf_counter() - t0:.2f} s)")
-    return 0
+    return written, res, outline, scale, landscape
 
 
 def _frame_with_backdrop(src, plane, params, depth_limit):
