@@ -63,9 +63,9 @@ BEYOND_PATCH = 0.10
 def _share(mask: np.ndarray, of: np.ndarray, size: float, pixel: float) -> np.ndarray:
     """Share of the ``of`` pixels that are ``mask`` within a size x size window (-1: none)."""
     k = max(3, int(round(size / pixel)) | 1)
-    a = cv2.boxFilter((mask & of).astype(np.float32), -1, (k, k), normalize=False)
-    b = cv2.boxFilter(of.astype(np.float32), -1, (k, k), normalize=False)
-    return np.where(b > 0, a / np.maximum(b, 1e-6), -1.0)
+    a = cv2.boxFilter((mask & of).view(np.uint8), cv2.CV_32F, (k, k), normalize=False)
+    b = cv2.boxFilter(of.view(np.uint8), cv2.CV_32F, (k, k), normalize=False)
+    return np.divide(a, b, out=np.full(a.shape, -1.0, np.float32), where=b > 0)
 
 
 def _majority(raw: np.ndarray, closed: np.ndarray, through: np.ndarray, pixel: float) -> np.ndarray:
@@ -91,10 +91,10 @@ def _mostly(raw, closed, flag, share) -> np.ndarray:
     return out[lab]
 
 
-def _line_pieces(raw, closed, fabric, through, pixel) -> np.ndarray:
-    """The fabric after the line-piece vote (see the module docstring)."""
-    n, lab = cv2.connectedComponents(line_pixels(closed, pixel).astype(np.uint8), connectivity=8,
-                                     ltype=cv2.CV_32S)
+def _line_pieces(raw, lines, fabric, through, pixel) -> np.ndarray:
+    """The fabric after the line-piece vote (see the module docstring); ``lines`` are the
+    closed raster's line pixels."""
+    n, lab = cv2.connectedComponents(lines.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     if n <= 1:
         return fabric
     rl = lab[raw]
@@ -116,7 +116,7 @@ def _line_pieces(raw, closed, fabric, through, pixel) -> np.ndarray:
     return (fabric | good[lab]) & ~bad[lab]
 
 
-def _foliage(raw, closed, fabric, ev: Evidence, pixel, vertical) -> np.ndarray:
+def _foliage(raw, closed, lines, fabric, ev: Evidence, pixel, vertical) -> np.ndarray:
     """Fabric pixels that are foliage (or other volumetric clutter)."""
     scatter = ev.scatter if ev.scatter is not None else np.full(raw.shape, -1.0, np.float32)
     if vertical or ev.continuity is None:
@@ -128,7 +128,7 @@ def _foliage(raw, closed, fabric, ev: Evidence, pixel, vertical) -> np.ndarray:
     # a structure holding a long straight line is built (a wall with a sill or a shrub)
     n, lab = cv2.connectedComponents(closed.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     built = np.zeros(n, bool)
-    built[np.unique(lab[straight_lines(closed, pixel, FOLIAGE_LINE)])] = True
+    built[np.unique(lab[straight_lines(lines, pixel, FOLIAGE_LINE)])] = True
     built[0] = False
     return fabric & mostly & ~built[lab]
 
@@ -162,13 +162,14 @@ def classify(raw: np.ndarray, closed: np.ndarray, ev: Optional[Evidence], pixel:
     if ev is None:
         return closed.copy(), np.zeros_like(closed)
     r = raw > 0
+    lines = line_pixels(c, pixel)
     if ev.through is not None and not vertical:
         fabric = _majority(r, c, ev.through, pixel)
-        fabric = _line_pieces(r, c, fabric, ev.through, pixel)
+        fabric = _line_pieces(r, lines, fabric, ev.through, pixel)
         fabric &= ~_mostly(r, c, ~ev.through, STANDALONE)
     else:
         fabric = c.copy()
-    fabric &= ~_foliage(r, c, fabric, ev, pixel, vertical)
+    fabric &= ~_foliage(r, c, lines, fabric, ev, pixel, vertical)
     rad = max(2, int(round(CORNER / pixel)))
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rad + 1, 2 * rad + 1))
     fabric = c & (cv2.morphologyEx(fabric.astype(np.uint8), cv2.MORPH_CLOSE, ker) > 0)

@@ -50,7 +50,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from .raster import Frame
+from .raster import Frame, pixel_sums
 
 #: the window around a plan's slab (metres): below for the floor, above for the ceiling
 CONTEXT_BELOW, CONTEXT_ABOVE = 3.0, 3.0
@@ -275,9 +275,8 @@ def plane_contact_map(frame: Frame, u, v, d, thickness: float, spacing: float) -
     near = np.zeros(n, np.uint8)
     near[flat[ok & (np.abs(d) <= tol)]] = 1
     near = cv2.dilate(near.reshape(shape), np.ones((3, 3), np.uint8)) > 0
-    cnt = np.bincount(flat[ok], minlength=n).reshape(shape).astype(np.float32)
-    mean = (np.bincount(flat[ok], d[ok].astype(np.float64), minlength=n).reshape(shape)
-            / np.maximum(cnt, 1)).astype(np.float32)
+    cnt, tot = pixel_sums(flat[ok], shape, d[ok].astype(np.float64))
+    mean = tot / np.maximum(cnt, 1)
     step = LEVEL_SLOPE * frame.pixel * f
     has = cnt > 0
     level = has.copy()
@@ -344,14 +343,12 @@ def scatter_map(frame: Frame, u, v, d, lo: float, hi: float, spacing: float) -> 
     sc = voxel_scatter(u[m], v[m], d[m], vox)
     ins = (d[m] >= lo) & (d[m] <= hi) & np.isfinite(sc)
     col, row, inside = frame.pixel_of(u[m][ins], v[m][ins])
-    n = frame.width * frame.height
     flat = row[inside].astype(np.int64) * frame.width + col[inside]
-    cnt = np.bincount(flat, minlength=n).reshape(frame.shape).astype(np.float32)
-    tot = np.bincount(flat, sc[ins][inside], minlength=n).reshape(frame.shape).astype(np.float32)
+    cnt, tot = pixel_sums(flat, frame.shape, sc[ins][inside])
     k = max(3, int(round(SHAPE_SMOOTH / frame.pixel))) | 1
     cb = cv2.boxFilter(cnt, -1, (k, k), normalize=False)
     tb = cv2.boxFilter(tot, -1, (k, k), normalize=False)
-    return np.where(cb > 0, tb / np.maximum(cb, 1e-6), -1.0).astype(np.float32)
+    return np.divide(tb, cb, out=np.full(cb.shape, -1.0, np.float32), where=cb > 0)
 
 
 # -- free space below a plan's slab -----------------------------------------------------------------

@@ -78,6 +78,14 @@ def dt_peaks(dist: np.ndarray):
     return r, c, dist[r, c]
 
 
+def _max_per_label(labels: np.ndarray, dist: np.ndarray, n: int) -> np.ndarray:
+    """Per label, the largest value of the distance map ``dist`` on it (from its peaks)."""
+    pr, pc, pv = dt_peaks(dist)
+    out = np.zeros(n, np.float32)
+    np.maximum.at(out, labels[pr, pc], pv)
+    return out
+
+
 def labels_of(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int) -> np.ndarray:
     """Boolean per label: does any of the pixels (rows, cols) carry it?"""
     return np.bincount(labels[rows, cols], minlength=n)[:n] > 0
@@ -245,9 +253,7 @@ def veto_free(holes: np.ndarray, free, pixel: float, share: float = FREE_SHARE,
         return holes, 0
     area = np.bincount(lab.ravel(), minlength=n)
     seen = np.bincount(lab[free & (holes > 0)], minlength=n)
-    dist = cv2.distanceTransform(h8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    half = np.zeros(n, np.float32)
-    np.maximum.at(half, lab[h8 > 0], dist[h8 > 0])
+    half = _max_per_label(lab, cv2.distanceTransform(h8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE), n)
     bad = (seen > share * area) & (2 * half * pixel >= min_width)
     bad[0] = False
     if not bad.any():
@@ -293,20 +299,23 @@ def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thi
     lab_c = np.where(cand[lab], lab, 0).astype(np.float32)
     k3 = np.ones((3, 3), np.uint8)
     # the rim: pixels just outside each candidate, by what they are
-    rim_lab = cv2.dilate(lab_c, k3).astype(np.int64)
+    rim_lab = cv2.dilate(lab_c, k3).astype(np.int32)
     rim = (rim_lab > 0) & (lab_c == 0)
     walled = np.bincount(rim_lab[rim & fab], minlength=n) >= THICK_WALLED * np.bincount(rim_lab[rim], minlength=n)
-    # the ring beyond the outline: free space seen there
+    # the ring beyond the outline, within ``beyond`` of a candidate (each pixel going with
+    # its nearest candidate): free space seen there
     r = max(2, int(round(beyond / pixel)))
-    ring_lab = cv2.dilate(lab_c, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-    ring_lab = ring_lab.astype(np.int64)
-    ring = (ring_lab > 0) & (lab_c == 0) & ~fab
+    d_c, near = cv2.distanceTransformWithLabels(np.where(lab_c > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, 5,
+                                                labelType=cv2.DIST_LABEL_PIXEL)
+    cy, cx = np.nonzero(lab_c > 0)              # zero pixels in raster order: label k is the k-th
+    ring_lab = np.concatenate([[0], lab[cy, cx]]).astype(np.int32)[near]
+    ring = (d_c <= r) & (lab_c == 0) & ~fab
     tot = np.bincount(ring_lab[ring], minlength=n)
     seen = np.bincount(ring_lab[ring & free], minlength=n)
     cand &= walled & (tot > 0) & (seen >= THICK_SHARE * tot)
     # and long: a wall's core is (a curtain, a tower's ring), a room seen only from outside is not
     width = np.zeros(n, np.float32)
-    np.maximum.at(width, lab[unknown > 0], dist[unknown > 0])
+    np.maximum.at(width, lab[pr, pc], pv)
     area = np.bincount(lab.ravel(), minlength=n)
     cand &= area >= THICK_ELONGATION * (2 * width) ** 2
     return np.where(cand[lab], 255, 0).astype(np.uint8)

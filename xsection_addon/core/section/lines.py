@@ -15,27 +15,45 @@ import numpy as np
 LINE_COHERENCE, LINE_RADIUS = 0.6, 0.10
 
 
-def orientation(img: np.ndarray, pixel: float, radius: float = 0.06):
-    """Per pixel: unit normal (nx, ny) of the traces (image axes, x right, y down) and
-    the coherence, from the structure tensor smoothed over ``radius`` metres."""
-    g = cv2.GaussianBlur((img > 0).astype(np.float32), (0, 0), 1.0)
-    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
-    s = max(1.5, radius / pixel)
-    jxx = cv2.GaussianBlur(gx * gx, (0, 0), s)
-    jxy = cv2.GaussianBlur(gx * gy, (0, 0), s)
-    jyy = cv2.GaussianBlur(gy * gy, (0, 0), s)
-    theta = 0.5 * np.arctan2(2 * jxy, jxx - jyy)
-    tr = jxx + jyy
-    coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2) / np.maximum(tr, 1e-6)
-    coh[tr <= 1e-6] = 0.0
-    return np.cos(theta), np.sin(theta), coh
+class Orientation:
+    """The structure tensor of a binary raster, smoothed over ``radius`` metres, read at
+    chosen pixels with :meth:`at`.  The gradients are taken at full resolution; where the
+    smoothing is wide (sigma of 5 pixels and more) their products are averaged onto a grid
+    ``step`` times coarser and smoothed there, which costs a fraction of the full-frame
+    blur and differs from it by less than the blur's own spread."""
+
+    def __init__(self, img: np.ndarray, pixel: float, radius: float = 0.06):
+        g = cv2.GaussianBlur(np.where(img > 0, np.float32(1), np.float32(0)), (0, 0), 1.0)
+        gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
+        s = max(1.5, radius / pixel)
+        self.step = max(1, int(s // 2.5))
+        j = cv2.merge([gx * gx, gx * gy, gy * gy])
+        if self.step > 1:
+            h, w = img.shape
+            j = cv2.resize(j, ((w + self.step - 1) // self.step, (h + self.step - 1) // self.step),
+                           interpolation=cv2.INTER_AREA)
+        self.j = cv2.GaussianBlur(j, (0, 0), s / self.step)
+
+    def at(self, ys: np.ndarray, xs: np.ndarray):
+        """Unit normals (nx, ny) of the traces (image axes, x right, y down) and the
+        coherence at the pixels (ys, xs)."""
+        jxx, jxy, jyy = self.j[ys // self.step, xs // self.step].T
+        theta = 0.5 * np.arctan2(2 * jxy, jxx - jyy)
+        tr = jxx + jyy
+        coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2) / np.maximum(tr, 1e-6)
+        coh[tr <= 1e-6] = 0.0
+        return np.cos(theta), np.sin(theta), coh
 
 
 def line_pixels(img: np.ndarray, pixel: float) -> np.ndarray:
     """Pixels of ``img`` on a coherent line (see :data:`LINE_COHERENCE`)."""
     c = img > 0
-    return c & (orientation(c, pixel, LINE_RADIUS)[2] >= LINE_COHERENCE)
+    ys, xs = np.nonzero(c)
+    out = np.zeros(c.shape, bool)
+    if len(ys):
+        out[ys, xs] = Orientation(c, pixel, LINE_RADIUS).at(ys, xs)[2] >= LINE_COHERENCE
+    return out
 
 
 def line_like(img: np.ndarray, pixel: float, window: float = 0.5, max_fill: float = 0.4,
@@ -47,7 +65,7 @@ def line_like(img: np.ndarray, pixel: float, window: float = 0.5, max_fill: floa
     the covered pixels are not on a coherent line.  Walls, corners, steps and
     railings are line-like, and so is any coherent line ``min_line`` metres long."""
     c = img > 0
-    line = line_pixels(c, pixel).astype(np.uint8)
+    line = line_pixels(c, pixel).view(np.uint8)
     n, lab, st, _ = cv2.connectedComponentsWithStats(line, connectivity=8, ltype=cv2.CV_32S)
     long_ = np.hypot(st[:, cv2.CC_STAT_WIDTH], st[:, cv2.CC_STAT_HEIGHT]) * pixel >= min_line
     long_[0] = False
@@ -58,12 +76,12 @@ def line_like(img: np.ndarray, pixel: float, window: float = 0.5, max_fill: floa
     return c & (long_[lab] | ~irregular)
 
 
-def straight_lines(img: np.ndarray, pixel: float, length: float, wobble: float = 0.05) -> np.ndarray:
-    """Pixels of the coherent line pieces of ``img`` at least ``length`` metres long that are
-    straight: their spread across the piece's main axis is within ``wobble`` metres (a wall's
-    face, or a 1 m stretch of an apse of 3 m radius; not the round outline of a shrub)."""
-    n, lab = cv2.connectedComponents(line_pixels(img, pixel).astype(np.uint8), connectivity=8,
-                                     ltype=cv2.CV_32S)
+def straight_lines(lines: np.ndarray, pixel: float, length: float, wobble: float = 0.05) -> np.ndarray:
+    """Pixels of the coherent line pieces ``lines`` (:func:`line_pixels`) at least ``length``
+    metres long that are straight: their spread across the piece's main axis is within
+    ``wobble`` metres (a wall's face, or a 1 m stretch of an apse of 3 m radius; not the
+    round outline of a shrub)."""
+    n, lab = cv2.connectedComponents(lines.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     if n <= 1:
         return np.zeros(img.shape, bool)
     ys, xs = np.nonzero(lab)

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from .fill import FREE_MIN_WIDTH
-from .lines import orientation
+from .lines import Orientation
 
 MIN_COHERENCE, MAX_ANGLE, WITNESS_SHARE, AGREE, MIN_ELONGATION = 0.7, 25.0, 0.25, 3, 1.5
 #: the orientation's smoothing radius (m)
@@ -75,14 +75,19 @@ def pair_cavities(fabric: np.ndarray, pixel: float, max_wall: float,
     """Cavity strokes between facing-away face pairs of ``fabric`` (bool image)."""
     F = fabric > 0
     h, w = F.shape
-    nx, ny, coh = orientation(F, pixel, RADIUS)
-    ys, xs = np.nonzero(F & (coh >= MIN_COHERENCE))
     out = np.zeros((h, w), bool)
+    ys, xs = np.nonzero(F)
+    if not len(ys):
+        return out
+    orient = Orientation(F, pixel, RADIUS)
+    nx, ny, coh = orient.at(ys, xs)
+    keep = coh >= MIN_COHERENCE
+    ys, xs, nx, ny = ys[keep], xs[keep], nx[keep], ny[keep]
     if not len(ys):
         return out
     smax = int(np.ceil(max_wall / pixel)) + 3
     cos_tol = np.cos(np.radians(MAX_ANGLE))
-    fn = [nx[ys, xs], ny[ys, xs]]
+    fn = [nx, ny]
     runs = {}
     gap_img = {}
     for sgn in (1, -1):
@@ -96,8 +101,9 @@ def pair_cavities(fabric: np.ndarray, pixel: float, max_wall: float,
     dsum = np.zeros((h, w, 2), np.float32)
     for sgn in (1, -1):
         ex, hit, wit, hx, hy, gap = runs[sgn]
-        dot = fn[0] * nx[hy, hx] + fn[1] * ny[hy, hx]
-        ok = (hit > 0) & (np.abs(dot) >= cos_tol) & (coh[hy, hx] >= MIN_COHERENCE)
+        qx, qy, qcoh = orient.at(hy, hx)
+        dot = fn[0] * qx + fn[1] * qy
+        ok = (hit > 0) & (np.abs(dot) >= cos_tol) & (qcoh >= MIN_COHERENCE)
         # the gap beyond each face: ours on the other side, the partner's beyond it
         beyond_q = np.where(dot >= 0, gap_img[sgn][hy, hx], gap_img[-sgn][hy, hx])
         ok &= (gap <= max_wall / pixel) & (gap < runs[-sgn][5]) & (gap < beyond_q)

@@ -13,7 +13,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from .raster import Frame
+from .raster import Frame, pixel_sums
 
 
 # -- denoise ------------------------------------------------------------------
@@ -141,28 +141,16 @@ class PixelStats:
 
     @classmethod
     def from_points(cls, frame: Frame, u, v, d=None, col=None, row=None) -> "PixelStats":
-        n = frame.width * frame.height
-        sums = [np.zeros(n) for _ in range(3 if d is None else 4)]
-        step = 4_000_000          # chunks: the temporaries stay small however big the slab
-        for s0 in range(0, len(u), step):
-            cu, cv = u[s0:s0 + step], v[s0:s0 + step]
-            if col is None or row is None:
-                cc, cr, inside = frame.pixel_of(cu, cv)
-            else:
-                cc, cr = col[s0:s0 + step], row[s0:s0 + step]
-                inside = (cc >= 0) & (cc < frame.width) & (cr >= 0) & (cr < frame.height)
-            cd = None if d is None else d[s0:s0 + step]
-            if not inside.all():
-                cu, cv, cc, cr = cu[inside], cv[inside], cc[inside], cr[inside]
-                cd = None if cd is None else cd[inside]
-            flat = cr.astype(np.int64) * frame.width + cc
-            weights = [None, (cu - frame.u0) / frame.pixel - (cc + 0.5),
-                       (frame.v0 - cv) / frame.pixel - (cr + 0.5)]
-            if cd is not None:
-                weights.append(cd.astype(np.float64))
-            for acc, wt in zip(sums, weights):
-                acc += np.bincount(flat, weights=wt, minlength=n)
-        imgs = [a.astype(np.float32).reshape(frame.shape) for a in sums]
+        cc, cr, inside = frame.pixel_of(u, v) if col is None or row is None else (
+            col, row, (col >= 0) & (col < frame.width) & (row >= 0) & (row < frame.height))
+        if not inside.all():
+            u, v, cc, cr = u[inside], v[inside], cc[inside], cr[inside]
+            d = None if d is None else d[inside]
+        flat = cr.astype(np.int64) * frame.width + cc
+        weights = [(u - frame.u0) / frame.pixel - (cc + 0.5), (frame.v0 - v) / frame.pixel - (cr + 0.5)]
+        if d is not None:
+            weights.append(d.astype(np.float64))
+        imgs = pixel_sums(flat, frame.shape, *weights)
         return cls(*imgs) if d is not None else cls(*imgs, None)
 
     @classmethod
@@ -261,8 +249,16 @@ def _pool(values, by, bx, h, w, size=5):
     (float64: the position sums are differences of large numbers)."""
     im = np.zeros((h, w), np.float64)
     im[by, bx] = values
-    return cv2.boxFilter(im, -1, (size, size), normalize=False,
-                         borderType=cv2.BORDER_CONSTANT)[by, bx]
+    out = np.zeros(len(by), np.float64)
+    r = size // 2
+    for dy in range(-r, r + 1):       # size² look-ups at the boundary pixels, not a frame pass
+        yy = by + dy
+        in_y = (yy >= 0) & (yy < h)
+        for dx in range(-r, r + 1):
+            xx = bx + dx
+            ok = in_y & (xx >= 0) & (xx < w)
+            out[ok] += im[yy[ok], xx[ok]]
+    return out
 
 
 def _band_crossing(cnt, sumd, by, bx, nx, ny, h, w, pixel, thickness, band=None):

@@ -168,3 +168,21 @@ def rasterize(frame: Frame, u: np.ndarray, v: np.ndarray):
     img = np.zeros(frame.shape, dtype=np.uint8)
     img[row[inside], col[inside]] = 255
     return img, col, row, inside
+
+
+def pixel_sums(flat: np.ndarray, shape: Tuple[int, int], *weights) -> list:
+    """Per pixel of an image of ``shape``: the count of the flat pixel indices ``flat``
+    and the sums of each of ``weights`` over them, as float32 images.  Few points on a big
+    frame are summed over their distinct pixels (a sort of the points), many points over
+    the whole frame (a pass over its pixels): either way the cost is the smaller of the two."""
+    n = shape[0] * shape[1]
+    if len(flat) >= n // 8:
+        return [np.bincount(flat, w, minlength=n).astype(np.float32).reshape(shape)
+                for w in (None,) + weights]
+    uniq, inv = np.unique(flat, return_inverse=True)
+    out = []
+    for w in (None,) + weights:
+        img = np.zeros(shape, np.float32)
+        img.ravel()[uniq] = np.bincount(inv, w, minlength=len(uniq))
+        out.append(img)
+    return out
