@@ -3,7 +3,8 @@
 The raw raster alone cannot tell a wall from a sofa, a hedge or a parked car: all
 are lines and blobs of points.  The cloud can.  A section's points are taken from
 a *window* wider than the slab — ``CONTEXT_BELOW`` metres below and
-``CONTEXT_ABOVE`` above it for plans, ``SHAPE_MARGIN`` for other planes — and
+``CONTEXT_ABOVE`` above it for plans and oblique planes (any plane that is not vertical),
+``SHAPE_MARGIN`` for vertical ones — and
 reduced to a few images on the section's frame (:class:`Evidence`):
 
 ``through`` (plans)
@@ -54,7 +55,7 @@ from .raster import Frame, pixel_sums
 
 #: the window around a plan's slab (metres): below for the floor, above for the ceiling
 CONTEXT_BELOW, CONTEXT_ABOVE = 3.0, 3.0
-#: the window around a vertical or oblique slab, for the 3D shape of its points
+#: the window around a vertical slab, for the 3D shape of its points
 SHAPE_MARGIN = 0.3
 #: height bins above a plan's slab (metres), and the cell of the column test (metres)
 BIN, CELL = 0.1, 0.04

@@ -270,8 +270,8 @@ def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thi
     (a core opens at an unscanned end into the shadow behind it, which borders free
     space), wider than ``max_wall`` and at most
     ``thick_wall`` inscribed, is a wall's core when it is walled by the outline over
-    THICK_WALLED of its rim (faces on both sides) and free space is seen just beyond that outline (within
-    ``beyond`` metres past the faces) over THICK_SHARE of it, and it is long (a curtain,
+    THICK_WALLED of its rim (faces on both sides) and free space is seen around it (within
+    ``beyond`` metres of the core, outside the faces) over THICK_SHARE of that ring, and it is long (a curtain,
     the ring of a tower: THICK_ELONGATION squares of its width).  A room nobody looked into
     is walled by thin walls whose cavities, not free space, lie beyond (and a room seen
     only from outside is no longer than it is wide); the shadow behind

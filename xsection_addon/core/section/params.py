@@ -116,7 +116,8 @@ class SectionParams:
     max_wall: float = param(1.2, "widest wall cavity filled (inscribed rule)", label="Max Wall Thickness",
                             group=HOLES, unit="m", min=0.0, max=50.0)
     thick_wall: float = param(3.0, "widest wall core filled where the scan shows free space all around it and "
-                                   "none in it (fortification walls, towers; plans)", label="Max Thick Wall",
+                                   "none in it (fortification walls, towers; plans); at or below the max wall thickness: off",
+                              label="Max Thick Wall",
                               group=HOLES, unit="m", min=0.0, max=50.0, zero_off=True)
     max_hole_area: float = param(2.0, "largest hole filled (area rule)", group=HOLES, unit="m²", min=0.0,
                                  max=1e6)
@@ -131,7 +132,8 @@ class SectionParams:
         unit="m", min=0.0, max=50.0, default_text="the thickness")
     clutter: bool = param(True, "tell clutter (furniture, foliage, people, cars) from building fabric by the "
                                 "points around the slab; clutter is drawn grey, never as poché", group=HOLES,
-                          off_help="draw everything the slab holds as fabric")
+                          off_help="draw everything the slab holds as fabric, and read no points around the "
+                                   "slab (no free-space veto, no thick wall cores)")
     denoise_area: float = param(0.01, "remove specks below this area", group=POST, unit="m²", min=0.0,
                                 max=1e6, precision=4, zero_off=True)
     thesis_erosion: bool = param(False, "denoise by one erosion of depth 1 instead of removing specks by area",

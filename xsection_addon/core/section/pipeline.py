@@ -20,12 +20,12 @@ Stages (each a pure function of the previous image, see the modules named):
                  oblique surfaces projected from beyond the cut
 
 :func:`section` is the one orchestration: a :class:`SectionRequest` (cloud,
-plane, parameters) → slab → frame → raw raster → ``--auto`` → stages 2–8 →
+plane, parameters) → slab → frame → raw raster → ``--auto`` → stages 2–10 →
 :class:`SectionResult`.  Everything that makes a section calls it:
 :func:`run_section` (the CLI, drawings, reports, series), the Blender layer
 (whose section camera makes the raw raster: a :data:`Projector` in the
 request), and batch (which combines the raw raster from tiles: a
-:class:`SlabRaster` in the request).  :func:`process_raster` is stages 2–8 on
+:class:`SlabRaster` in the request).  :func:`process_raster` is stages 2–10 on
 any raw raster.
 """
 from __future__ import annotations
@@ -116,7 +116,7 @@ def splat(slab: Slab, frame: Frame, thickness: float) -> Projection:
 
 @dataclass
 class SlabRaster:
-    """Stage 1 and what stages 2–8 need besides it (made by :func:`section` from
+    """Stage 1 and what stages 2–10 need besides it (made by :func:`section` from
     the slab, or by batch from tiles)."""
 
     frame: Frame
@@ -166,7 +166,7 @@ class _Clock:
         self.t = now
 
 
-# -- stages 2-8 ---------------------------------------------------------------------------------
+# -- stages 2-10---------------------------------------------------------------------------------
 class _Stages:
     """The stage images of one raster (by name, in order), their statistics and timings."""
 
@@ -259,7 +259,7 @@ class _Stages:
         return np.maximum(filled, more)
 
     def clean(self, filled: np.ndarray, vertical: bool) -> np.ndarray:
-        """Stages 6–7: specks removed; for vertical planes the ground line and base."""
+        """Stages 7–8: specks removed; for vertical planes the ground line and base."""
         p, params, stats = self.p, self.params, self.stats
         img, specks = denoise(filled, p, params.denoise_area, params.thesis_erosion)
         self.images["denoised"] = img
