@@ -67,6 +67,13 @@ class HoleReport:
                 "leaky_filled_area_m2": round(self.leaky_filled_area_m2, 4)}
 
 
+def distance(img: np.ndarray) -> np.ndarray:
+    """Euclidean distance of every nonzero pixel of ``img`` to the nearest zero pixel, by
+    the 5 x 5 chamfer (steps 1, 1.4, 2.1969: within 2 % of the exact distance, which the
+    thresholds here do not resolve, at a seventh of the exact transform's cost)."""
+    return cv2.distanceTransform(img, cv2.DIST_L2, 5)
+
+
 def dt_peaks(dist: np.ndarray):
     """Rows, columns and values of the local maxima of a distance map
     (3 × 3, plateaus included).  A connected part of any super-level set
@@ -127,7 +134,7 @@ def find_holes(closed: np.ndarray, pixel: float, rule: str = "inscribed",
     else:
         if max_wall <= 0:
             raise XSectionError(f"--max-wall must be > 0 metres, got {max_wall}")
-        dist = cv2.distanceTransform(bg, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dist = distance(bg)
         peaks = dt_peaks(dist)
         # keep a hole when its inscribed diameter (2·maxDT − 1) px reaches max_wall
         wide_level = (max_wall / pixel + 1.0) / 2.0
@@ -165,7 +172,7 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
     """
     bg = cv2.compare(closed, 0, cv2.CMP_EQ)
     if dist is None:
-        dist = cv2.distanceTransform(bg, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dist = distance(bg)
     pr, pc, pv = dt_peaks(dist) if peaks is None else peaks
     wide_peak = pv >= (max_wall / pixel + 1.0) / 2.0
     h_max = leak_gap / pixel / 2.0
@@ -253,7 +260,7 @@ def veto_free(holes: np.ndarray, free, pixel: float, share: float = FREE_SHARE,
         return holes, 0
     area = np.bincount(lab.ravel(), minlength=n)
     seen = np.bincount(lab[free & (holes > 0)], minlength=n)
-    half = _max_per_label(lab, cv2.distanceTransform(h8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE), n)
+    half = _max_per_label(lab, distance(h8), n)
     bad = (seen > share * area) & (2 * half * pixel >= min_width)
     bad[0] = False
     if not bad.any():
@@ -282,13 +289,13 @@ def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thi
     fab = outline > 0
     # what the scan knows nothing of, and of that the part nearer the faces than the free space:
     # a core opens at an unscanned end into the shadow behind it, which borders free space
-    d_fab = cv2.distanceTransform((~fab).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    d_free = cv2.distanceTransform((~free).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    d_fab = distance((~fab).view(np.uint8))
+    d_free = distance((~free).view(np.uint8))
     unknown = (~fab & ~free & (d_fab <= d_free)).astype(np.uint8)
     n, lab = cv2.connectedComponents(unknown, connectivity=4, ltype=cv2.CV_32S)
     if n <= 1:
         return np.zeros_like(outline)
-    dist = cv2.distanceTransform(unknown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dist = distance(unknown)
     pr, pc, pv = dt_peaks(dist)
     lo, hi = (max_wall / pixel + 1) / 2, (thick_wall / pixel + 1) / 2
     cand = labels_of(lab, pr[pv >= lo], pc[pv >= lo], n) & ~labels_of(lab, pr[pv >= hi], pc[pv >= hi], n)
