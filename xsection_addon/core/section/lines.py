@@ -83,7 +83,7 @@ def straight_lines(lines: np.ndarray, pixel: float, length: float, wobble: float
     round outline of a shrub)."""
     n, lab = cv2.connectedComponents(lines.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     if n <= 1:
-        return np.zeros(img.shape, bool)
+        return np.zeros(lines.shape, bool)
     ys, xs = np.nonzero(lab)
     L = lab[ys, xs]
     cnt = np.maximum(np.bincount(L, minlength=n).astype(np.float64), 1)
