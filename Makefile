@@ -17,7 +17,7 @@ COMPAT_ALL_STAMPS := $(foreach v,$(COMPAT_ALL),$(COMPAT_DIR)/$(v)/.installed)
 EXT_VERSION := $(shell sed -n 's/^__version__ *= *"\(.*\)"/\1/p' xsection_addon/__init__.py)
 
 .PHONY: setup demo test test-compat compat-venvs fuzz bench bench-fidelity bench-speed bench-calibration bench-density \
-        bench-evaluation bench-series bench-bigdata bench-import bench-splat bench-fuzz clean
+        bench-evaluation bench-series bench-bigdata bench-import bench-splat bench-fuzz bench-real clean
 
 setup: $(STAMP)
 
@@ -45,7 +45,8 @@ fuzz: setup
 
 # Benchmarks print their figures and rewrite their block of docs/benchmarks.md.
 # `make bench` runs the ones that fit in minutes; bench-bigdata generates 15 GB and takes hours.
-bench: bench-fidelity bench-splat bench-speed bench-calibration bench-density bench-evaluation bench-series
+bench: bench-fidelity bench-splat bench-speed bench-calibration bench-density bench-evaluation bench-series \
+       bench-real
 
 bench-fidelity: setup
 	$(VPY) benchmarks/fidelity.py
@@ -61,6 +62,9 @@ bench-calibration: setup
 
 bench-density: setup
 	$(VPY) benchmarks/density.py
+
+bench-real: setup
+	$(VPY) benchmarks/real.py
 
 bench-evaluation: setup
 	$(VPY) benchmarks/evaluation.py
