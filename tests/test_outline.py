@@ -97,3 +97,33 @@ def test_wall_end_without_its_end_face_is_capped():
     outline = np.maximum(img, draw(segs, img.shape))
     holes, _ = find_holes(outline, 0.02, "inscribed", max_wall=1.2, leak_gap=0.0)
     assert holes[55, 150] == 255
+
+
+def test_a_wall_end_beside_an_arc_is_not_capped():
+    """A wall face ending beside the end of an arc (a door leaf's swing, a curved
+    cupboard) that points the same way: no second face runs along the wall, so the two
+    ends get no cap and no wedge between them is filled."""
+    img = np.zeros((200, 300), np.uint8)
+    img[20:120, 60] = 255                                  # a face running down, ending at y=120
+    cv2.ellipse(img, (60, 120), (30, 30), 0, -90, 0, 255, 1)   # an arc from (60, 90) to (90, 120)
+    img[20, 60:200] = 255
+    segs, _ = bridges(img, 0.02, max_gap=1.0, max_side=0.6, max_cap=1.2)
+    assert not [s for s in segs if s.kind == "cap"]
+    outline = np.maximum(img, draw(segs, img.shape))
+    holes, _ = find_holes(outline, 0.02, "inscribed", max_wall=1.2, leak_gap=0.0)
+    assert not holes[100:120, 62:88].any()
+
+
+def test_a_wall_end_whose_other_face_stops_short_is_capped():
+    """The two faces of a wall whose end was not scanned, one stopping 0.3 m short of the
+    other (an occluded corner): they run side by side behind the shorter one, so the end
+    is capped and the cavity filled."""
+    img = np.zeros((120, 400), np.uint8)
+    img[40, 20:300] = 255
+    img[70, 20:285] = 255
+    img[40:71, 20] = 255
+    segs, _ = bridges(img, 0.02, max_gap=1.0, max_side=0.6, max_cap=1.2)
+    assert [s for s in segs if s.kind == "cap"]
+    outline = np.maximum(img, draw(segs, img.shape))
+    holes, _ = find_holes(outline, 0.02, "inscribed", max_wall=1.2, leak_gap=0.0)
+    assert holes[55, 150] == 255

@@ -35,8 +35,9 @@ import numpy as np
 PRUNE, TAIL = 3, 10
 #: images larger than this many pixels are thinned at half resolution
 THIN_FULL = 3_000_000
-#: two free ends pointing the same way within this angle (degrees) may be capped
-CAP_ANGLE = 20.0
+#: two free ends pointing the same way within this angle (degrees) may be capped, when their
+#: lines run side by side (over CAP_SHARE of) CAP_PARALLEL metres behind them
+CAP_ANGLE, CAP_PARALLEL, CAP_SHARE = 20.0, 0.5, 0.5
 #: a free end extended side-on or to a corner must end a line straight over this length (m)
 STRAIGHT = 0.25
 #: two extensions meet at a corner only at 60 to 120 degrees (a hidden corner of walls, not a wedge)
@@ -189,7 +190,8 @@ def bridges(closed: np.ndarray, pixel: float, max_gap: float = 2.5, max_side: fl
     side = max(2, int(round(max_side / pixel)))
     cap_px = max(2, int(round(max_cap / pixel)))
     segs = []
-    capped = _caps(pos, dirs, cap_px, segs)
+    near_px = cv2.distanceTransform(cv2.compare(closed, 0, cv2.CMP_EQ), cv2.DIST_L2, 5)
+    capped = _caps(pos, dirs, cap_px, segs, straight, near_px, max(4, int(round(CAP_PARALLEL / pixel))))
     ks = np.arange(2, L + 6, dtype=np.float64)
     # first outline pixel along each ray (a 3-pixel-wide probe, so a parallel offset of a
     # pixel still counts as meeting the other piece of the face)
@@ -248,22 +250,40 @@ class Segment(tuple):
         return seg
 
 
-def _caps(pos, dirs, cap_px, segs):
-    """Wall ends: two free ends side by side, pointing the same way, less than a
-    wall thickness apart (a wall's two faces whose end face or reveal was not
-    scanned) get a cap, appended to ``segs``.  They are matched before any
-    extension: at a doorway whose reveals were missed the faces on either side
-    are capped, not run across the opening.  Returns the mask of capped ends."""
+def _caps(pos, dirs, cap_px, segs, straight, near_px, parallel_px):
+    """Wall ends: two free ends of straight lines (``straight``) side by side, pointing
+    the same way, less than a wall thickness apart, whose lines run side by side at that
+    distance for ``parallel_px`` behind the ends (a wall's two faces whose end face or
+    reveal was not scanned; ``near_px``: distance of every pixel to the outline) get a
+    cap, appended to ``segs``.  They are matched before any extension: at a doorway whose
+    reveals were missed the faces on either side are capped, not run across the opening.
+    The end of an arc, a door leaf or a cupboard's side beside a wall is no second face:
+    capping it draws a wedge.  Returns the mask of capped ends."""
     m = len(pos)
     capped = np.zeros(m, bool)
     if m < 2:
         return capped
-    same = dirs @ dirs.T >= np.cos(np.radians(CAP_ANGLE))
+    same = (dirs @ dirs.T >= np.cos(np.radians(CAP_ANGLE))) & straight[:, None] & straight[None, :]
     rel = pos[None, :, :] - pos[:, None, :]
     dist = np.hypot(rel[..., 0], rel[..., 1])
     along = np.einsum("ik,ijk->ij", dirs, rel)          # how far j is ahead of i
     lateral = np.sqrt(np.maximum(dist ** 2 - along ** 2, 0.0))
     cap = same & (lateral >= 2) & (lateral <= cap_px) & (np.abs(along) <= lateral)
+    ia, ib = np.nonzero(cap)
+    if len(ia):
+        # behind end a, offset across to b's line: b's face must be there (CAP_SHARE of the way)
+        h, w = near_px.shape
+        off = rel[ia, ib] - along[ia, ib][:, None] * dirs[ia]
+        # from the nearer of the two ends back (b may stop short of a)
+        t = np.maximum(0.0, -along[ia, ib])[:, None] + np.linspace(0.0, parallel_px, 9)[None, :]
+        px = pos[ia, None, 0] + off[:, None, 0] - t * dirs[ia, None, 0]
+        py = pos[ia, None, 1] + off[:, None, 1] - t * dirs[ia, None, 1]
+        xi = np.clip(np.round(px).astype(np.int64), 0, w - 1)
+        yi = np.clip(np.round(py).astype(np.int64), 0, h - 1)
+        beside = (near_px[yi, xi] <= 2.0).mean(axis=1) >= CAP_SHARE
+        cap[ia[~beside], ib[~beside]] = False
+        cap &= cap.T
+
     for a, b in zip(*np.unravel_index(np.argsort(np.where(cap, dist, np.inf), axis=None), dist.shape)):
         if not cap[a, b]:
             break
