@@ -18,7 +18,9 @@ gives the measurements):
   spacings, finer than a thin wall: its two faces are flat one by one); a
   connected structure with FOLIAGE_SHARE of such pixels is clutter, unless it
   holds a straight line FOLIAGE_LINE long: a wall with foliage against it, or with
-  window sills in the slab, stays whole, so its outline stays intact.  Other planes:
+  window sills in the slab, stays whole, so its outline stays intact — all but its
+  patches of foliage FOLIAGE_PATCH across and FOLIAGE_CLEAR away from its straight
+  faces (a shrub grown into a window opening).  Other planes:
   pixels in an irregular texture (:func:`~xsection_addon.core.section.lines.line_like`)
   whose points are scattered in 3D.
 * **Beyond the cut**.  Structures in the slab that do not reach the plane (a sill or a
@@ -50,8 +52,9 @@ STANDALONE = 0.7
 #: foliage: continuity below CONTINUOUS and scatter at least SCATTERED; a structure whose raw
 #: pixels are such over FOLIAGE_SHARE is clutter
 CONTINUOUS, SCATTERED, FOLIAGE_SHARE = 0.5, 0.05, 0.3
-#: ... unless it holds a straight line at least this long (m)
-FOLIAGE_LINE = 1.0
+#: ... unless it holds a straight line at least this long (m); a patch of foliage at least
+#: FOLIAGE_PATCH across and FOLIAGE_CLEAR from the straight lines is foliage even then
+FOLIAGE_LINE, FOLIAGE_PATCH, FOLIAGE_CLEAR = 1.0, 0.2, 0.1
 #: other planes: scatter at least this in an irregular texture is foliage
 SCATTERED_TEXTURE = 0.2
 #: corners and wall ends rejoin the fabric within this closing radius (m)
@@ -123,14 +126,24 @@ def _foliage(raw, closed, lines, fabric, ev: Evidence, pixel, vertical) -> np.nd
         return fabric & ~line_like(fabric, pixel) & (scatter >= SCATTERED_TEXTURE)
     cont = ev.continuity
     loose = raw & (cont < CONTINUOUS) & (scatter >= SCATTERED)
-    loose_px = raw & (_share(loose, raw, FOLIAGE_SMOOTH, pixel) > 0.5)
+    loose_share = _share(loose, raw, FOLIAGE_SMOOTH, pixel)
+    loose_px = raw & (loose_share > 0.5)
     mostly = _mostly(raw, closed, loose_px, FOLIAGE_SHARE)
     # a structure holding a long straight line is built (a wall with a sill or a shrub)
-    n, lab = cv2.connectedComponents(closed.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    n, lab = cv2.connectedComponents(closed.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    straight = straight_lines(lines, pixel, FOLIAGE_LINE)
     built = np.zeros(n, bool)
-    built[np.unique(lab[straight_lines(lines, pixel, FOLIAGE_LINE)])] = True
+    built[np.unique(lab[straight])] = True
     built[0] = False
-    return fabric & mostly & ~built[lab]
+    # ... but a patch of foliage (FOLIAGE_PATCH across) in it away from its straight faces (a
+    # shrub in a window opening, ivy off a wall's face) is foliage all the same
+    r = max(2, int(round(FOLIAGE_CLEAR / pixel)))
+    near = cv2.dilate(straight.view(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    patch = (closed & (loose_share > 0.5) & (near == 0)).view(np.uint8)
+    rp = max(1, int(round(FOLIAGE_PATCH / pixel / 2)))
+    patch = cv2.morphologyEx(patch, cv2.MORPH_OPEN,
+                             cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rp + 1, 2 * rp + 1))) > 0
+    return fabric & ((mostly & ~built[lab]) | patch)
 
 
 def _beyond(raw, closed, at_plane, level, pixel) -> np.ndarray:
