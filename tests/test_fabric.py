@@ -159,3 +159,19 @@ def test_a_thick_curtain_wall_is_filled_and_a_closed_room_is_not():
     assert res.stats["thick_wall_m2"] > 10
     assert ((res.mask > 0) & room).sum() <= 0.02 * room.sum()
     assert section(pts, 1.2, thick_wall=0.0).stats["thick_wall_m2"] == 0
+
+
+def test_wall_behind_a_cupboard_keeps_its_thickness():
+    """The north wall scanned from both sides, a cupboard hiding its inner face over 1.4 m:
+    the wall is drawn its full 0.3 m thick behind the cupboard (its thickness from where both
+    faces were seen), the cupboard is not poché."""
+    _, fabric, clutter = S.room(sofa=False)
+    pts = S.scan(fabric + clutter, [(4.5, 3.0, 1.5), (1.5, 1.5, 1.4), (1.7, 8.0, 1.5), (5.0, 8.0, 1.5)])
+    res = section(pts, 1.2)
+    uc, vc = res.frame.centres()
+    behind = (uc > 1.1) & (uc < 2.3) & (vc > 5.04) & (vc < 5.26)     # the wall's core behind it
+    cupboard = (uc > 1.1) & (uc < 2.3) & (vc > 4.5) & (vc < 4.9)
+    mask = res.mask > 0
+    assert (mask & behind).sum() >= 0.9 * behind.sum()
+    assert (mask & cupboard).sum() <= 0.05 * cupboard.sum()
+    assert res.stats["hidden_face_m2"] > 0.1

@@ -51,7 +51,7 @@ from .fill import context_fill, fill_holes, find_holes, thick_cavities, veto_fre
 from .morphology import dilate, erode, extra_closing
 from .params import SectionParams
 from .plane import Plane
-from .pairs import pair_cavities
+from .pairs import hidden_faces, pair_cavities
 from .post import (PixelStats, denoise, fill_pinholes, ground_base, ground_profile, keep_evidence,
                    restore_enclosed, subpixel_trim)
 from .raster import Frame, make_frame, rasterize
@@ -228,6 +228,11 @@ class _Stages:
             pairs = pair_cavities(fabric, p, params.max_wall, self.free)
             stats["face_pair_m2"] = round(float(np.count_nonzero(pairs & (holes == 0))) * p * p, 4)
             holes = np.where(pairs, 255, holes).astype(np.uint8)
+            if self.clutter is not None:
+                hidden = hidden_faces(np.maximum(fabric, holes), self.clutter, self.free, p, params.max_wall,
+                                      params.bridge_gap)
+                stats["hidden_face_m2"] = round(float(np.count_nonzero(hidden & (holes == 0))) * p * p, 4)
+                holes = np.where(hidden, 255, holes).astype(np.uint8)
         self.images["holes"] = holes
         stats["holes"] = report.to_dict()
         self.clock.lap("holes")
