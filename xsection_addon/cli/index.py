@@ -46,7 +46,12 @@ def cmd_index(a) -> int:
             raise XSectionError(f"--out must end in .{ix.EXT}")
         reused = not a.out and a.cell is None and ix._valid_for(target, sig) is not None
         if not reused:
-            ix.build_index(src, target, grid=grid, keep_order=not a.out, progress=bar, source_info=sig)
+            if os.path.isdir(target):
+                raise XSectionError(f"cannot write the index {target}: it is a directory")
+            try:
+                ix.build_index(src, target, grid=grid, keep_order=not a.out, progress=bar, source_info=sig)
+            except OSError as exc:       # the cache or --out folder cannot be written
+                raise XSectionError(f"cannot write the index {target}: {exc.strerror or exc}")
     finally:
         bar.done()
     idx = ix.IndexedSource(target)

@@ -156,6 +156,31 @@ def file_signature(path: str) -> dict:
     return {"path": os.path.abspath(path), "size": int(st.st_size), "mtime_ns": int(st.st_mtime_ns)}
 
 
+def _make_dirs(folder: str) -> List[str]:
+    """Create ``folder`` and its missing parents (an OSError as ``os.makedirs``); the folders
+    made, deepest first, so a build that fails leaves none behind."""
+    made = []
+    p = folder
+    while not os.path.isdir(p):
+        made.append(p)
+        p = os.path.dirname(p)
+    try:
+        for d in reversed(made):
+            os.mkdir(d)
+    except BaseException:
+        _remove_dirs(made)
+        raise
+    return made
+
+
+def _remove_dirs(made: List[str]) -> None:
+    for d in made:  # deepest first; one that is not empty (someone else's) stays
+        try:
+            os.rmdir(d)
+        except OSError:
+            pass
+
+
 def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Optional[Sequence[str]] = None,
                 keep_order: bool = False, progress: ProgressFn = None, source_info: Optional[dict] = None,
                 blocks=None, count: Optional[int] = None, shift=None, sample=None) -> str:
@@ -197,22 +222,33 @@ def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Opt
     bounds = np.unique(skeys[(np.arange(1, nparts) * len(skeys)) // nparts]) if nparts > 1 else np.zeros(0, np.int64)
     nparts = len(bounds) + 1
     out_path = os.path.abspath(out_path)
-    os.makedirs(os.path.dirname(out_path), exist_ok=True)
-    tmp_dir = tempfile.mkdtemp(prefix=".xsidx-", dir=os.path.dirname(out_path))
-    partial = out_path + ".partial"
+    made = _make_dirs(os.path.dirname(out_path))
+    try:
+        tmp_dir = tempfile.mkdtemp(prefix=".xsidx-", dir=os.path.dirname(out_path))
+    except BaseException:
+        _remove_dirs(made)
+        raise
+    # written inside the temporary folder (a short name: any legal out_path works), then
+    # renamed into place in one step
+    partial = os.path.join(tmp_dir, "index.partial")
+    done = False
     try:
         files = [open(os.path.join(tmp_dir, f"p{i:05d}.bin"), "wb", buffering=1 << 20) for i in range(nparts)]
         seen = 0
         nonfinite = 0
         try:
             for st, loc, attrs in blocks:
-                fin = np.isfinite(loc).all(axis=1)
+                # float32 local coordinates, as a loaded cloud keeps them: a point beyond
+                # float32's range is dropped as non-finite there too (never an index whose
+                # cells have infinite bounds)
+                with np.errstate(over="ignore", invalid="ignore"):
+                    loc32 = np.asarray(loc, dtype=np.float32)
+                fin = np.isfinite(loc32).all(axis=1)
                 if not fin.all():
                     nonfinite += int(len(fin) - fin.sum())
                 r = np.empty(int(fin.sum()), dtype=rec)
-                locf = loc[fin]
-                r["key"] = grid.keys(locf)
-                r["xyz"] = locf
+                r["key"] = grid.keys(loc[fin])
+                r["xyz"] = loc32[fin]
                 for a in attributes:
                     r[a] = np.asarray(attrs[a])[fin]
                 if keep_order:
@@ -289,11 +325,17 @@ def build_index(src, out_path: str, grid: Optional[Grid] = None, attributes: Opt
             out.write(mbytes)
             out.seek(0)
             out.write(HEADER.pack(MAGIC, table_off, len(table), ptab_off, len(pages), meta_off, len(mbytes)))
+        try:                      # never put in place an index that its reader refuses
+            IndexedSource(partial)
+        except XSectionError as exc:
+            raise XSectionError(f"cannot index {os.path.basename(getattr(src, 'path', '') or out_path)}: "
+                                f"the index built does not read back ({exc})")
         os.replace(partial, out_path)
+        done = True
     finally:
         shutil.rmtree(tmp_dir, ignore_errors=True)
-        if os.path.exists(partial):
-            os.remove(partial)
+        if not done:
+            _remove_dirs(made)
     say(1.0, "indexed")
     return out_path
 
@@ -408,20 +450,28 @@ class IndexedSource(BlockSource):
         """Cells tile the pages, pages tile the points, every block lies inside the file."""
         c, pg, n = self.cells, self.pages, self.count
         npg = len(pg)
+        # every point has its xyz (and each stored block) in the point data: a count the data
+        # cannot hold is damage, and bounds every sum below far from int64 overflow
+        per_point = sum(self._item(b) for b in self._block_col)
+        if n * per_point > data_end - HEADER_SIZE:
+            raise self._damaged(f"{n} points of {per_point} bytes do not fit in its "
+                                f"{max(data_end - HEADER_SIZE, 0)} bytes of point data")
         if npg:
             st, cnt = pg[:, 0], pg[:, 1]
-            if (st[0] != 0 or np.any(cnt < 0) or np.any(st[1:] != st[:-1] + cnt[:-1])
-                    or int(st[-1] + cnt[-1]) != n):
+            if (np.any(st < 0) or np.any(st > n) or np.any(cnt < 0) or np.any(cnt > n) or st[0] != 0
+                    or np.any(st[1:] != st[:-1] + cnt[:-1]) or int(st[-1] + cnt[-1]) != n):
                 raise self._damaged("its page table does not tile its points")
             for b, col in self._block_col.items():
                 off = pg[:, col]
-                if np.any(off < HEADER_SIZE) or np.any(off + cnt * self._item(b) > data_end):
+                if (np.any(off < HEADER_SIZE) or np.any(off > data_end)
+                        or np.any(off + cnt * self._item(b) > data_end)):
                     raise self._damaged(f"a '{b}' block lies outside the point data")
         elif n:
             raise self._damaged(f"{n} points but no pages")
         if len(c):
             cs, cc, cp = c["start"], c["count"], c["page"]
-            if (cs[0] != 0 or np.any(cc <= 0) or np.any(cs[1:] != cs[:-1] + cc[:-1]) or int(cs[-1] + cc[-1]) != n
+            if (np.any(cs < 0) or np.any(cs > n) or np.any(cc <= 0) or np.any(cc > n) or cs[0] != 0
+                    or np.any(cs[1:] != cs[:-1] + cc[:-1]) or int(cs[-1] + cc[-1]) != n
                     or np.any(cp < 0) or np.any(cp >= npg) or np.any(np.diff(cp) < 0)):
                 raise self._damaged("its cell table does not tile its points")
             if np.any(cs < pg[cp, 0]) or np.any(cs + cc > pg[cp, 0] + pg[cp, 1]):
@@ -643,10 +693,32 @@ def cache_dir(explicit: Optional[str] = None) -> str:
     return os.path.join(base, "xsection")
 
 
+#: the longest part of a source's file name kept in its cache names (bytes): the name, a
+#: hash, an extension and a temporary suffix stay within a file system's 255 bytes
+CACHE_STEM_BYTES = 160
+
+
+def cache_stem(name: str) -> str:
+    """``name`` (a file name, UTF-8 or not) cut to at most :data:`CACHE_STEM_BYTES` bytes,
+    at a character boundary (the hash of the absolute path beside it tells files apart)."""
+    if len(os.fsencode(name)) <= CACHE_STEM_BYTES:
+        return name
+    out, n = [], 0
+    for ch in name:
+        k = len(os.fsencode(ch))
+        if n + k > CACHE_STEM_BYTES:
+            break
+        out.append(ch)
+        n += k
+    return "".join(out)
+
+
 def index_path_for(path: str, cache: Optional[str] = None) -> str:
+    """The cached index of ``path``: ``<name>-<sha1 of the absolute path, 12 hex>.xsidx``,
+    the name cut to :data:`CACHE_STEM_BYTES` bytes (so any legal file name has one)."""
     ap = os.path.abspath(path)
     h = hashlib.sha1(os.fsencode(ap)).hexdigest()[:12]     # any file name, UTF-8 or not
-    return os.path.join(cache_dir(cache), f"{os.path.basename(ap)}-{h}.{EXT}")
+    return os.path.join(cache_dir(cache), f"{cache_stem(os.path.basename(ap))}-{h}.{EXT}")
 
 
 # -- chunk bounds: the index of LAS/LAZ files, built in the same pass as a section ------------
@@ -773,7 +845,7 @@ def drop_cached(idx_path: str, why: str) -> None:
     """Remove a damaged cached index, saying so on stderr (``XSECTION_QUIET=1`` silences it)."""
     if os.environ.get("XSECTION_QUIET") != "1":
         what = why.replace(" (delete it and index again)", "").split(": delete it")[0]
-        print(f"xsection: {what}; removed from the cache (the file is read, the index rebuilt when "
+        print(f"warning: {what}; removed from the cache (the file is read, the index rebuilt when "
               f"the policy builds one)", file=sys.stderr)
     try:
         os.remove(idx_path)
@@ -794,7 +866,7 @@ def cached_index(src: CloudSource, cache: Optional[str] = None, build: bool = Tr
         return idx
     log.info("indexing %s (%d points) into %s", src.path, sig["count"], target)
     if os.environ.get("XSECTION_QUIET") != "1":
-        print(f"xsection: indexing {os.path.basename(src.path)} ({sig['count']:,} points) once into "
+        print(f"warning: indexing {os.path.basename(src.path)} ({sig['count']:,} points) once into "
               f"{target}; later sections read only the cells they need", file=sys.stderr)
     build_index(src, target, keep_order=True, progress=progress, source_info=sig)
     return IndexedSource(target)
@@ -831,7 +903,7 @@ def auto_index(src: CloudSource) -> Optional[IndexedSource]:
     try:
         return cached_index(src, build=True)
     except OSError as exc:
-        print(f"xsection: cannot write the index cache ({exc}); streaming the file instead",
+        print(f"warning: cannot write the index cache ({exc}); streaming the file instead",
               file=sys.stderr)
         return None
 
