@@ -340,6 +340,13 @@ def read_chunk_table(f, L: LasLayout) -> LazChunks:
         raise damaged(_first_line(exc))
     if len(entries) != n:
         raise damaged(f"{len(entries)} of {n} chunk entries")
+    # entries are unsigned 64-bit (point count, bytes): checked before int64 arithmetic
+    most = L.count if variable else max(L.count, chunk)
+    bad = next((e for e in entries if len(e) != 2 or not (0 <= int(e[0]) <= most and 0 <= int(e[1]) <= L.size)),
+               None)
+    if bad is not None:
+        raise damaged(f"a chunk entry of {int(bad[0]) if len(bad) else '?'} points, "
+                      f"{int(bad[1]) if len(bad) > 1 else '?'} bytes")
     arr = np.array(entries, dtype=np.int64).reshape(-1, 2)
     counts, nbytes = arr[:, 0], arr[:, 1]
     if not variable:
@@ -371,6 +378,20 @@ def _check_layers(name: str, buf, parts, L: LasLayout) -> None:
             raise XSectionError(f"corrupt LAZ data in {name}: a chunk says {cnt} points and "
                                 f"{sum(sizes)} bytes of layers, its table entry {npts} points and {nbytes} bytes")
         pos += nbytes
+
+
+def _header_bounds(L: LasLayout):
+    """The header's bounding box when it can be trusted for the shift, else None (the shift
+    then comes from a sample of the points)."""
+    lo, hi = np.asarray(L.mins, float), np.asarray(L.maxs, float)
+    if L.count and np.all(lo == 0) and np.all(hi == 0):
+        return None  # writers that leave the bounds empty
+    # a box no stored integer can reach (or upside down) is damage: not trusted
+    reach = np.abs(L.scales) * 2.0 ** 31 + np.abs(L.offsets) + 1.0
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)
+            and np.all(np.abs(lo) <= reach) and np.all(np.abs(hi) <= reach)):
+        return None
+    return lo, hi
 
 
 class LazDecoder:
@@ -473,16 +494,7 @@ class LasSource(_LasAttributes, StreamSource):
         return int(self.layout.count)
 
     def _bounds(self):
-        L = self.layout
-        lo, hi = np.asarray(L.mins, float), np.asarray(L.maxs, float)
-        if self.count and np.all(lo == 0) and np.all(hi == 0):
-            return None  # writers that leave the bounds empty
-        # a box no stored integer can reach (or upside down) is damage: not trusted
-        reach = np.abs(L.scales) * 2.0 ** 31 + np.abs(L.offsets) + 1.0
-        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)
-                and np.all(np.abs(lo) <= reach) and np.all(np.abs(hi) <= reach)):
-            return None
-        return lo, hi
+        return _header_bounds(self.layout)
 
     # -- LAS: the point records as a memory map ------------------------------------------
     def records(self) -> np.ndarray:
@@ -829,8 +841,7 @@ class CopcSource(_LasAttributes, StreamSource):
         return int(self._starts[-1])
 
     def _bounds(self):
-        h = self.header
-        return np.asarray(h.mins, float), np.asarray(h.maxs, float)
+        return _header_bounds(self.layout)
 
     def _decompress(self, ids: Sequence[int]):
         """Points of the nodes ``ids`` (sorted by offset), in that order: runs of nodes adjacent
