@@ -180,13 +180,22 @@ class Axes:
         cv2.rectangle(self.img, (self.l, self.t), (self.W - self.r, self.H - self.b), INK, 1)
 
 
+#: the most bins a histogram draws
+MAX_BINS = 2000
+
+
 def histogram(values: np.ndarray, bin_width: float, xmax: float, title: str, xlabel: str,
               markers: Optional[Dict[str, float]] = None, note: str = "") -> np.ndarray:
     """Histogram of ``values`` in bins of ``bin_width`` from 0 to ``xmax`` (values
-    beyond it are counted in the note), with dashed lines at ``markers``."""
+    beyond it are counted in the note), with dashed lines at ``markers``.  At most
+    :data:`MAX_BINS` bins (a whole multiple of ``bin_width`` when the range needs more:
+    a chart is a few hundred pixels wide, and a cloud with far outliers asked for 10⁸)."""
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     nb = max(1, int(math.ceil(xmax / bin_width)))
+    if nb > MAX_BINS:
+        bin_width *= math.ceil(nb / MAX_BINS)
+        nb = max(1, int(math.ceil(xmax / bin_width)))
     counts = np.bincount(np.minimum((v / bin_width).astype(np.int64), nb), minlength=nb + 1)
     over = int(counts[nb])
     counts = counts[:nb]
