@@ -208,11 +208,15 @@ def format_op(fmt: str):
         if fmt in ("laz", "copc"):
             ops += [st.tuples(st.just("laz_chunk_table"), st.sampled_from(
                         ("0", "-1", "8", "9223372036854775807", "1000", "227", "4294967295"))),
-                    st.tuples(st.just("chunk_bytes"), _frac(), st.integers(1, 64))]
+                    st.tuples(st.just("chunk_bytes"), _frac(), st.integers(1, 64)),
+                    st.tuples(st.just("laz_chunk_entries"), st.integers(0, 24), st.integers(1, 8))]
         if fmt == "copc":
             ops.append(st.tuples(st.just("copc_info"), st.sampled_from(
                 ("center_x", "halfsize", "spacing", "root_offset", "root_size")),
                 st.sampled_from(("0", "-1", "nan", "1e308", "18446744073709551615", "1", "100000000"))))
+            ops.append(st.tuples(st.just("copc_node"), st.integers(0, 8), st.sampled_from(
+                ("level", "x", "offset", "byte_size", "point_count")),
+                st.sampled_from((0, -1, 1, 31, 2 ** 31 - 1, 2 ** 64 - 1, 7461))))
         return st.one_of(*ops)
     if fmt == "xsidx":
         return st.one_of(
@@ -224,6 +228,8 @@ def format_op(fmt: str):
                 st.sampled_from((None, "x", -1, 1e308, [], {}, [1, 2], 2 ** 70, "f8", [0, 0, 0]))),
             st.tuples(st.just("xsidx_cells"), st.integers(0, 50), st.sampled_from(("start", "count", "page", "lo")),
                       st.sampled_from(("-1", "9223372036854775807", "1000000000", "0", "nan"))),
+            st.tuples(st.just("xsidx_pages"), st.integers(0, 8), st.integers(0, 4),
+                      st.sampled_from((-1, 0, 2 ** 63 - 1, -2 ** 63, 10 ** 9))),
         )
     if fmt == "e57":
         return st.one_of(

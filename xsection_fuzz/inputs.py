@@ -399,6 +399,34 @@ def _las(data: bytes, op: str, args: Sequence) -> bytes:
         (hs,) = struct.unpack_from("<H", data, 94)
         off, fmt = fields[args[0]]
         return _put(data, hs + 54 + off, fmt, args[1])
+    if op == "laz_chunk_entries":
+        # damage the chunk table itself (its compressed entries, after version and count)
+        if len(data) < 100:
+            return data
+        (start,) = struct.unpack_from("<I", data, 96)
+        if start + 8 > len(data):
+            return data
+        (table,) = struct.unpack_from("<q", data, start)
+        b = bytearray(data)
+        for k in range(int(args[1])):
+            p = table + 8 + int(args[0]) + k
+            if 0 <= table and p < len(b):
+                b[p] ^= 0xFF
+        return bytes(b)
+    if op == "copc_node":
+        # a field of an entry of the root hierarchy page: key level/x/y/z (int32),
+        # offset (uint64), byte size and point count (int32)
+        if len(data) < 96:
+            return data
+        (hs,) = struct.unpack_from("<H", data, 94)
+        if hs + 54 + 56 > len(data):
+            return data
+        root, size = struct.unpack_from("<2Q", data, hs + 54 + 40)
+        if size < 32 or root + size > len(data):
+            return data
+        off, fmt = {"level": (0, "<i"), "x": (4, "<i"), "offset": (16, "<Q"), "byte_size": (24, "<i"),
+                    "point_count": (28, "<i")}[args[1]]
+        return _put(data, root + 32 * (int(args[0]) % (size // 32)) + off, fmt, args[2])
     if op == "chunk_bytes":
         # damage the compressed point data after the chunk table offset
         (start,) = struct.unpack_from("<I", data, 96) if len(data) >= 100 else (0,)
@@ -427,6 +455,19 @@ def _xsidx(data: bytes, op: str, args: Sequence) -> bytes:
         new = json.dumps(meta).encode()
         out = data[:moff] + new
         return _put(out, 48, "<Q", len(new))
+    if op == "xsidx_pages":
+        # overwrite a field of a page-table row: first point, count, then each block's offset
+        if len(data) < 64:
+            return data
+        poff, pcount, moff, mlen = struct.unpack_from("<4Q", data, 24)
+        if pcount == 0 or poff >= len(data) or moff + mlen > len(data):
+            return data
+        try:
+            ncol = 2 + len(json.loads(data[moff:moff + mlen])["blocks"])
+        except (ValueError, UnicodeDecodeError, KeyError, TypeError):
+            return data
+        row, col = int(args[0]) % pcount, int(args[1]) % ncol
+        return _put(data, poff + (row * ncol + col) * 8, "<q", args[2])
     if op == "xsidx_cells":
         # overwrite a cell's fields (count / start / page) in the cell table
         if len(data) < 64:
