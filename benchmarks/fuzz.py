@@ -15,7 +15,8 @@ seeds (``--seed``, 500 cases each), two at a time.  Counted, per failure kind:
 * stderr: a stray line (a warning of NumPy/OpenCV, usage text) or not one error line.
 
 Failures in the LAS/LAZ/COPC readers and the spatial index (``xsection_fuzz.corpus
-.owner`` = "io") are counted apart: their validation is pending.  Prints the table,
+.owner`` = "io") are counted apart (they were pending until the readers' validation
+landed; now every failure counts).  Prints the table,
 the distinct failures, and regenerates the ``fuzz`` block of docs/benchmarks.md.
 
     .venv/bin/python benchmarks/fuzz.py [--cases 10000] [--seed 1000] [--no-doc] [--store]
@@ -89,7 +90,7 @@ def main(argv=None) -> int:
         rows.append([label, owned[""].get(label, 0), owned["io"].get(label, 0)])
     failing_cases = len(tally.failures)
     io_cases = sum(1 for c, o in tally.failures if corpus.owner(c, o) == "io")
-    print(md_table(["outcome", "cases", "LAS/LAZ/index (pending)"], rows))
+    print(md_table(["outcome", "cases elsewhere", "cases in LAS/LAZ/COPC/index"], rows))
     cmd_rows = [[c, tally.by_command.get(c, 0)] for c in COMMANDS]
     fmt_rows = [[f, tally.by_format.get(f, 0)] for f in list(inputs.CLOUD_FORMATS) + [SECTION]]
     pend = sorted({(v[1], v[2], v[3][:110]) for v in distinct.values() if v[0] == "io"})
@@ -101,10 +102,10 @@ def main(argv=None) -> int:
         f"{', '.join(f'{k}: {v}' for k, v in sorted(tally.statuses.items()))}; slowest case "
         f"{tally.slowest:.1f} s, largest peak RSS {tally.peak_rss_mb:.0f} MB.",
         "",
-        md_table(["outcome", "cases", "LAS/LAZ/index (pending)"], rows),
+        md_table(["outcome", "cases elsewhere", "cases in LAS/LAZ/COPC/index"], rows),
         "",
         f"Failing cases: {failing_cases - io_cases} outside the LAS/LAZ/COPC readers and the index, "
-        f"{io_cases} in them (pending). A case can count in several rows.",
+        f"{io_cases} in them. A case can count in several rows.",
         "",
         "Cases per command: " + ", ".join(f"{c} {n}" for c, n in cmd_rows) + ".",
         "Cases per input format: " + ", ".join(f"{f} {n}" for f, n in fmt_rows) + ".",
@@ -112,7 +113,7 @@ def main(argv=None) -> int:
     if other:
         text += ["", "Distinct failures:", ""] + [f"* `{c}` on {f}: {h}" for c, f, h in other]
     if pend:
-        text += ["", "Distinct failures pending in the LAS/LAZ/COPC readers and the index:", ""] + \
+        text += ["", "Distinct failures in the LAS/LAZ/COPC readers and the index:", ""] + \
                 [f"* `{c}` on {f}: {h}" for c, f, h in pend]
     block = "\n".join(text)
     print(block)

@@ -8,8 +8,8 @@
 * every regression file of ``tests/fuzz_corpus/`` replayed (``make fuzz`` stores new
   ones there).
 
-Failures inside the LAS/LAZ/COPC readers and the spatial index are expected until
-their validation lands (they are listed, as xfail, with that reason).
+Failures inside the LAS/LAZ/COPC readers and the spatial index count like any other
+(their validation has landed: nothing is expected to fail).
 """
 import os
 import sys
@@ -22,7 +22,6 @@ from xsection_fuzz import corpus
 from xsection_fuzz.campaign import run
 from xsection_fuzz.runner import Runner
 
-IO_PENDING = "LAS/LAZ/index validation lands with the io branch"
 #: the slice: cases and seed (about 45 s on two shared cores)
 SLICE_CASES = int(os.environ.get("XSECTION_FUZZ_SLICE", "400"))
 SLICE_SEED = 20240611
@@ -40,32 +39,18 @@ def test_fuzz_slice(runners):
     tally = run(runners, SLICE_CASES, SLICE_SEED)
     assert tally.cases == SLICE_CASES
     assert len(tally.by_command) >= 10, tally.by_command          # the slice reaches most commands
-    bad, pending = [], []
-    for case, out in tally.failures:
-        (pending if corpus.owner(case, out) == "io" else bad).append(
-            f"{case.command} {case.fmt} [{case.label[:100]}]: {'; '.join(out.failures)[:300]}")
-    if pending:
-        print(f"\n{len(pending)} slice case(s) pending ({IO_PENDING}):\n  " + "\n  ".join(pending))
+    bad = [f"{case.command} {case.fmt} [{case.label[:100]}]{' (io)' if corpus.owner(case, out) else ''}: "
+           f"{'; '.join(out.failures)[:300]}" for case, out in tally.failures]
     assert not bad, f"{len(bad)} failing fuzz case(s):\n" + "\n".join(bad)
 
 
 REGRESSIONS = list(corpus.load())
 
 
-def _param(name, case, doc):
-    pending = doc.get("owner") == "io"
-    marks = [pytest.mark.xfail(reason=IO_PENDING, strict=False)] if pending else []
-    return pytest.param(case, pending, id=name[:-5], marks=marks)
-
-
-@pytest.mark.parametrize("case,pending", [_param(*r) for r in REGRESSIONS] or
-                         [pytest.param(None, False, marks=pytest.mark.skip(reason="no regression files"))])
-def test_regression(runners, case, pending):
-    runners[0].timeout = 10 if pending else 30    # a pending hang shows as one at 10 s as well
-    try:
-        out = runners[0].run(case)
-    finally:
-        runners[0].timeout = 30
+@pytest.mark.parametrize("case", [pytest.param(case, id=name[:-5]) for name, case, _ in REGRESSIONS] or
+                         [pytest.param(None, marks=pytest.mark.skip(reason="no regression files"))])
+def test_regression(runners, case):
+    out = runners[0].run(case)
     assert out.ok, f"{case.command} {case.fmt} [{case.label[:160]}]: {out.failures}\n{out.stderr[-2000:]}"
 
 

@@ -2,8 +2,8 @@
 as named cases: each runs the command line in its own process (4 GB cap, 30 s) and is
 judged like a fuzz case (xsection_fuzz.runner.judge), plus the message it must give.
 
-``IO_PENDING`` lists the cases of the LAS/LAZ/COPC readers and the spatial index,
-expected to fail until their validation lands."""
+The LAS/LAZ/COPC and index cases (``LAS_CASES``) were expected failures until the readers'
+validation landed; they pass now like the rest."""
 import os
 
 import pytest
@@ -14,7 +14,6 @@ from xsection_fuzz import inputs
 from xsection_fuzz.cases import Case
 from xsection_fuzz.runner import Runner
 
-IO_PENDING = "LAS/LAZ/index validation lands with the io branch"
 PLY = inputs.base_file("ply")
 
 
@@ -175,39 +174,74 @@ def test_a_numpy_warning_never_reaches_stderr(runner):
     assert "RuntimeWarning" not in out.stderr and out.stderr.startswith("warning: ")
 
 
-# -- LAS / LAZ / COPC / index: pending ----------------------------------------------------------
+# -- LAS / LAZ / COPC / index ------------------------------------------------------------------
+LONG = "c" * 236                          # with "in/" and ".ply": a legal 240-byte name
 LAS_CASES = {
     "las-vlr-count-0xffffffff": ("las", [("las_field", "vlr_count", "4294967295")], "section"),
     "laz-chunk-table-asks-for-25-gb": ("laz", [("duplicate", 0.7614736291496094, 17), ("append", "deadbeef" * 8),
                                                ("duplicate", 0.7614736291496094, 17)], "density"),
+    "laz-chunk-entry-past-int64": ("laz", [("laz_chunk_entries", 0, 1)], "info"),
+    "copc-node-offset-past-the-file": ("copc", [("copc_node", 1, "offset", 2 ** 64 - 1)], "section"),
+    "copc-header-bounds-1e308-indexed": ("copc", [("las_field", "max_x", "1e308")], "index"),
     "index-of-a-non-utf8-name": ("las", [], "index-nonutf8"),
     "xsidx-attributes-not-a-list": ("xsidx", [("xsidx_meta", "attributes", None)], "info"),
     "xsidx-attribute-width-object": ("xsidx", [("xsidx_meta", "attributes.0.width", {})], "section"),
     "xsidx-shift-too-short": ("xsidx", [("xsidx_meta", "shift", [1, 2])], "section"),
+    "xsidx-page-block-offset-past-int64": ("xsidx", [("xsidx_pages", 0, 2, 2 ** 63 - 1)], "info"),
+    "xsidx-point-count-the-data-cannot-hold": ("xsidx", [("xsidx_meta", "count", 2 ** 62)], "section"),
     "index-cache-of-a-legal-long-name": ("ply", [], "index-long"),
+    "index-cache-of-a-legal-long-las-name": ("las", [], "index-long"),
+    "index-out-of-a-legal-long-name": ("ply", [], "index-out-long"),
+    "index-cache-that-is-a-file": ("ply", [], "index-cache-file"),
 }
 
 
-@pytest.mark.xfail(reason=IO_PENDING, strict=False)
 @pytest.mark.parametrize("name", sorted(LAS_CASES))
 def test_las_laz_and_index_inputs(runner, name):
     fmt, ops, how = LAS_CASES[name]
     data = inputs.mutate(fmt, inputs.base_file(fmt), ops)
-    src = "in/c." + inputs.extension(fmt)
+    ext = inputs.extension(fmt)
+    src = "in/c." + ext
+    files, outputs, protected = {}, ["w"], []
     if how == "index-nonutf8":
-        src = os.fsdecode(b"in/c\xff." + inputs.extension(fmt).encode())
+        src = os.fsdecode(b"in/c\xff." + ext.encode())
     if how == "index-long":
-        src = "in/" + "c" * 236 + ".ply"
-    argv = {"info": ["info", src], "index-long": ["index", src, "--cache", "w/cache"],
-            "density": ["density", src, "--out", "w/out"],
-            "index-nonutf8": ["index", src, "--cache", "w/cache"]}.get(
+        src = f"in/{LONG[:240 - 4 - len(ext)]}.{ext}"
+    if how == "index-cache-file":
+        files["w/cache"] = b"not a folder"
+        protected.append("w/cache")
+    argv = {"info": ["info", src], "density": ["density", src, "--out", "w/out"],
+            "index": ["index", src, "--cache", "w/cache"], "index-long": ["index", src, "--cache", "w/cache"],
+            "index-nonutf8": ["index", src, "--cache", "w/cache"], "index-cache-file": ["index", src, "--cache", "w/cache"],
+            "index-out-long": ["index", src, "--out", "w/a/" + "o" * 249 + ".xsidx"]}.get(
         how, ["section", src, "--plane", "z=1.0", "--out", "w/out"])
     runner.timeout = 10                  # a hang is one as well at 10 s; the slice keeps 30 s
     try:
-        out = runner.run(case(argv, {src: data}, fmt=fmt))
+        out = runner.run(case(argv, {src: data, **files}, outputs=outputs, protected=protected, fmt=fmt))
     finally:
         runner.timeout = 30.0
-    assert out.ok, out.failures
+    assert out.ok, (out.failures, out.stderr[-1500:])
+    want = {"index-long": 0, "index-nonutf8": 0, "index-out-long": 0, "index": 0}.get(how, 2)
+    assert out.status == want, (out.status, out.stderr)
+
+
+def test_index_cache_names_fit_the_file_system(tmp_path):
+    """The cache names of any legal file name (UTF-8 or not) stay within 255 bytes, the
+    temporary names used while writing them too, and differ for different paths."""
+    from xsection_addon.core.io import index as ix
+    names = ["c" * 251 + ".las", "\u00e9" * 125 + ".laz", os.fsdecode(b"c\xff" * 120 + b".ply"), "site.laz"]
+    got = set()
+    for n in names:
+        p = ix.index_path_for(str(tmp_path / n), str(tmp_path / "cache"))
+        chunks = ix.ChunkBounds.path_for(str(tmp_path / n), str(tmp_path / "cache"))
+        for q in (p, chunks + ".4194304.partial"):
+            assert len(os.fsencode(os.path.basename(q))) <= 255, q
+        assert os.path.basename(p).endswith(".xsidx") and os.fsencode(os.path.basename(p)).startswith(
+            os.fsencode(n)[:100])
+        got.add(p)
+    assert ix.index_path_for(str(tmp_path / "site.laz")) != ix.index_path_for(str(tmp_path / "b" / "site.laz"))
+    assert os.path.basename(ix.index_path_for(str(tmp_path / "site.laz"))).startswith("site.laz-")
+    assert len(got) == len(names)
 
 
 @pytest.mark.parametrize("where", ["input", "out"])

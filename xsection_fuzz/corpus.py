@@ -3,9 +3,11 @@
 
 A regression file is one :class:`~.cases.Case` as JSON (inputs zlib + base64, paths
 that are not ASCII in base64), with what it did when it was found (``found``; ``on``:
-which code it was found on, when that is not the code it was stored from) and,
-for a failure in the LAS/LAZ/COPC readers or the spatial index, ``owner: "io"``
-(those cases are expected to fail until the reader work that validates them lands).
+which code it was found on, when that is not the code it was stored from).  Every
+file must pass: the files of failures in the LAS/LAZ/COPC readers and the spatial
+index were once marked ``owner: "io"`` and replayed as expected failures until their
+validation landed; now they hold ``owner: ""`` like the rest, and :func:`owner` only
+tells which part of the code a failure is in (the benchmark counts them apart).
 The file name is the failure's signature, so the same failure is stored once.
 """
 from __future__ import annotations
@@ -21,7 +23,7 @@ from .inputs import LAS_FORMATS
 from .runner import Outcome
 
 CORPUS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "fuzz_corpus")
-#: the modules whose failures belong to the LAS/LAZ/index reader work
+#: the modules of the LAS/LAZ/COPC readers and the spatial index
 IO_MODULES = ("readers/las.py", "core/io/index.py", "readers/stream.py", "laspy/", "lazrs")
 
 
@@ -48,7 +50,7 @@ def deepest_frame(stderr: str) -> str:
 
 
 def owner(case: Case, out: Outcome) -> str:
-    """``io`` when the failure belongs to the LAS/LAZ/index reader work, else ``""``."""
+    """``io`` when the failure is in the LAS/LAZ/COPC readers or the spatial index, else ``""``."""
     frames = re.findall(r'File "([^"]+)"', out.stderr)
     if any(m in f for f in frames for m in IO_MODULES) or "panicked at" in out.stderr:
         return "io"
@@ -83,7 +85,7 @@ def store(case: Case, out: Outcome, folder: str = CORPUS) -> Tuple[str, bool]:
     doc = case.to_json()
     doc["found"] = {"failures": out.failures, "status": out.status, "stderr_head": traceback_head(out.stderr),
                     "where": deepest_frame(out.stderr), "signature": signature(case, out)}
-    doc["owner"] = owner(case, out)
+    doc["owner"] = ""                  # nothing is stored as an expected failure
     tmp = path + ".tmp"
     with open(tmp, "w") as fh:
         json.dump(doc, fh, indent=1, sort_keys=True)

@@ -36,8 +36,8 @@ def _corpus_sample(limit=12):
     got = []
     for name, case, doc in corpus.load():
         if case.command not in CLOUD_COMMANDS or doc.get("owner"):
-            # pending cases of the LAS/LAZ/index readers can hang or abort: in Blender's own
-            # process nothing would stop them (the command-line replay runs them, capped)
+            # a case marked pending (none is since the LAS/LAZ/index validation landed) could
+            # hang or abort: in Blender's own process nothing would stop it
             continue
         for rel, data in case.files.items():
             ext = rel.rsplit(".", 1)[-1].lower()
