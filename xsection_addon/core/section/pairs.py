@@ -175,88 +175,95 @@ def hidden_faces(solid: np.ndarray, clutter: np.ndarray, free: Optional[np.ndarr
     Where a cupboard stands against a wall, the slab holds the wall's other face as a
     single line and the cupboard, but not the face between them.  The wall's thickness is
     known where both faces were seen: ``solid`` (the fabric and the cavities found so far)
-    runs across the wall from the line for that thickness.  A one-pixel line on a straight face (coherence at least
-    ``MIN_COHERENCE``) with clutter on one side within ``max_wall`` takes the thickness the
-    solid has across it on that side at the nearest places along the line where it is
-    thicker, within ``reach`` metres, on *both* sides (a hidden stretch between two seen
-    ones, or one that ends at a wall across: a run there at least as long), and is drawn that
-    thick — through pixels where no free space was seen only.
+    runs across the wall from the line for that thickness.  A one-pixel line on a straight
+    face (coherence at least ``MIN_COHERENCE``) with clutter on one side within ``max_wall``
+    takes the thickness the solid has across it on that side at the nearest places along
+    the line where it is thicker, within ``reach`` metres, on *both* sides (a hidden stretch
+    between two seen ones, or one that ends at a wall across: a run there at least as long),
+    and is drawn that thick — through pixels where no free space was seen only.
     """
     F = solid > 0
-    h, w = F.shape
-    out = np.zeros((h, w), bool)
     C = clutter > 0
+    out = np.zeros(F.shape, bool)
     if not C.any():
         return out
     wmax = int(np.ceil(max_wall / pixel))
     near_c = cv2.dilate(C.view(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * wmax + 1,) * 2)) > 0
-    thin = F & (cv2.erode(F.view(np.uint8), np.ones((3, 3), np.uint8)) == 0) & near_c
-    ys, xs = np.nonzero(thin)
+    ys, xs = np.nonzero(F & (cv2.erode(F.view(np.uint8), np.ones((3, 3), np.uint8)) == 0) & near_c)
     if not len(ys):
         return out
     nx, ny, coh = Orientation(F, pixel, RADIUS).at(ys, xs)
     keep = coh >= MIN_COHERENCE
     ys, xs, nx, ny = ys[keep], xs[keep], nx[keep], ny[keep]
-    if not len(ys):
-        return out
-    blocked = F | (free if free is not None else np.zeros_like(F))
-    steps = np.arange(1, wmax + 2)
-    K = max(2, int(round(reach / pixel)))
-    ks = np.arange(2, K + 1, 2)
-
-    def run(px, py, dx, dy):
-        """Solid pixels in a row from (px, py) along (dx, dy), up to wmax + 1."""
-        qx = np.rint(px[..., None] + steps * dx[..., None]).astype(np.int64)
-        qy = np.rint(py[..., None] + steps * dy[..., None]).astype(np.int64)
-        ok = (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
-        on = np.zeros(qx.shape, bool)
-        on[ok] = F[qy[ok], qx[ok]]
-        return np.argmin(np.concatenate([on, np.zeros(on.shape[:-1] + (1,), bool)], axis=-1), axis=-1)
-
+    walk = _Walk(F, wmax)
+    ks = np.arange(2, max(2, int(round(reach / pixel))) + 1, 2)
     for sgn in (1.0, -1.0):
         dx, dy = sgn * nx, sgn * ny
         # the hidden side: nothing solid right across, clutter within max_wall
-        if not len(ys):
-            break
-        own = run(xs.astype(np.float64), ys.astype(np.float64), dx, dy)
-        cand = own == 0
-        cx = np.rint(xs[:, None] + steps * dx[:, None]).astype(np.int64)
-        cy = np.rint(ys[:, None] + steps * dy[:, None]).astype(np.int64)
-        ok = (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
-        hit = np.zeros(cx.shape, bool)
-        hit[ok] = C[cy[ok], cx[ok]]
-        cand &= hit.any(axis=1)
+        cand = (walk.run(xs, ys, dx, dy) == 0) & walk.meets(C, xs, ys, dx, dy)
         idx = np.flatnonzero(cand)
         if not len(idx):
             continue
-        tx, ty = -ny[idx], nx[idx]
-        thick = np.full(len(idx), np.inf)
-        both = np.ones(len(idx), bool)
-        for along in (1.0, -1.0):
-            # the nearest place along the line (each way) where the solid runs across
-            px = xs[idx, None] + along * ks[None, :] * tx[:, None]
-            py = ys[idx, None] + along * ks[None, :] * ty[:, None]
-            r = run(px, py, np.broadcast_to(dx[idx, None], px.shape), np.broadcast_to(dy[idx, None], px.shape))
-            seen = r >= 3
-            first = np.argmax(seen, axis=1)
-            found = seen.any(axis=1)
-            both &= found
-            thick = np.minimum(thick, np.where(found, r[np.arange(len(idx)), first], np.inf))
-        good = both & np.isfinite(thick) & (thick <= wmax)
+        thick = _thickness_along(walk, xs[idx], ys[idx], dx[idx], dy[idx], ks)
+        good = np.isfinite(thick) & (thick <= wmax)
         idx, thick = idx[good], thick[good].astype(np.int64)
-        if not len(idx):
-            continue
-        # draw the stroke across, through pixels where no free space was seen
-        sx = np.rint(xs[idx, None] + steps[None, :] * dx[idx, None]).astype(np.int64)
-        sy = np.rint(ys[idx, None] + steps[None, :] * dy[idx, None]).astype(np.int64)
-        inb = (sx >= 0) & (sx < w) & (sy >= 0) & (sy < h)
-        use = inb & (steps[None, :] <= thick[:, None])
-        clear = np.ones(len(idx), bool)
-        free_px = np.zeros(use.shape, bool)
-        if free is not None:
-            free_px[use] = free[sy[use], sx[use]]
-        clear &= ~free_px.any(axis=1)
-        use &= clear[:, None]
-        out[sy[use], sx[use]] = True
+        if len(idx):
+            walk.draw(out, xs[idx], ys[idx], dx[idx], dy[idx], thick, free)
     out = cv2.morphologyEx(out.view(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
-    return out & ~blocked
+    return out & ~F & (~free if free is not None else True)
+
+
+class _Walk:
+    """Steps of 1 to ``wmax + 1`` pixels from pixels along directions, on ``solid``."""
+
+    def __init__(self, solid: np.ndarray, wmax: int):
+        self.F, self.steps = solid, np.arange(1, wmax + 2)
+        self.h, self.w = solid.shape
+
+    def _at(self, px, py, dx, dy):
+        qx = np.rint(px[..., None] + self.steps * dx[..., None]).astype(np.int64)
+        qy = np.rint(py[..., None] + self.steps * dy[..., None]).astype(np.int64)
+        return qx, qy, (qx >= 0) & (qx < self.w) & (qy >= 0) & (qy < self.h)
+
+    def _look(self, img, px, py, dx, dy):
+        qx, qy, ok = self._at(px, py, dx, dy)
+        on = np.zeros(qx.shape, bool)
+        on[ok] = img[qy[ok], qx[ok]]
+        return on
+
+    def run(self, px, py, dx, dy):
+        """Solid pixels in a row from (px, py) along (dx, dy)."""
+        on = self._look(self.F, px, py, dx, dy)
+        return np.argmin(np.concatenate([on, np.zeros(on.shape[:-1] + (1,), bool)], axis=-1), axis=-1)
+
+    def meets(self, img, px, py, dx, dy):
+        """Does the walk cross a pixel of ``img``?"""
+        return self._look(img, px, py, dx, dy).any(axis=-1)
+
+    def draw(self, out, px, py, dx, dy, length, free):
+        """Strokes of ``length`` steps into ``out``, those crossing no ``free`` pixel."""
+        qx, qy, ok = self._at(px, py, dx, dy)
+        use = ok & (self.steps[None, :] <= length[:, None])
+        if free is not None:
+            crossed = np.zeros(use.shape, bool)
+            crossed[use] = free[qy[use], qx[use]]
+            use &= ~crossed.any(axis=1)[:, None]
+        out[qy[use], qx[use]] = True
+
+
+def _thickness_along(walk: _Walk, xs, ys, dx, dy, ks) -> np.ndarray:
+    """Per pixel: the solid's run across (along (dx, dy)) at the nearest place along the line
+    (steps ``ks``, each way) where it is 3 pixels or more; the smaller of the two ways, or
+    inf where either way finds none."""
+    tx, ty = -dy, dx
+    thick = np.full(len(xs), np.inf)
+    both = np.ones(len(xs), bool)
+    for along in (1.0, -1.0):
+        px = xs[:, None] + along * ks[None, :] * tx[:, None]
+        py = ys[:, None] + along * ks[None, :] * ty[:, None]
+        r = walk.run(px, py, np.broadcast_to(dx[:, None], px.shape), np.broadcast_to(dy[:, None], px.shape))
+        seen = r >= 3
+        found = seen.any(axis=1)
+        both &= found
+        thick = np.minimum(thick, np.where(found, r[np.arange(len(xs)), np.argmax(seen, axis=1)], np.inf))
+    return np.where(both, thick, np.inf)
