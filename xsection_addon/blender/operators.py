@@ -505,20 +505,25 @@ class XSECTION_OT_density(_XSOperator, Operator):
                                     log=log)
 
 
-class XSECTION_OT_evaluate(_XSOperator, Operator):
+class _MeshSectionOptions:
+    """The options of an exact mesh section, shared by the evaluation operators."""
+
+    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
+    open_mode: EnumProperty(name="Open Borders", items=OPEN_MODES, default='CLOSED',
+                            description="Open borders of the mesh section (default: the plane's setting)")
+    mesh_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO',
+                            description="Polygon fill rule of the mesh section (default: the plane's setting)")
+
+
+class XSECTION_OT_evaluate(_MeshSectionOptions, _XSOperator, Operator):
     """Evaluate a mesh: the point section of its vertices against the exact section of its faces (IoU, FP, FN)"""
 
     bl_idname = "xsection.evaluate"
     bl_label = "Evaluate Mesh"
 
-    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
     mesh: StringProperty(name="Mesh", default="",
                          description="Mesh object with faces (default: the plane's Evaluation Mesh, "
                                      "else the selected mesh)")
-    open_mode: EnumProperty(name="Open Borders", items=OPEN_MODES, default='CLOSED',
-                            description="Open borders of the mesh section (default: the plane's setting)")
-    mesh_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO',
-                            description="Polygon fill rule of the mesh section (default: the plane's setting)")
     directory: StringProperty(name="Output Folder", subtype='DIR_PATH', default="",
                               description="Evaluation files (default: 'evaluation' in the plane's section folder)")
     show_overlay: BoolProperty(name="Show Overlay", default=True,
@@ -533,20 +538,15 @@ class XSECTION_OT_evaluate(_XSOperator, Operator):
                           log=log, progress=progress)
 
 
-class XSECTION_OT_compare_mesh(_XSOperator, Operator):
+class XSECTION_OT_compare_mesh(_MeshSectionOptions, _XSOperator, Operator):
     """Compare the cloud's point section with the exact section of a mesh model (IFC, CAD, photogrammetry) on the same grid: IoU, FP/FN, boundary distances where the scan saw the model"""
 
     bl_idname = "xsection.compare_mesh"
     bl_label = "Compare with Mesh"
 
-    plane: StringProperty(name="Plane", default="", description="Section plane (default: the active one)")
     mesh: StringProperty(name="Mesh", default="",
                          description="Mesh object with faces, in the cloud's coordinates (default: the plane's "
                                      "Mesh, else the selected mesh)")
-    open_mode: EnumProperty(name="Open Borders", items=OPEN_MODES, default='CLOSED',
-                            description="Open borders of the mesh section (default: the plane's setting)")
-    mesh_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO',
-                            description="Polygon fill rule of the mesh section (default: the plane's setting)")
     seen: FloatProperty(name="Seen Within", default=0.05, min=0.0, unit='LENGTH',
                         description="A mesh boundary pixel counts as seen by the scan when slab points lie within "
                                     "this distance (default: the plane's setting)")

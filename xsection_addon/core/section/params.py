@@ -152,7 +152,7 @@ class SectionParams:
         None, "explicit frame in plane metres instead of the slab's extent", group=SLAB, kind="floats",
         metavar="UMIN,VMIN,UMAX,VMAX", panel=False)
     auto: bool = param(False, "choose K and n (and t, unless given) from the slab's point spacing", group=CLOSING)
-    pixel_budget: int = param(DEFAULT_PIXEL_BUDGET, "largest raster in megapixels", group=SLAB, cli_scale=1e6,
+    pixel_budget: int = param(DEFAULT_PIXEL_BUDGET, "largest raster in megapixels", group=SLAB, cli_scale=1e6, unit="Mpx",
                               min=1, max=MAX_PIXEL_BUDGET, default_text=f"{DEFAULT_PIXEL_BUDGET / 1e6:g}", panel=False)
     force: bool = param(False, "allow a raster over the pixel budget", group=SLAB, panel=False)
     color: str = param("#1e1e1e", "fill colour of the section (poché, section.png)", label="Colour", group=POST,
@@ -213,7 +213,7 @@ def check_range(f: dataclasses.Field, val) -> None:
         raise XSectionError(f"{flag} must be a number, got {val!r}")
     scale = s.cli_scale if s.cli else 1.0
     shown = val / scale
-    unit = {"m": " m", "m²": " m²"}.get(s.unit, "")
+    unit = {"m": " m", "m²": " m²", "Mpx": " megapixels"}.get(s.unit, "")
     if not math.isfinite(val):
         raise XSectionError(f"{flag} must be a finite number, got {shown:g}")
     lo, hi = s.min, s.max
