@@ -72,7 +72,11 @@ CONE_SLOPE, CONE_REACH = 0.1, 0.12
 #: free space: cells (m), bins below the slab (m), least gap (m), steepest level floor (rise/run)
 FREE_CELL, FREE_BIN, FREE_GAP, FREE_SLOPE = 0.10, 0.05, 0.15, 0.5
 #: 3D shape: the smallest voxel (m), voxels per spacing, fewest points of a block, points sampled
-SHAPE_VOXEL, SHAPE_SPACINGS, SHAPE_MIN_POINTS, SHAPE_SAMPLE = 0.06, 2.5, 8, 2_000_000
+SHAPE_VOXEL, SHAPE_SPACINGS, SHAPE_MIN_POINTS, SHAPE_SAMPLE = 0.06, 2.5, 8, 1_000_000
+#: the window's points beyond the slab are thinned to one per WINDOW_SPACING (m) on a surface,
+#: and to at most WINDOW_POINTS; the point spacing of a big slab is measured in SPACING_TILES
+#: tiles of SPACING_TILE metres
+WINDOW_SPACING, WINDOW_POINTS, SPACING_TILES, SPACING_TILE = 0.01, 4_000_000, 24, 2.0
 #: the window (m) over which a pixel's scatter is averaged
 SHAPE_SMOOTH = 0.2
 #: a structure reaches the plane when a point lies within max(spacing, PLANE_TOLERANCE * t) of it;
@@ -379,15 +383,44 @@ def free_map(frame: Frame, u, v, d, lo: float) -> np.ndarray:
 
 
 # -- all of it -----------------------------------------------------------------------------------------
-def point_spacing(u, v, d, sample: int = 4000) -> float:
-    """Median nearest-neighbour distance of (a sample of) the points."""
+def point_spacing(u, v, d, sample: int = 4000, local: int = 400_000) -> float:
+    """Median nearest-neighbour distance of (a sample of) the points.  Of a big slab, the
+    neighbours are looked for among the points of the SPACING_TILES tiles (SPACING_TILE
+    metres) that hold the sampled points, not among all of them: the same distances, at a
+    cost of those tiles' points."""
     from ..neighbours import nn_distance
     n = len(u)
     if n < 2:
         return float("nan")
-    xyz = np.stack([u, v, d.astype(np.float64)], axis=1)
     idx = np.unique(np.linspace(0, n - 1, min(n, sample)).astype(np.int64))
+    if n > local:
+        tu = np.floor(u / SPACING_TILE).astype(np.int64)
+        tv = np.floor(v / SPACING_TILE).astype(np.int64)
+        key = tu * 1_000_003 + tv
+        picked = np.unique(key[idx[np.linspace(0, len(idx) - 1, SPACING_TILES).astype(np.int64)]])
+        near = np.flatnonzero(np.isin(key, picked))
+        if len(near) >= 2:
+            inside = np.isin(key[idx], picked)
+            pos = np.searchsorted(near, idx[inside])
+            xyz = np.stack([u[near], v[near], d[near].astype(np.float64)], axis=1)
+            return float(np.median(nn_distance(xyz, pos)))
+    xyz = np.stack([u, v, d.astype(np.float64)], axis=1)
     return float(np.median(nn_distance(xyz, idx)))
+
+
+def _thinned(u, v, d, lo: float, hi: float, spacing: float):
+    """The window's points, those beyond the slab [lo, hi] thinned to about one per
+    WINDOW_SPACING (at least the slab's spacing) on a surface, and at most WINDOW_POINTS
+    of them: the maps above and below are occupancies of cells of 4 cm and more, which a
+    denser sample does not change, and they cost their points."""
+    out = ~((d >= lo) & (d <= hi))
+    n_out = int(np.count_nonzero(out))
+    step = max(1.0, (WINDOW_SPACING / max(spacing, 1e-6)) ** 2, n_out / WINDOW_POINTS)
+    if step <= 1.0:
+        return u, v, d
+    keep = ~out
+    keep[np.flatnonzero(out)[::int(np.ceil(step))]] = True
+    return u[keep], v[keep], d[keep]
 
 
 def gather(frame: Frame, u, v, d, thickness: float, raw: np.ndarray, vertical: bool) -> Evidence:
@@ -399,6 +432,7 @@ def gather(frame: Frame, u, v, d, thickness: float, raw: np.ndarray, vertical: b
     if not np.isfinite(spacing):
         return Evidence(spacing)
     at_plane, level = plane_contact_map(frame, u[slab], v[slab], d[slab], thickness, spacing)
+    u, v, d = _thinned(u, v, d, lo, hi, spacing)
     ev = Evidence(spacing, scatter=scatter_map(frame, u, v, d, lo, hi, spacing), at_plane=at_plane,
                   level=level)
     if not vertical:

@@ -188,7 +188,7 @@ def hidden_faces(solid: np.ndarray, clutter: np.ndarray, free: Optional[np.ndarr
     if not C.any():
         return out
     wmax = int(np.ceil(max_wall / pixel))
-    near_c = cv2.dilate(C.view(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * wmax + 1,) * 2)) > 0
+    near_c = cv2.distanceTransform((~C).view(np.uint8), cv2.DIST_L2, 5) <= wmax
     ys, xs = np.nonzero(F & (cv2.erode(F.view(np.uint8), np.ones((3, 3), np.uint8)) == 0) & near_c)
     if not len(ys):
         return out
