@@ -98,8 +98,8 @@ CASES = [
     Case("arles-18m-50mpx", "frame", arles("18m"), -1.5, 0.0088, force=True),
 ]
 QUICK = ("ruin-1m", "arles-5cm")
-STAGE_KEYS = ("slab", "raster", "dilate", "erode", "bridges", "holes", "fill", "denoise", "ground",
-              "subpixel", "write")
+STAGE_KEYS = ("slab", "raster", "auto", "evidence", "dilate", "erode", "classify", "bridges", "holes", "fill",
+              "denoise", "ground", "subpixel", "write")
 
 
 def warm(path: str) -> None:

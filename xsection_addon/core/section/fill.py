@@ -85,9 +85,10 @@ def dt_peaks(dist: np.ndarray):
     return r, c, dist[r, c]
 
 
-def _max_per_label(labels: np.ndarray, dist: np.ndarray, n: int) -> np.ndarray:
-    """Per label, the largest value of the distance map ``dist`` on it (from its peaks)."""
-    pr, pc, pv = dt_peaks(dist)
+def max_per_label(labels: np.ndarray, peaks, n: int) -> np.ndarray:
+    """Per label, the largest value of a distance map on it, from the map's ``peaks``
+    (:func:`dt_peaks`)."""
+    pr, pc, pv = peaks
     out = np.zeros(n, np.float32)
     np.maximum.at(out, labels[pr, pc], pv)
     return out
@@ -260,7 +261,7 @@ def veto_free(holes: np.ndarray, free, pixel: float, share: float = FREE_SHARE,
         return holes, 0
     area = np.bincount(lab.ravel(), minlength=n)
     seen = np.bincount(lab[free & (holes > 0)], minlength=n)
-    half = _max_per_label(lab, distance(h8), n)
+    half = max_per_label(lab, dt_peaks(distance(h8)), n)
     bad = (seen > share * area) & (2 * half * pixel >= min_width)
     bad[0] = False
     if not bad.any():
@@ -321,8 +322,7 @@ def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thi
     seen = np.bincount(ring_lab[ring & free], minlength=n)
     cand &= walled & (tot > 0) & (seen >= THICK_SHARE * tot)
     # and long: a wall's core is (a curtain, a tower's ring), a room seen only from outside is not
-    width = np.zeros(n, np.float32)
-    np.maximum.at(width, lab[pr, pc], pv)
+    width = max_per_label(lab, (pr, pc, pv), n)
     area = np.bincount(lab.ravel(), minlength=n)
     cand &= area >= THICK_ELONGATION * (2 * width) ** 2
     return np.where(cand[lab], 255, 0).astype(np.uint8)

@@ -141,16 +141,26 @@ class PixelStats:
 
     @classmethod
     def from_points(cls, frame: Frame, u, v, d=None, col=None, row=None) -> "PixelStats":
-        cc, cr, inside = frame.pixel_of(u, v) if col is None or row is None else (
-            col, row, (col >= 0) & (col < frame.width) & (row >= 0) & (row < frame.height))
-        if not inside.all():
-            u, v, cc, cr = u[inside], v[inside], cc[inside], cr[inside]
-            d = None if d is None else d[inside]
-        flat = cr.astype(np.int64) * frame.width + cc
-        weights = [(u - frame.u0) / frame.pixel - (cc + 0.5), (frame.v0 - v) / frame.pixel - (cr + 0.5)]
-        if d is not None:
-            weights.append(d.astype(np.float64))
-        imgs = pixel_sums(flat, frame.shape, *weights)
+        imgs = None
+        step = 4_000_000          # chunks: the temporaries stay small however big the slab
+        for s0 in range(0, len(u), step):
+            cu, cv = u[s0:s0 + step], v[s0:s0 + step]
+            cc, cr, inside = frame.pixel_of(cu, cv) if col is None or row is None else (
+                col[s0:s0 + step], row[s0:s0 + step], None)
+            if inside is None:
+                inside = (cc >= 0) & (cc < frame.width) & (cr >= 0) & (cr < frame.height)
+            cd = None if d is None else d[s0:s0 + step]
+            if not inside.all():
+                cu, cv, cc, cr = cu[inside], cv[inside], cc[inside], cr[inside]
+                cd = None if cd is None else cd[inside]
+            flat = cr.astype(np.int64) * frame.width + cc
+            weights = [(cu - frame.u0) / frame.pixel - (cc + 0.5), (frame.v0 - cv) / frame.pixel - (cr + 0.5)]
+            if cd is not None:
+                weights.append(cd.astype(np.float64))
+            part = pixel_sums(flat, frame.shape, *weights)
+            imgs = part if imgs is None else [a + b for a, b in zip(imgs, part)]
+        if imgs is None:
+            imgs = [np.zeros(frame.shape, np.float32) for _ in range(3 if d is None else 4)]
         return cls(*imgs) if d is not None else cls(*imgs, None)
 
     @classmethod
