@@ -513,6 +513,8 @@ class _MeshSectionOptions:
                             description="Open borders of the mesh section (default: the plane's setting)")
     mesh_rule: EnumProperty(name="Fill Rule", items=MESH_RULES, default='NONZERO',
                             description="Polygon fill rule of the mesh section (default: the plane's setting)")
+    show_overlay: BoolProperty(name="Show Overlay", default=True,
+                               description="Show the overlay (green both, red point-only, blue mesh-only) at the cut")
 
 
 class XSECTION_OT_evaluate(_MeshSectionOptions, _XSOperator, Operator):
@@ -526,8 +528,6 @@ class XSECTION_OT_evaluate(_MeshSectionOptions, _XSOperator, Operator):
                                      "else the selected mesh)")
     directory: StringProperty(name="Output Folder", subtype='DIR_PATH', default="",
                               description="Evaluation files (default: 'evaluation' in the plane's section folder)")
-    show_overlay: BoolProperty(name="Show Overlay", default=True,
-                               description="Show the overlay (green both, red point-only, blue mesh-only) at the cut")
 
     def run(self, context, log, progress):
         plane_obj = xscene.find_plane(context, self.plane)
@@ -552,8 +552,6 @@ class XSECTION_OT_compare_mesh(_MeshSectionOptions, _XSOperator, Operator):
                                     "this distance (default: the plane's setting)")
     directory: StringProperty(name="Output Folder", subtype='DIR_PATH', default="",
                               description="Comparison files (default: 'comparison' in the plane's section folder)")
-    show_overlay: BoolProperty(name="Show Overlay", default=True,
-                               description="Show the overlay (green both, red point-only, blue mesh-only) at the cut")
 
     def run(self, context, log, progress):
         plane_obj = xscene.find_plane(context, self.plane)

@@ -228,11 +228,10 @@ class _Stages:
             pairs = pair_cavities(fabric, p, params.max_wall, self.free)
             stats["face_pair_m2"] = round(float(np.count_nonzero(pairs & (holes == 0))) * p * p, 4)
             holes = np.where(pairs, 255, holes).astype(np.uint8)
-            if self.clutter is not None:
-                hidden = hidden_faces(np.maximum(fabric, holes), self.clutter, self.free, p, params.max_wall,
-                                      params.bridge_gap)
-                stats["hidden_face_m2"] = round(float(np.count_nonzero(hidden & (holes == 0))) * p * p, 4)
-                holes = np.where(hidden, 255, holes).astype(np.uint8)
+            hidden = hidden_faces(np.maximum(fabric, holes), self.clutter, self.free, p, params.max_wall,
+                                  params.bridge_gap)
+            stats["hidden_face_m2"] = round(float(np.count_nonzero(hidden & (holes == 0))) * p * p, 4)
+            holes = np.where(hidden, 255, holes).astype(np.uint8)
         self.images["holes"] = holes
         stats["holes"] = report.to_dict()
         self.clock.lap("holes")
