@@ -342,3 +342,36 @@ def test_cli_info_and_section_every_format(tmp_path):
         assert meta["source"]["points"] == len(xyz)
         areas.append(meta["stats"]["section_area_m2"])
     assert max(areas) - min(areas) < 0.02 * max(areas)
+
+
+def test_a_thinned_window_keeps_its_core_and_every_nth_point_beyond(tmp_path):
+    """The evidence's window: every point of the core, every step-th beyond it in file order,
+    the same points whether the reader tests columns first (PLY) or reads blocks (XYZ text)."""
+    from xsection_addon.core.io.readers.ply import write_ply
+    from xsection_addon.core.section.slab import thin_beyond
+    xyz, _ = room_cloud(spacing=0.04)
+    q = np.round(xyz / 2.0 ** -10) * 2.0 ** -10           # the same float32 values in both files
+    write_ply(str(tmp_path / "r.ply"), q)
+    np.savetxt(str(tmp_path / "r.xyz"), q, fmt="%.10f")
+    plane = Plane.axis("z", 1.0)
+    seen = []
+
+    def thin(u, v, d, beyond):
+        seen.append((len(u), beyond))
+        return 3
+    window = SlabWindow(plane, -1.5, 1.5, core=(-0.25, 0.25), thin=thin)
+    core = _brute(q, plane, -0.25 - 1e-4, 0.25 + 1e-4)
+    beyond = np.setdiff1d(_brute(q, plane, -1.5, 1.5), core)
+    want = np.union1d(core, beyond[::3])
+    for ext in ("ply", "xyz"):
+        src = open_cloud(str(tmp_path / f"r.{ext}"))
+        got = src.select(window)
+        assert got.thinned == (ext == "ply")      # the column reader thinned before reading
+        slab = thin_beyond(got, window)
+        assert slab.thinned
+        assert np.array_equal(np.sort(slab.index), want), ext
+        assert seen[-1] == (len(core), len(beyond))
+        assert np.allclose(slab.d, (q[slab.index] - plane.origin) @ plane.normal, atol=1e-5)
+    # a plain window is not thinned
+    plain = SlabWindow(plane, -1.5, 1.5)
+    assert len(thin_beyond(open_cloud(str(tmp_path / "r.ply")).select(plain), plain)) == len(core) + len(beyond)

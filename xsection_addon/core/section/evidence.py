@@ -408,31 +408,43 @@ def point_spacing(u, v, d, sample: int = 4000, local: int = 400_000) -> float:
     return float(np.median(nn_distance(xyz, idx)))
 
 
-def _thinned(u, v, d, lo: float, hi: float, spacing: float):
-    """The window's points, those beyond the slab [lo, hi] thinned to about one per
-    WINDOW_SPACING (at least the slab's spacing) on a surface, and at most WINDOW_POINTS
-    of them: the maps above and below are occupancies of cells of 4 cm and more, which a
+def window_step(spacing: float, beyond: int) -> int:
+    """Of the window's points beyond the slab, every how many to keep: about one per
+    WINDOW_SPACING (at least the slab's ``spacing``) on a surface, and at most WINDOW_POINTS
+    of them — the maps above and below are occupancies of cells of 4 cm and more, which a
     denser sample does not change, and they cost their points."""
-    out = ~((d >= lo) & (d <= hi))
-    n_out = int(np.count_nonzero(out))
-    step = max(1.0, (WINDOW_SPACING / max(spacing, 1e-6)) ** 2, n_out / WINDOW_POINTS)
-    if step <= 1.0:
-        return u, v, d
-    keep = ~out
-    keep[np.flatnonzero(out)[::int(np.ceil(step))]] = True
-    return u[keep], v[keep], d[keep]
+    step = beyond / WINDOW_POINTS
+    if np.isfinite(spacing):
+        step = max(step, (WINDOW_SPACING / max(spacing, 1e-6)) ** 2)
+    return max(1, int(np.ceil(step)))
 
 
-def gather(frame: Frame, u, v, d, thickness: float, raw: np.ndarray, vertical: bool) -> Evidence:
+class WindowThinning:
+    """The ``thin`` rule of the evidence's window (a thinned :class:`~.slab.SlabWindow` whose core
+    is the slab): measures the slab's point spacing on the way, for :func:`gather`."""
+
+    def __init__(self, thickness: float):
+        self.lo, self.hi = -thickness / 2.0, thickness / 2.0
+        self.spacing = float("nan")
+
+    def __call__(self, u, v, d, beyond: int) -> int:
+        slab = (d >= self.lo) & (d <= self.hi)
+        self.spacing = point_spacing(u[slab], v[slab], d[slab])
+        return window_step(self.spacing, beyond)
+
+
+def gather(frame: Frame, u, v, d, thickness: float, raw: np.ndarray, vertical: bool,
+           spacing: Optional[float] = None) -> Evidence:
     """The :class:`Evidence` of a slab of ``thickness`` from the points of its window
-    (plane coordinates u, v and signed distance d; see :func:`window_margins`)."""
+    (plane coordinates u, v and signed distance d; see :func:`window_margins`), those
+    beyond the slab thinned by :class:`WindowThinning` (which measured ``spacing``)."""
     lo, hi = -thickness / 2.0, thickness / 2.0
     slab = (d >= lo) & (d <= hi)
-    spacing = point_spacing(u[slab], v[slab], d[slab])
+    if spacing is None:
+        spacing = point_spacing(u[slab], v[slab], d[slab])
     if not np.isfinite(spacing):
         return Evidence(spacing)
     at_plane, level = plane_contact_map(frame, u[slab], v[slab], d[slab], thickness, spacing)
-    u, v, d = _thinned(u, v, d, lo, hi, spacing)
     ev = Evidence(spacing, scatter=scatter_map(frame, u, v, d, lo, hi, spacing), at_plane=at_plane,
                   level=level)
     if not vertical:

@@ -55,7 +55,7 @@ from .pairs import hidden_faces, pair_cavities
 from .post import (PixelStats, denoise, fill_pinholes, ground_base, ground_profile, keep_evidence,
                    restore_enclosed, subpixel_trim)
 from .raster import Frame, make_frame, rasterize
-from .slab import Slab, select_points
+from .slab import Slab, SlabWindow, select_points, thin_beyond
 
 #: stage names in order, with their fixed file numbers (stage_<n>_<name>.png)
 STAGES = ("raw", "dilated", "closed", "fabric", "holes", "filled", "denoised", "ground", "final",
@@ -446,9 +446,12 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
     thickness = params.slab_thickness
     vertical = req.plane.is_vertical
     # with clutter told apart, the points around the slab too (the window of the evidence)
+    # (those beyond the slab thinned: the evidence's maps are of cells of centimetres)
     below, above = evidence_mod.window_margins(vertical) if params.clutter else (0.0, 0.0)
-    window = select_points(src, req.plane, -thickness / 2.0 - below, thickness / 2.0 + above,
-                           progress=lambda f, m: say(0.05 + 0.45 * f, m))
+    thinning = evidence_mod.WindowThinning(thickness) if (below or above) else None
+    query = SlabWindow(req.plane, -thickness / 2.0 - below, thickness / 2.0 + above,
+                       core=(-thickness / 2.0, thickness / 2.0) if thinning else None, thin=thinning)
+    window = thin_beyond(src.select(query, progress=lambda f, m: say(0.05 + 0.45 * f, m)), query)
     window.index = None         # which points of the file: not needed here (memory on huge slabs)
     slab = window
     if below or above:
@@ -472,7 +475,10 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
     evidence = None
     if params.clutter:
         say(0.55, "reading the points around the slab")
-        evidence = evidence_mod.gather(frame, window.u, window.v, window.d, thickness, proj.raw, vertical)
+        # the spacing measured while thinning, unless --auto chose a thinner slab since
+        spacing = thinning.spacing if thinning is not None and thinning.hi == thickness / 2.0 else None
+        evidence = evidence_mod.gather(frame, window.u, window.v, window.d, thickness, proj.raw, vertical,
+                                       spacing=spacing)
         clock.lap("evidence")
     del window
     say(0.6, "closing")

@@ -32,8 +32,8 @@ file − shift):
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import Callable, List, Optional, Sequence
+from dataclasses import dataclass, field
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -48,6 +48,9 @@ SCAN_CHUNK = 1 << 18
 SCAN_WORKERS = 2
 #: points per block when plane coordinates are computed (bounded temporaries)
 COORD_BLOCK = 4_000_000
+#: a thinned window keeps every point within this margin (m) of its core: the core is split
+#: from the rest on the sources' raw values, the slab later on the float32 distance
+CORE_MARGIN = 1e-4
 
 
 def check_thickness(thickness: float) -> None:
@@ -73,6 +76,8 @@ class Slab:
     nonfinite: int = 0
     #: number of points, for a slab whose point arrays were let go (u, v, d = None)
     count: Optional[int] = None
+    #: the points beyond the window's core were thinned already (see :class:`SlabWindow`)
+    thinned: bool = False
 
     def __len__(self):
         return len(self.u) if self.u is not None else int(self.count or 0)
@@ -95,11 +100,28 @@ class Slab:
 
 @dataclass(frozen=True)
 class SlabWindow:
-    """The slab query: points whose signed distance to ``plane`` lies in [dmin, dmax]."""
+    """The slab query: points whose signed distance to ``plane`` lies in [dmin, dmax].
+
+    A *thinned* window (``core`` and ``thin`` given) answers every point within ``core``
+    ([lo, hi] inside [dmin, dmax], widened by :data:`CORE_MARGIN`) and, of the points beyond
+    it, every ``step``-th in file order, ``step = thin(u, v, d, n_beyond)`` of the core's
+    points and the number beyond.  Sources that test columns before they read points
+    (:func:`select_from_columns`) read only those; the others read all and
+    :func:`thin_beyond` thins their answer, to the same rule."""
 
     plane: Plane
     dmin: float
     dmax: float
+    core: Optional[Tuple[float, float]] = None
+    thin: Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, int], int]] = field(default=None, compare=False)
+
+    @property
+    def thinned(self) -> bool:
+        return self.core is not None and self.thin is not None
+
+    def core_window(self) -> "SlabWindow":
+        """The core, widened by :data:`CORE_MARGIN` (a plain window)."""
+        return SlabWindow(self.plane, float(self.core[0]) - CORE_MARGIN, float(self.core[1]) + CORE_MARGIN)
 
     @classmethod
     def centred(cls, plane: Plane, thickness: float) -> "SlabWindow":
@@ -427,23 +449,59 @@ def column_pass(source, window: LocalWindow, keep: Callable[[np.ndarray, int], o
     return [r[0] for r in results], total, int(sum(r[1] for r in results))
 
 
+def _joined(parts: list) -> np.ndarray:
+    parts = [p for p in parts if len(p)]
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
 def select_from_columns(source, window: SlabWindow, progress: ProgressFn = None) -> Slab:
-    """The slab query on a source with coordinate columns (see the module docstring)."""
+    """The slab query on a source with coordinate columns (see the module docstring).
+    Of a thinned window, only the core's points and the kept ones beyond are read."""
     lw = window.in_local(source.shift)
+    core = window.core_window().in_local(source.shift) if window.thinned else None
 
     def keep(raw, start):
-        idx = np.flatnonzero(lw.inside(raw))
-        if len(idx):
-            idx += start
-        return idx
+        m = lw.inside(raw)
+        if core is None:
+            return np.flatnonzero(m) + start
+        c = core.inside(raw)
+        return np.flatnonzero(m & c) + start, np.flatnonzero(m & ~c) + start
 
     results, total, bad = column_pass(source, lw, keep, progress)
-    picked = [i for r in results for i in r if len(i)]
-    index = np.concatenate(picked) if picked else np.zeros(0, dtype=np.int64)
-    slab = lw.from_index(source, index, total, bad)
+    if core is None:
+        slab = lw.from_index(source, _joined([i for r in results for i in r]), total, bad)
+    else:
+        inner = lw.from_index(source, _joined([i[0] for r in results for i in r]), total, bad)
+        beyond = _joined([i[1] for r in results for i in r])
+        step = int(window.thin(inner.u, inner.v, inner.d, len(beyond)))
+        slab = joined_slabs(inner, lw.from_index(source, beyond[::max(1, step)], total, 0))
+        slab.thinned = True
     release = getattr(source, "release", None)
     if release is not None:
         release(0, total)                 # the pages the gather touched
+    return slab
+
+
+def joined_slabs(a: Slab, b: Slab) -> Slab:
+    """The points of two answers of the same window, ``a``'s then ``b``'s."""
+    return Slab(a.plane, a.dmin, a.dmax, np.concatenate([a.u, b.u]), np.concatenate([a.v, b.v]),
+                np.concatenate([a.d, b.d]), np.concatenate([a.index, b.index]), a.total_points,
+                a.nonfinite + b.nonfinite)
+
+
+def thin_beyond(slab: Slab, window: SlabWindow) -> Slab:
+    """A thinned ``window``'s rule applied to ``slab``, the answer of a source that read every
+    point of the window (a no-op when the source thinned it, or the window is plain)."""
+    if not window.thinned or slab.thinned:
+        return slab
+    lo, hi = window.core[0] - CORE_MARGIN, window.core[1] + CORE_MARGIN
+    inner = (slab.d >= lo) & (slab.d <= hi)
+    beyond = np.flatnonzero(~inner)
+    step = max(1, int(window.thin(slab.u[inner], slab.v[inner], slab.d[inner], len(beyond))))
+    if step > 1:
+        inner[beyond[::step]] = True
+        slab = slab.subset(inner)
+    slab.thinned = True
     return slab
 
 
