@@ -346,13 +346,16 @@ def test_cli_info_and_section_every_format(tmp_path):
 
 def test_a_thinned_window_keeps_its_core_and_every_nth_point_beyond(tmp_path):
     """The evidence's window: every point of the core, every step-th beyond it in file order,
-    the same points whether the reader tests columns first (PLY) or reads blocks (XYZ text)."""
+    the same points whether the reader tests columns first (PLY, LAS), decodes chunks (LAZ) or
+    reads blocks (XYZ text)."""
     from xsection_addon.core.io.readers.ply import write_ply
     from xsection_addon.core.section.slab import thin_beyond
     xyz, _ = room_cloud(spacing=0.04)
     q = np.round(xyz / 2.0 ** -10) * 2.0 ** -10           # the same float32 values in both files
     write_ply(str(tmp_path / "r.ply"), q)
     np.savetxt(str(tmp_path / "r.xyz"), q, fmt="%.10f")
+    for ext in ("las", "laz"):
+        las_mod.write_las(str(tmp_path / f"r.{ext}"), [(q, {})], scale=2.0 ** -20, offset=(0, 0, 0))
     plane = Plane.axis("z", 1.0)
     seen = []
 
@@ -363,10 +366,10 @@ def test_a_thinned_window_keeps_its_core_and_every_nth_point_beyond(tmp_path):
     core = _brute(q, plane, -0.25 - 1e-4, 0.25 + 1e-4)
     beyond = np.setdiff1d(_brute(q, plane, -1.5, 1.5), core)
     want = np.union1d(core, beyond[::3])
-    for ext in ("ply", "xyz"):
+    for ext in ("ply", "xyz", "las", "laz"):
         src = open_cloud(str(tmp_path / f"r.{ext}"))
         got = src.select(window)
-        assert got.thinned == (ext == "ply")      # the column reader thinned before reading
+        assert got.thinned == (ext != "xyz")      # these readers thinned before the coordinates
         slab = thin_beyond(got, window)
         assert slab.thinned
         assert np.array_equal(np.sort(slab.index), want), ext

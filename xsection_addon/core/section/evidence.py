@@ -75,8 +75,9 @@ FREE_CELL, FREE_BIN, FREE_GAP, FREE_SLOPE = 0.10, 0.05, 0.15, 0.5
 SHAPE_VOXEL, SHAPE_SPACINGS, SHAPE_MIN_POINTS, SHAPE_SAMPLE = 0.06, 2.5, 8, 1_000_000
 #: the window's points beyond the slab are thinned to one per WINDOW_SPACING (m) on a surface,
 #: and to at most WINDOW_POINTS; the point spacing of a big slab is measured in SPACING_TILES
-#: tiles of SPACING_TILE metres
-WINDOW_SPACING, WINDOW_POINTS, SPACING_TILES, SPACING_TILE = 0.01, 4_000_000, 24, 2.0
+#: tiles: of 0.5 m, 0.1 m in from their sides, else (sparser clouds) 2 m, 0.4 m in
+WINDOW_SPACING, WINDOW_POINTS, SPACING_TILES = 0.01, 4_000_000, 24
+SPACING_TILING = ((0.5, 0.1), (2.0, 0.4))
 #: the window (m) over which a pixel's scatter is averaged
 SHAPE_SMOOTH = 0.2
 #: a structure reaches the plane when a point lies within max(spacing, PLANE_TOLERANCE * t) of it;
@@ -384,28 +385,44 @@ def free_map(frame: Frame, u, v, d, lo: float) -> np.ndarray:
 
 # -- all of it -----------------------------------------------------------------------------------------
 def point_spacing(u, v, d, sample: int = 4000, local: int = 400_000) -> float:
-    """Median nearest-neighbour distance of (a sample of) the points.  Of a big slab, the
-    neighbours are looked for among the points of the SPACING_TILES tiles (SPACING_TILE
-    metres) that hold the sampled points, not among all of them: the same distances, at a
-    cost of those tiles' points."""
+    """Median nearest-neighbour distance of (a sample of) the points.  Of a big slab, measured
+    in SPACING_TILES tiles (:func:`_tile_spacing`): the same median, at the cost of those
+    tiles' points."""
     from ..neighbours import nn_distance
     n = len(u)
     if n < 2:
         return float("nan")
-    idx = np.unique(np.linspace(0, n - 1, min(n, sample)).astype(np.int64))
     if n > local:
-        tu = np.floor(u / SPACING_TILE).astype(np.int64)
-        tv = np.floor(v / SPACING_TILE).astype(np.int64)
-        key = tu * 1_000_003 + tv
-        picked = np.unique(key[idx[np.linspace(0, len(idx) - 1, SPACING_TILES).astype(np.int64)]])
-        near = np.flatnonzero(np.isin(key, picked))
-        if len(near) >= 2:
-            inside = np.isin(key[idx], picked)
-            pos = np.searchsorted(near, idx[inside])
-            xyz = np.stack([u[near], v[near], d[near].astype(np.float64)], axis=1)
-            return float(np.median(nn_distance(xyz, pos)))
+        for tile, edge in SPACING_TILING:
+            got = _tile_spacing(u, v, d, sample, tile, edge)
+            if got is not None:
+                return got
+    idx = np.unique(np.linspace(0, n - 1, min(n, sample)).astype(np.int64))
     xyz = np.stack([u, v, d.astype(np.float64)], axis=1)
     return float(np.median(nn_distance(xyz, idx)))
+
+
+def _tile_spacing(u, v, d, sample: int, tile: float, edge: float) -> Optional[float]:
+    """The median nearest-neighbour distance of the points at least ``edge`` inside the sides of
+    SPACING_TILES tiles (``tile`` metres, spread over the slab), among those tiles' points; None
+    when that median is not below ``edge``.  Below it, it is the slab's exact median for those
+    queries: a point of another tile is at least ``edge`` away, so every distance under ``edge``
+    is exact and none over it can fall under the median."""
+    from ..neighbours import nn_distance
+    n = len(u)
+    gu, gv = u / tile, v / tile
+    tu, tv = np.floor(gu).astype(np.int64), np.floor(gv).astype(np.int64)
+    key = tu * 1_000_003 + tv
+    picked = np.unique(key[np.linspace(0, n - 1, SPACING_TILES).astype(np.int64)])
+    near = np.flatnonzero(np.isin(key, picked))
+    fu, fv, e = gu[near] - tu[near], gv[near] - tv[near], edge / tile
+    inner = np.flatnonzero((fu >= e) & (fu <= 1 - e) & (fv >= e) & (fv <= 1 - e))
+    if len(inner) < 2:
+        return None
+    queries = inner[np.unique(np.linspace(0, len(inner) - 1, min(len(inner), sample)).astype(np.int64))]
+    xyz = np.stack([u[near], v[near], d[near].astype(np.float64)], axis=1)
+    med = float(np.median(nn_distance(xyz, queries)))
+    return med if med < edge else None
 
 
 def window_step(spacing: float, beyond: int) -> int:

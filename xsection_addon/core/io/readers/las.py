@@ -42,7 +42,8 @@ from typing import Dict, Iterable, Optional, Sequence, Tuple
 import numpy as np
 
 from ...errors import XSectionError
-from ...section.slab import SCAN_CHUNK, SCAN_WORKERS, IntWindow, Slab, SlabWindow, scan_blocks
+from ...cloud import GATHER_PIECE
+from ...section.slab import SCAN_CHUNK, SCAN_WORKERS, IntWindow, Slab, SlabWindow, joined_slabs, scan_blocks
 from .stream import BLOCK, StreamSource
 
 try:
@@ -653,22 +654,54 @@ class LasSource(_LasAttributes, StreamSource):
         iw = IntWindow(lw, self.layout.scales, self.layout.offsets)
         bounds = self.chunk_bounds()
         ids = bounds.candidates(iw)
+        core = None
+        if window.thinned:
+            core = IntWindow(window.core_window().in_local(self.shift), self.layout.scales, self.layout.offsets)
         if self.layout.compressed:
             parts = self._scan_laz(iw, ids, bounds, progress)
         else:
-            parts = self._scan_las(iw, ids, bounds, progress)
+            parts = self._scan_las(iw, ids, bounds, progress, core)
         self._keep_bounds()
         self.chunks_scanned += len(ids)
-        parts = [p for p in parts if len(p[0])]
+        parts = [p for p in parts if len(p[0]) or (len(p) > 2 and len(p[2]))]
         index = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
         q = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, 3), np.int32)
+        if core is None:
+            return lw.slab_of_local(index, iw.local(q), self.count)
+        qb = None
+        if self.layout.compressed:
+            # every point of the window was decoded: the core's and those beyond apart
+            inner = np.zeros(len(index), bool)
+            inner[core.match({k: q[:, k] for k in core.columns})] = True
+            beyond, qb, index, q = index[~inner], q[~inner], index[inner], q[inner]
+        else:
+            # the core's points were gathered; of those beyond, the positions only
+            beyond = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.int64)
         del parts
-        return lw.slab_of_local(index, iw.local(q), self.count)
+        near = lw.slab_of_local(index, iw.local(q), self.count)
+        step = max(1, int(window.thin(near.u, near.v, near.d, len(beyond))))
+        keep = beyond[::step]
+        qk = qb[::step] if qb is not None else self._stored(keep)
+        slab = joined_slabs(near, lw.slab_of_local(keep, iw.local(qk), self.count))
+        slab.thinned = True
+        return slab
 
-    def _scan_las(self, iw, ids, bounds, progress):
+    def _stored(self, index: np.ndarray) -> np.ndarray:
+        """(n, 3) stored integers of the points ``index`` (ascending) of the uncompressed records."""
+        rec = self.records()
+        q = np.empty((len(index), 3), np.int32)
+        for a in range(0, len(index), GATHER_PIECE):
+            part = index[a:a + GATHER_PIECE]
+            for k, name in enumerate(("X", "Y", "Z")):
+                q[a:a + len(part), k] = rec[name][part]
+            self.release(int(part[0]), int(part[-1]) + 1)      # the mapped pages, piece by piece
+        return q
+
+    def _scan_las(self, iw, ids, bounds, progress, core: Optional[IntWindow] = None):
         """Threads over the memory-mapped records: per chunk the column(s) the window tests,
         copied to a small buffer, tested; the other columns of the points that pass gathered
-        while their pages are in memory; the pages let go."""
+        while their pages are in memory; the pages let go.  With a ``core`` (a thinned
+        window's), only the core's points are gathered, and the positions of those beyond."""
         rec = self.records()
         cols = [rec["X"], rec["Y"], rec["Z"]]
         n, size = self.count, self._chunk_points
@@ -686,11 +719,18 @@ class LasSource(_LasAttributes, StreamSource):
                     vals[k] = v
                     bounds.learn([c], k, v.min(), v.max())
                 idx = iw.match(vals)
+                far = None
+                if core is not None:
+                    m = np.zeros(e - s0, bool)
+                    m[idx] = True
+                    c_in = np.zeros(e - s0, bool)
+                    c_in[core.match(vals)] = True
+                    idx, far = np.flatnonzero(m & c_in), np.flatnonzero(m & ~c_in) + s0
                 q = np.empty((len(idx), 3), np.int32)
                 for k in range(3):
                     q[:, k] = vals[k][idx] if k in vals else cols[k][s0:e][idx]
                 self.release(s0, e)
-                out.append((idx + s0, q))
+                out.append((idx + s0, q) if far is None else (idx + s0, q, far))
             return out
         return _threaded(ids, run, progress)
 
