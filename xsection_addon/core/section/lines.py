@@ -13,27 +13,58 @@ import numpy as np
 
 #: a pixel is on a line when the coherence at LINE_RADIUS metres reaches this
 LINE_COHERENCE, LINE_RADIUS = 0.6, 0.10
+#: the structure tensor is computed in tiles of TILE pixels that hold traces
+TILE = 128
 
 
 class Orientation:
     """The structure tensor of a binary raster, smoothed over ``radius`` metres, read at
-    chosen pixels with :meth:`at`.  The gradients are taken at full resolution; where the
-    smoothing is wide (sigma of 5 pixels and more) their products are averaged onto a grid
-    ``step`` times coarser and smoothed there, which costs a fraction of the full-frame
-    blur and differs from it by less than the blur's own spread."""
+    chosen pixels of the raster's traces (nonzero pixels) with :meth:`at`.  The gradients
+    are taken at full resolution; where the smoothing is wide (sigma of 5 pixels and more)
+    their products are averaged onto a grid ``step`` times coarser and smoothed there,
+    which costs a fraction of the full-frame blur and differs from it by less than the
+    blur's own spread.  Only the tiles of TILE pixels that hold traces are computed, each
+    run of them along a row of tiles with a margin wider than the filters reach: the same
+    values at the traces, at a cost of the occupied part of the frame."""
 
     def __init__(self, img: np.ndarray, pixel: float, radius: float = 0.06):
-        g = cv2.GaussianBlur(np.where(img > 0, np.float32(1), np.float32(0)), (0, 0), 1.0)
+        b = (img > 0).view(np.uint8)
+        h, w = b.shape
+        s = max(1.5, radius / pixel)
+        self.step = step = max(1, int(s // 2.5))
+        self.sigma = s
+        tile = step * max(1, int(round(TILE / step)))
+        margin = step * int(np.ceil((4 * s + 8) / step))
+        th, tw = -(-h // tile), -(-w // tile)
+        pad = np.zeros((th * tile, tw * tile), np.uint8)
+        pad[:h, :w] = b
+        occupied = pad.reshape(th, tile, tw, tile).max(axis=(1, 3)) > 0
+        self.j = np.zeros((-(-h // step), -(-w // step), 3), np.float32)
+        for r in range(th):
+            row = np.flatnonzero(np.diff(np.concatenate([[0], occupied[r].view(np.int8), [0]])))
+            for c0, c1 in zip(row[::2], row[1::2]):
+                y0, y1, x0, x1 = r * tile, min(h, (r + 1) * tile), c0 * tile, min(w, c1 * tile)
+                Y0, X0 = max(0, y0 - margin), max(0, x0 - margin)
+                Y1, X1 = min(h, y1 + margin), min(w, x1 + margin)
+                j = self._tensor(b[Y0:Y1, X0:X1])
+                a0, a1 = (y0 - Y0) // step, -(-(y1 - Y0) // step)
+                b0, b1 = (x0 - X0) // step, -(-(x1 - X0) // step)
+                self.j[y0 // step:y0 // step + a1 - a0, x0 // step:x0 // step + b1 - b0] = j[a0:a1, b0:b1]
+
+    def _tensor(self, b: np.ndarray) -> np.ndarray:
+        """The smoothed tensor of one crop (its top-left corner on the ``step`` grid)."""
+        step = self.step
+        g = cv2.GaussianBlur(b.astype(np.float32), (0, 0), 1.0)
         gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
         gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
-        s = max(1.5, radius / pixel)
-        self.step = max(1, int(s // 2.5))
         j = cv2.merge([gx * gx, gx * gy, gy * gy])
-        if self.step > 1:
-            h, w = img.shape
-            j = cv2.resize(j, ((w + self.step - 1) // self.step, (h + self.step - 1) // self.step),
-                           interpolation=cv2.INTER_AREA)
-        self.j = cv2.GaussianBlur(j, (0, 0), s / self.step)
+        if step > 1:
+            h, w = b.shape
+            H, W = -(-h // step), -(-w // step)
+            if (H * step, W * step) != (h, w):          # whole cells: pad the crop's far sides
+                j = cv2.copyMakeBorder(j, 0, H * step - h, 0, W * step - w, cv2.BORDER_CONSTANT, value=0)
+            j = cv2.resize(j, (W, H), interpolation=cv2.INTER_AREA)
+        return cv2.GaussianBlur(j, (0, 0), self.sigma / step)
 
     def at(self, ys: np.ndarray, xs: np.ndarray):
         """Unit normals (nx, ny) of the traces (image axes, x right, y down) and the

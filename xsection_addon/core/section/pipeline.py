@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence
 
@@ -200,6 +201,14 @@ class _Stages:
 
     def fill(self, fabric: np.ndarray, context) -> np.ndarray:
         """Stages 5–6: broken outlines completed, cavities found and filled."""
+        with ThreadPoolExecutor(1) as pool:
+            # the face-pair cavities need the fabric only: found while the outline is completed
+            pairs = None
+            if self.params.fill_rule == "inscribed":
+                pairs = pool.submit(pair_cavities, fabric, self.p, self.params.max_wall, self.free)
+            return self._fill(fabric, context, pairs)
+
+    def _fill(self, fabric: np.ndarray, context, pairs_job) -> np.ndarray:
         p, params, stats = self.p, self.params, self.stats
         outline = fabric
         loose = np.zeros((0, 2))
@@ -225,7 +234,7 @@ class _Stages:
             stats["thick_wall_m2"] = round(float(np.count_nonzero(thick)) * p * p, 4)
             holes = np.maximum(holes, thick)
         if params.fill_rule == "inscribed":
-            pairs = pair_cavities(fabric, p, params.max_wall, self.free)
+            pairs = pairs_job.result()
             stats["face_pair_m2"] = round(float(np.count_nonzero(pairs & (holes == 0))) * p * p, 4)
             holes = np.where(pairs, 255, holes).astype(np.uint8)
             hidden = hidden_faces(np.maximum(fabric, holes), self.clutter, self.free, p, params.max_wall,
