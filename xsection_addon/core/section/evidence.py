@@ -45,6 +45,7 @@ whole-image passes on grids no finer than the section's pixel.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Optional
 
@@ -461,11 +462,14 @@ def gather(frame: Frame, u, v, d, thickness: float, raw: np.ndarray, vertical: b
         spacing = point_spacing(u[slab], v[slab], d[slab])
     if not np.isfinite(spacing):
         return Evidence(spacing)
-    at_plane, level = plane_contact_map(frame, u[slab], v[slab], d[slab], thickness, spacing)
-    ev = Evidence(spacing, scatter=scatter_map(frame, u, v, d, lo, hi, spacing), at_plane=at_plane,
-                  level=level)
-    if not vertical:
-        ev.free = free_map(frame, u, v, d, lo)
-        ev.through, ev.ceiling_share = through_map(frame, u, v, d, hi, raw > 0, ev.free)
-        ev.continuity = continuity_map(frame, u, v, d, lo, hi, spacing)
+    with ThreadPoolExecutor(1) as pool:
+        # the 3D shape in a thread (NumPy and OpenCV let go of the GIL), the rest meanwhile
+        scatter = pool.submit(scatter_map, frame, u, v, d, lo, hi, spacing)
+        at_plane, level = plane_contact_map(frame, u[slab], v[slab], d[slab], thickness, spacing)
+        ev = Evidence(spacing, at_plane=at_plane, level=level)
+        if not vertical:
+            ev.free = free_map(frame, u, v, d, lo)
+            ev.through, ev.ceiling_share = through_map(frame, u, v, d, hi, raw > 0, ev.free)
+            ev.continuity = continuity_map(frame, u, v, d, lo, hi, spacing)
+        ev.scatter = scatter.result()
     return ev
