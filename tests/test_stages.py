@@ -184,3 +184,20 @@ def test_oblique_band_is_trimmed_to_where_d_crosses_zero():
     assert abs(np.median(edge) * px - 1.0) <= 2 * px         # within two pixels of u = 1.0
     plain, _ = subpixel_trim(img, frame, PixelStats.from_points(frame, uu, vv))
     assert np.median([np.flatnonzero(plain[r] > 0).max() for r in range(30, 70)]) * px > 1.15
+
+
+def test_context_fill_takes_the_pieces_both_neighbours_fill_between_two_free_ends():
+    from xsection_addon.core.section.fill import context_fill
+    filled = np.zeros((40, 60), np.uint8)
+    filled[10:14, 5:25] = 255            # a wall broken by an occlusion between x = 25 and 35
+    filled[10:14, 35:55] = 255
+    filled[25:29, 5:20] = 255            # a wall that ends (one free end only)
+    nb = filled.copy()
+    nb[10:14, 25:35] = 255               # the slabs in front and behind show the face
+    nb[25:29, 20:30] = 255
+    loose = np.array([[24.5, 12.0], [35.5, 12.0], [20.5, 27.0]])
+    got = context_fill(filled, [nb, nb.copy()], loose)
+    assert got[10:14, 25:35].all()                       # two free ends on the piece: filled
+    assert not got[25:29, 20:30].any()                   # one free end: left open
+    assert not got[filled > 0].any()
+    assert not context_fill(filled, [nb], loose).any()   # one neighbour: nothing agreed

@@ -235,12 +235,12 @@ def context_fill(filled: np.ndarray, neighbours: Sequence[np.ndarray], loose: np
     h, w = filled.shape
     xy = np.round(loose).astype(np.int64)
     xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
-    # which pieces each free end touches (its (2·reach+1)² neighbourhood)
-    touched = np.zeros(n, np.int64)
-    for x, y in zip(xs, ys):
-        win = lab[max(0, y - reach):y + reach + 1, max(0, x - reach):x + reach + 1]
-        ids = np.unique(win)
-        touched[ids[ids > 0]] += 1
+    # which pieces each free end touches (its (2·reach+1)² neighbourhood), each piece once per end
+    oy, ox = np.mgrid[-reach:reach + 1, -reach:reach + 1]
+    ids = lab[np.clip(ys[:, None] + oy.ravel(), 0, h - 1), np.clip(xs[:, None] + ox.ravel(), 0, w - 1)]
+    end_piece = np.unique(np.arange(len(xs), dtype=np.int64)[:, None] * n + ids)
+    touched = np.bincount(end_piece % n, minlength=n)
+    touched[0] = 0
     # a face broken by an occlusion leaves two free ends on the piece behind it
     hit = touched >= 2
     return np.where(hit, 255, 0).astype(np.uint8)[lab]
