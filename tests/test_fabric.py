@@ -175,3 +175,24 @@ def test_wall_behind_a_cupboard_keeps_its_thickness():
     assert (mask & behind).sum() >= 0.9 * behind.sum()
     assert (mask & cupboard).sum() <= 0.05 * cupboard.sum()
     assert res.stats["hidden_face_m2"] > 0.1
+
+
+def test_a_parked_car_outdoors_is_clutter_and_a_low_ruined_corner_is_not():
+    # a street: ground, a tall wall, a parked car (body and cabin), a ruined corner 1.6 m high
+    car = [((2.0, -3.0, 0.3), (6.5, -1.2, 0.95)), ((3.0, -2.9, 0.95), (5.5, -1.3, 1.5))]
+    corner = [((9.0, -4.0, 0), (11.5, -3.5, 1.6)), ((9.0, -3.5, 0), (9.5, -1.5, 1.6))]
+    solids = [((-1, 0, 0), (13, 0.4, 4.0)), ((-3, -8, -0.2), (15, 4, 0))] + car + corner
+    pts = S.scan(solids, [(4.2, -5.5, 2.0), (1.0, -0.8, 2.0), (7.5, -0.8, 2.0), (12.5, -2.5, 2.0)], spacing=0.02)
+    res = section(pts, 1.2)
+    uc, vc = res.frame.centres()
+    inside = lambda box: (uc >= box[0][0]) & (uc <= box[1][0]) & (vc >= box[0][1]) & (vc <= box[1][1])
+    cabin = inside(car[1])
+    assert ((res.mask > 0) & cabin).sum() <= 0.02 * cabin.sum()          # the car is no poché
+    assert ((res.clutter > 0) & cabin).sum() > 0                           # ... but grey
+    assert res.stats["evidence"]["under_ceiling_share"] < 0.05             # its roof is no ceiling
+    for box in corner:
+        b = inside(box)
+        assert ((res.mask > 0) & b).sum() >= 0.9 * b.sum(), box            # the ruin is fabric
+    face = (res.stages["raw"] > 0) & (vc > -0.1) & (vc < 0.1) & (uc > 0) & (uc < 12)
+    assert (near(res.mask) & face).sum() >= 0.95 * face.sum()             # and the wall's face
+    assert evidence_kept(res) >= 0.99

@@ -30,6 +30,14 @@ gives the measurements):
   plane — the surface parallel to the plane — grown over the connected pixels that
   miss it too; a face merely interrupted at the plane (an occlusion) has no such patch,
   and the band of an oblique surface is not level.
+* **Low objects outdoors** (plans).  Where no ceiling is seen every structure runs
+  through, so a parked car would be fabric.  A structure standing on its own, of a
+  vehicle's size (LOW_WIDTH to LOW_LENGTH across its box), none of whose raw pixels runs
+  more than LOW_TOP above the slab, and that is roofed over its hollow inside (a surface
+  within LOW_TOP above the slab over LOW_ROOF m², and LOW_ROOF_SHARE of its box, where
+  the slab holds nothing, and wider there than ``max_wall``: a car's roof, a table's
+  top) is clutter.  A wall's top lies over the wall and its cavity, no wider than a
+  wall; a small ruined room is open to the sky.
 * **Corners** (where lines lose their coherence) and wall ends stay with the
   fabric they join: a closing of the fabric by ``CORNER`` metres, within the closed
   raster.  Removing clutter never opens a wall's outline.
@@ -41,7 +49,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from .evidence import Evidence
+from .evidence import BIN, LOW_TOP, Evidence
 from .lines import line_like, line_pixels, straight_lines
 
 #: window (m) of the raw pixels' majority vote, and of the foliage vote
@@ -61,6 +69,11 @@ SCATTERED_TEXTURE = 0.2
 CORNER = 0.06
 #: a solid patch (m across) of what does not reach the plane marks a structure beyond the cut
 BEYOND_PATCH = 0.10
+#: low objects outdoors: box sides (m), roof over the hollow inside (m², and share of the box);
+#: at most LOW_INDOORS of their raw pixels under a ceiling
+LOW_WIDTH, LOW_LENGTH, LOW_ROOF, LOW_ROOF_SHARE, LOW_INDOORS = 1.3, 6.5, 1.0, 0.25, 0.5
+#: gaps in a roof's cells (m) closed before it is measured
+LOW_ROOF_GAP = 0.14
 
 
 def _share(mask: np.ndarray, of: np.ndarray, size: float, pixel: float) -> np.ndarray:
@@ -168,8 +181,42 @@ def _beyond(raw, closed, at_plane, level, pixel) -> np.ndarray:
     return seeded[lab]
 
 
+def _low_objects(raw, closed, ev: Evidence, pixel, max_wall) -> np.ndarray:
+    """Closed pixels of low roofed objects standing on their own outdoors (see the module
+    docstring): per structure from its box, the run heights of its raw pixels and the
+    roof over its box (an integral image), no loop over structures."""
+    n, lab, st, _ = cv2.connectedComponentsWithStats(closed.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    bw, bh = st[:, cv2.CC_STAT_WIDTH] * pixel, st[:, cv2.CC_STAT_HEIGHT] * pixel
+    cand = (np.minimum(bw, bh) >= LOW_WIDTH) & (np.maximum(bw, bh) <= LOW_LENGTH)
+    cand[0] = False
+    if not cand.any():
+        return np.zeros(closed.shape, bool)
+    rl = lab[raw]
+    top = ev.run_top[raw]
+    high = np.bincount(rl, weights=(top > int(round(LOW_TOP / BIN))) & (top != 127), minlength=n)
+    indoor = np.bincount(rl, weights=top == 127, minlength=n)
+    cand &= (high == 0) & (indoor <= LOW_INDOORS * np.maximum(np.bincount(rl, minlength=n), 1))
+    # the roof over the hollow inside (its gaps of a few cells closed): roofed cells with no
+    # closed pixel within two pixels, wider than a wall (the top of a wall lies over its cavity too)
+    r = max(1, int(round(LOW_ROOF_GAP / pixel / 2)))
+    roof = cv2.morphologyEx(ev.roof.view(np.uint8), cv2.MORPH_CLOSE, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+    hollow = roof & (cv2.dilate(closed.view(np.uint8), np.ones((5, 5), np.uint8)) == 0)
+    wide = cv2.distanceTransform(hollow.view(np.uint8), cv2.DIST_L2, 5) >= (max_wall / pixel + 1) / 2
+    x0, y0 = st[:, cv2.CC_STAT_LEFT], st[:, cv2.CC_STAT_TOP]
+    x1, y1 = x0 + st[:, cv2.CC_STAT_WIDTH], y0 + st[:, cv2.CC_STAT_HEIGHT]
+
+    def in_box(img):
+        ii = cv2.integral(img.view(np.uint8))
+        return (ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]).astype(np.float64)
+    roofed = in_box(hollow)
+    box = st[:, cv2.CC_STAT_WIDTH].astype(np.float64) * st[:, cv2.CC_STAT_HEIGHT]
+    cand &= (roofed * pixel * pixel >= LOW_ROOF) & (roofed >= LOW_ROOF_SHARE * box) & (in_box(wide) > 0)
+    cand[0] = False
+    return cand[lab]
+
+
 def classify(raw: np.ndarray, closed: np.ndarray, ev: Optional[Evidence], pixel: float,
-             vertical: bool) -> tuple:
+             vertical: bool, max_wall: float = 1.2) -> tuple:
     """``(fabric, clutter)``: two 0/255 images that split the closed raster."""
     c = closed > 0
     if ev is None:
@@ -188,5 +235,7 @@ def classify(raw: np.ndarray, closed: np.ndarray, ev: Optional[Evidence], pixel:
     fabric = c & (cv2.morphologyEx(fabric.astype(np.uint8), cv2.MORPH_CLOSE, ker) > 0)
     if ev.at_plane is not None:
         fabric &= ~_beyond(r, c, ev.at_plane, ev.level, pixel)
+    if ev.run_top is not None and not vertical:
+        fabric &= ~_low_objects(r, c, ev, pixel, max_wall)
     u8 = lambda b: np.where(b, 255, 0).astype(np.uint8)
     return u8(fabric), u8(c & ~fabric)

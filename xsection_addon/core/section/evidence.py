@@ -63,11 +63,13 @@ BIN, CELL = 0.1, 0.04
 #: a ceiling: cells of CEILING_CELL m; covered over CEILING_SHARE of a CEILING_WINDOW window,
 #: CEILING_RATIO times the median bin's cover; a structure reaches it within CEILING_SLACK bins
 CEILING_CELL, CEILING_WINDOW, CEILING_SHARE, CEILING_RATIO, CEILING_SLACK = 0.25, 2.0, 0.6, 1.5, 2
-#: ... and shows a floor through the slab over at least CEILING_OPEN of its window; it extends
-#: CEILING_SPREAD m into the cells around where it was found
-CEILING_OPEN, CEILING_SPREAD = 0.3, 1.5
+#: ... and shows a floor through the slab over at least CEILING_OPEN of its window, at least
+#: CEILING_HEIGHT m below it; it extends CEILING_SPREAD m into the cells around where it was found
+CEILING_OPEN, CEILING_SPREAD, CEILING_HEIGHT = 0.3, 1.5, 1.9
 #: empty bins tolerated in a structure's run up to the ceiling
 RUN_GAP = 2
+#: a low object's roof lies within LOW_TOP metres above the slab
+LOW_TOP = 0.8
 #: the cone of the column test: a bin at height h may be offset by h * CONE_SLOPE, at most CONE_REACH
 CONE_SLOPE, CONE_REACH = 0.1, 0.12
 #: free space: cells (m), bins below the slab (m), least gap (m), steepest level floor (rise/run)
@@ -99,6 +101,10 @@ class Evidence:
     at_plane: Optional[np.ndarray] = None  # bool
     level: Optional[np.ndarray] = None     # bool: the slab's points parallel to the plane
     ceiling_share: float = 0.0            # share of the slab's cells under a detected ceiling
+    #: plans: bins of BIN the structure runs up above the slab (-1: no slab points, 127: under
+    #: a ceiling), and where a surface lies within LOW_TOP above the slab
+    run_top: Optional[np.ndarray] = None  # int8
+    roof: Optional[np.ndarray] = None     # bool
 
     def stats(self) -> dict:
         return {"spacing_m": round(float(self.spacing), 4) if np.isfinite(self.spacing) else None,
@@ -181,13 +187,16 @@ def _or_neighbourhood(bits: np.ndarray, r: int) -> np.ndarray:
 
 
 # -- the ceiling and the run up to it (plans) ---------------------------------------------------------
-def ceiling_level(frame: Frame, u, v, d, hi: float, nbins: int, free: np.ndarray) -> tuple:
+def ceiling_level(frame: Frame, u, v, d, hi: float, nbins: int, free: np.ndarray, depth: np.ndarray,
+                  thickness: float) -> tuple:
     """First bin (1-based, counted up from the slab) holding a ceiling, per cell of
     CEILING_CELL metres; 0 = none.  A ceiling is a surface above open space: over the cells
     of a CEILING_WINDOW window where a floor is seen through the slab (``free``, at least
     CEILING_OPEN of the window), at least CEILING_SHARE hold points in that bin, and
-    CEILING_RATIO times the median bin's share.  The top of a wall lies over the wall,
-    where no floor is seen, so it is no ceiling.  Returns ``(levels, factor)``."""
+    CEILING_RATIO times the median bin's share; and at least CEILING_HEIGHT above that
+    floor (``depth`` below the slab, per cell of FREE_CELL; the slab is ``thickness``
+    thick).  The top of a wall lies over the wall, where no floor is seen, so it is no
+    ceiling; the roof of a parked car is too low.  Returns ``(levels, factor)``."""
     f, shape, flat, ok = _grid(frame, u, v, CEILING_CELL)
     k = np.floor((d - hi) / BIN).astype(np.int64)
     m = ok & (d > hi) & (k < nbins)
@@ -205,8 +214,13 @@ def ceiling_level(frame: Frame, u, v, d, hi: float, nbins: int, free: np.ndarray
     med = np.median(cover, axis=0)
     level = np.zeros(shape, np.int16)
     enough = n_open >= CEILING_OPEN * size * size
+    # the floor under each window: the mean depth of its open cells below the slab
+    dz = cv2.resize(depth, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    seen = cv2.resize((depth > 0).astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    floor = box(dz) / np.maximum(box(seen), 1e-6)
     for i in range(nbins):
-        new = (level == 0) & enough & (cover[i] >= CEILING_SHARE) & (cover[i] >= CEILING_RATIO * med)
+        high = thickness + i * BIN + floor >= CEILING_HEIGHT
+        new = (level == 0) & enough & high & (cover[i] >= CEILING_SHARE) & (cover[i] >= CEILING_RATIO * med)
         level[new] = i + 1
     # a ceiling is one surface: cells in its shadows (hidden from every station by a partition,
     # a beam) within CEILING_SPREAD of where it was found lie under it too
@@ -216,11 +230,13 @@ def ceiling_level(frame: Frame, u, v, d, hi: float, nbins: int, free: np.ndarray
     return level, f
 
 
-def through_map(frame: Frame, u, v, d, hi: float, raw: np.ndarray, free: np.ndarray) -> tuple:
+def through_map(frame: Frame, u, v, d, hi: float, raw: np.ndarray, free: np.ndarray,
+                depth: np.ndarray, thickness: float) -> tuple:
     """Plans: True at raw pixels whose structure reaches the ceiling above (or where no
-    ceiling is seen).  Returns ``(through, share of raw cells under a ceiling)``."""
+    ceiling is seen); ``depth``: the floor's depth below the slab (:func:`free_map`).
+    Returns ``(through, share of raw cells under a ceiling, run heights, roof)``."""
     nbins = int(round(CONTEXT_ABOVE / BIN))
-    ceil, fc = ceiling_level(frame, u, v, d, hi, nbins, free)
+    ceil, fc = ceiling_level(frame, u, v, d, hi, nbins, free, depth, thickness)
     f, shape, flat, ok = _grid(frame, u, v, CELL)
     k = np.floor((d - hi) / BIN).astype(np.int64)
     m = ok & (d > hi) & (k < nbins)
@@ -252,7 +268,13 @@ def through_map(frame: Frame, u, v, d, hi: float, raw: np.ndarray, free: np.ndar
     grid = np.zeros(shape, bool)
     grid[cy, cx] = ok_cell
     under = float(np.mean(lev > 0)) if len(lev) else 0.0
-    return _expand(grid, f, frame.shape) & raw, under
+    # how high each structure runs above the slab (bins; -1: no slab points, 127: under
+    # a ceiling), and where a surface lies within LOW_TOP above the slab (the roof of a low object)
+    top = np.full(shape, -1, np.int8)
+    top[cy, cx] = np.where(lev > 0, 127, np.minimum(last, 126)).astype(np.int8)
+    roof = (bits & np.uint32((1 << int(round(LOW_TOP / BIN))) - 1)) != 0
+    return (_expand(grid, f, frame.shape) & raw, under, _expand(top, f, frame.shape),
+            _expand(roof, f, frame.shape))
 
 
 # -- continuity within the slab (plans) --------------------------------------------------------------
@@ -359,9 +381,10 @@ def scatter_map(frame: Frame, u, v, d, lo: float, hi: float, spacing: float) -> 
 
 
 # -- free space below a plan's slab -----------------------------------------------------------------
-def free_map(frame: Frame, u, v, d, lo: float) -> np.ndarray:
+def free_map(frame: Frame, u, v, d, lo: float) -> tuple:
     """Plans: True where, looking down out of the slab, the first surface is a level floor at
-    least FREE_GAP below it (cells of FREE_CELL metres, expanded to the frame)."""
+    least FREE_GAP below it (cells of FREE_CELL metres, expanded to the frame); and that
+    floor's depth below the slab (m, per cell of FREE_CELL; 0 where not free)."""
     nbins = int(round(CONTEXT_BELOW / FREE_BIN))
     f, shape, flat, ok = _grid(frame, u, v, FREE_CELL)
     k = np.floor((lo - d) / FREE_BIN).astype(np.int64)
@@ -381,7 +404,7 @@ def free_map(frame: Frame, u, v, d, lo: float) -> np.ndarray:
         count += both
         level += both & (np.abs(zn - z) <= step)
     free = has & (z >= FREE_GAP) & (count > 0) & (2 * level >= count)
-    return _expand(free, f, frame.shape)
+    return _expand(free, f, frame.shape), np.where(free, z, np.float32(0)).astype(np.float32)
 
 
 # -- all of it -----------------------------------------------------------------------------------------
@@ -468,8 +491,9 @@ def gather(frame: Frame, u, v, d, thickness: float, raw: np.ndarray, vertical: b
         at_plane, level = plane_contact_map(frame, u[slab], v[slab], d[slab], thickness, spacing)
         ev = Evidence(spacing, at_plane=at_plane, level=level)
         if not vertical:
-            ev.free = free_map(frame, u, v, d, lo)
-            ev.through, ev.ceiling_share = through_map(frame, u, v, d, hi, raw > 0, ev.free)
+            ev.free, depth = free_map(frame, u, v, d, lo)
+            ev.through, ev.ceiling_share, ev.run_top, ev.roof = through_map(frame, u, v, d, hi, raw > 0, ev.free,
+                                                                            depth, hi - lo)
             ev.continuity = continuity_map(frame, u, v, d, lo, hi, spacing)
         ev.scatter = scatter.result()
     return ev

@@ -191,7 +191,7 @@ class _Stages:
     def classify(self, closed: np.ndarray, evidence: Optional[Evidence], vertical: bool) -> np.ndarray:
         """Stage 4: the closed pixels that are fabric; the rest is clutter (kept for stage 10)."""
         ev = evidence if self.params.clutter else None
-        fabric, self.clutter = classify(self.images["raw"], closed, ev, self.p, vertical)
+        fabric, self.clutter = classify(self.images["raw"], closed, ev, self.p, vertical, self.params.max_wall)
         self.images["fabric"] = fabric
         self.free = ev.free if ev is not None else None
         if ev is not None:
