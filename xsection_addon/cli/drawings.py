@@ -12,6 +12,11 @@
 * ``drawing CLOUD --plane ... --out DIR`` — all of it in one go: the section
   files, the backdrop, drawing.svg, drawing.dxf, sheet.pdf and sheet.png.
 
+``vector``, ``sheet`` and ``drawing`` draw the section's clutter class (clutter
+and what lies beyond the cut: ``stage_10_clutter.png``, else the grey of
+``section.png``) light grey under the poché by default; ``--clutter hide``
+leaves it out (no SVG layer ``clutter``, no DXF layer ``CLUTTER``).
+
 Heavy libraries (ezdxf, matplotlib) are imported inside the functions.
 """
 from __future__ import annotations
@@ -47,6 +52,20 @@ def _vector_args(p):
     g.add_argument("--dxf-coords", choices=("both", "world", "plane"), default="both",
                    help="DXF coordinates: world (in the plane at its true 3-D place), plane (2-D u, v), "
                         "both (world in model space + a 2-D block SECTION_2D; default)")
+
+
+def _clutter_arg(p):
+    # dest clutter_mode: the section flag --no-clutter (the classification itself) is dest clutter
+    p.add_argument("--clutter", dest="clutter_mode", choices=("show", "hide"), default="show",
+                   help="the clutter class (clutter and what lies beyond the cut, grey in section.png): show "
+                        "it light grey under the poché (default; SVG layer 'clutter', DXF layer CLUTTER) or "
+                        "hide it")
+
+
+def _section_clutter(a, section_dir, outline, tolerance, min_area=0.0):
+    """The clutter outline of a section folder when ``--clutter show``, else None."""
+    from ..core.drawings.vector import clutter_from_section
+    return clutter_from_section(section_dir, outline, tolerance, min_area) if a.clutter_mode == "show" else None
 
 
 def _sheet_args(p):
@@ -100,7 +119,8 @@ def cmd_vector(a) -> int:
     if not (a.svg or a.dxf or a.geojson or a.json):
         svg, dxf = os.path.join(a.section, "outline.svg"), os.path.join(a.section, "outline.dxf")
     files = write_outline(outline, meta, a.section, svg, dxf, a.geojson, a.json, scale, a.dxf_coords,
-                          use_backdrop=not a.no_backdrop)
+                          use_backdrop=not a.no_backdrop,
+                          clutter=_section_clutter(a, a.section, outline, a.tolerance, a.min_area))
     _say(a, f"outline: {len(outline)} regions, {outline.hole_count} holes, {outline.vertex_count} vertices, "
             f"{outline.area:.2f} m² (pixels {outline.pixel_area:.2f} m², tolerance {outline.tolerance * 1000:g} mm) "
             f"-> {', '.join(files)} ({time.perf_counter() - t0:.2f} s)")
@@ -129,6 +149,7 @@ def cmd_sheet(a) -> int:
     from ..core.drawings.sheet import render_sheet
     from ..core.drawings.vector import outline_from_section
     from ..core.drawings.sheet import pick_layout
+    from ..core.drawings.conventions import clutter_color
     from ..core.drawings.writers import check_sheet
     from ..core.io.outdir import transaction
     check_sheet(a.paper, a.dpi)
@@ -139,13 +160,15 @@ def cmd_sheet(a) -> int:
     if not (pdf or png):
         pdf, png = os.path.join(a.section, "sheet.pdf"), os.path.join(a.section, "sheet.png")
     bd = read_backdrop(a.section) if not a.no_backdrop else None
+    clutter = _section_clutter(a, a.section, outline, a.tolerance)
     fitted = scale == "fit"
     scale, landscape = pick_layout(scale, outline, a.paper, a.landscape, bd)
     with transaction():     # the PDF, the PNG and its world file: all or none
         res = render_sheet(outline, meta, pdf=pdf, png=png, paper=a.paper, landscape=landscape, scale=scale,
                            backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
                            grid=not a.no_grid, title=a.title, dpi=a.dpi,
-                           fill=meta.get("parameters", {}).get("color", "#1e1e1e"))
+                           fill=meta.get("parameters", {}).get("color", "#1e1e1e"),
+                           clutter=clutter, clutter_fill=clutter_color(meta))
     warn(a, res.warnings)
     _say(a, f"sheet {res.paper} at 1:{res.scale:g}{_FITTED if fitted else ''} -> {', '.join(res.files)} "
             f"({time.perf_counter() - t0:.2f} s)")
@@ -209,11 +232,14 @@ def _drawing_files(a, result, plane, params, bd, extra, formats, scale, use_bd, 
     files = write_section(result, out_dir, stages=not a.no_stages, extra_files=extra)
     meta = read_json(files["section.json"], "section.json")
     outline = vectorize(result.mask, result.frame, plane, a.tolerance, a.min_area)
+    clutter = None
+    if a.clutter_mode == "show" and result.clutter is not None:
+        clutter = vectorize(result.clutter, result.frame, plane, a.tolerance, a.min_area)
     scale, landscape = pick_layout(scale, outline, a.paper, a.landscape, bd.image if bd is not None else None)
     written = write_outline(outline, meta, out_dir,
                             svg=os.path.join(out_dir, "drawing.svg") if "svg" in formats else None,
                             dxf=os.path.join(out_dir, "drawing.dxf") if "dxf" in formats else None,
-                            scale=scale, dxf_coords=a.dxf_coords, use_backdrop=use_bd)
+                            scale=scale, dxf_coords=a.dxf_coords, use_backdrop=use_bd, clutter=clutter)
     res = None
     if "pdf" in formats or "png" in formats:
         res = render_sheet(outline, meta,
@@ -222,7 +248,8 @@ def _drawing_files(a, result, plane, params, bd, extra, formats, scale, use_bd, 
                            paper=a.paper, landscape=landscape, scale=scale,
                            backdrop=bd.image if bd is not None else None,
                            backdrop_info=bd.to_dict() if bd is not None else None, grid=not a.no_grid,
-                           title=a.title, dpi=a.dpi, fill=params.color)
+                           title=a.title, dpi=a.dpi, fill=params.color, clutter=clutter,
+                           clutter_fill=params.clutter_color)
         written += res.files
     return written, res, outline, scale, landscape
 
@@ -246,11 +273,12 @@ def register(sub) -> None:
     p = sub.add_parser("vector", help="section outlines as true-scale SVG / DXF / GeoJSON / JSON")
     p.add_argument("section", help="section directory (mask.png + section.json)")
     p.add_argument("--svg", metavar="PATH", help="SVG at true scale (1 unit = 1 mm on paper)")
-    p.add_argument("--dxf", metavar="PATH", help="DXF in metres, layers SECTION_POCHE/SECTION_OUTLINE/BACKDROP/ANNOTATION")
+    p.add_argument("--dxf", metavar="PATH", help="DXF in metres, layers SECTION_POCHE/SECTION_OUTLINE/BACKDROP/ANNOTATION (and CLUTTER)")
     p.add_argument("--geojson", metavar="PATH", help="GeoJSON polygons in world x, y (plans only)")
     p.add_argument("--json", metavar="PATH", help="rings in plane metres and world coordinates")
     _scale_arg(p)
     _vector_args(p)
+    _clutter_arg(p)
     p.add_argument("--no-backdrop", action="store_true", help="do not include the section's backdrop.png")
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=cmd_vector)
@@ -269,6 +297,7 @@ def register(sub) -> None:
     _scale_arg(p, "fit")
     p.add_argument("--tolerance", type=float, default=None, help="outline simplification, metres")
     _sheet_args(p)
+    _clutter_arg(p)
     p.add_argument("--no-backdrop", action="store_true", help="leave out the section's backdrop.png")
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=cmd_sheet)
@@ -280,6 +309,7 @@ def register(sub) -> None:
     _scale_arg(p, "fit")
     _vector_args(p)
     _sheet_args(p)
+    _clutter_arg(p)
     g = p.add_argument_group("backdrop")
     g.add_argument("--no-backdrop", action="store_true", help="no elevation behind the cut")
     _backdrop_args(g)

@@ -41,7 +41,7 @@ def cmd_series(a) -> int:
         from ..core.drawings.vector import check_tolerance
         check_tolerance(a.tolerance)
         vectors = {"svg": a.svg, "dxf": a.dxf, "scale": dw.parse_scale(a.scale), "tolerance": a.tolerance,
-                   "dxf_coords": a.dxf_coords}
+                   "dxf_coords": a.dxf_coords, "clutter": a.clutter_mode == "show"}
     with progress_bar(a) as bar:
         res = run_series(a.cloud, planes, a.out, params, frame_mode=a.frame_mode, backdrop=backdrop,
                          stages=not a.no_stages, vectors=vectors, progress=bar, describe=describe)
@@ -83,6 +83,9 @@ def register(sub) -> None:
     g.add_argument("--scale", default="100", help="drawing scale 1:N for --svg/--dxf (default 100)")
     g.add_argument("--tolerance", type=float, default=None, help="outline simplification, metres")
     g.add_argument("--dxf-coords", choices=("both", "world", "plane"), default="both")
+    g.add_argument("--clutter", dest="clutter_mode", choices=("show", "hide"), default="show",
+                   help="--svg/--dxf: draw the clutter class (clutter and what lies beyond the cut) light grey "
+                        "under the poché (show, default) or leave it out (hide)")
     p.add_argument("--out", "-o", required=True, help="output directory")
     p.add_argument("--no-stages", action="store_true", help="do not write the stage_*.png images")
     p.add_argument("--quiet", "-q", action="store_true")

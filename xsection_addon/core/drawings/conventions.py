@@ -27,6 +27,28 @@ STANDARD_SCALES = (1, 2, 5, 10, 20, 25, 50, 100, 200, 250, 500, 1000, 2000, 2500
 CUT_LINE_MM = 0.5
 THIN_LINE_MM = 0.18
 TEXT_MM = 2.5
+#: the clutter class (clutter and what lies beyond the cut): light grey under the poché,
+#: outlined with the thinnest pen; its fill is the section's ``clutter_color`` when known
+CLUTTER_FILL = "#b4b4b4"
+CLUTTER_EDGE = "#8c8c8c"
+CLUTTER_LINE_MM = 0.13
+#: whether a drawing shows the clutter class: ``--clutter show|hide`` (default show)
+CLUTTER_MODES = ("show", "hide")
+
+
+def clutter_color(meta: dict) -> str:
+    """The clutter colour of a section (its ``section.json``'s ``clutter_color``), else the
+    default; one-line :class:`XSectionError` when it is not a colour."""
+    from ..section.params import parse_color
+    params = meta.get("parameters")
+    c = params.get("clutter_color") if isinstance(params, dict) else None
+    if c is None:
+        return CLUTTER_FILL
+    try:
+        rgb = parse_color(c if isinstance(c, str) else "")
+    except XSectionError:
+        raise XSectionError(f"section.json is damaged: clutter_color {str(c)[:20]!r} is not a #RRGGBB colour")
+    return "#%02x%02x%02x" % rgb
 
 
 #: the range of drawing scales 1:N (N from a 100:1 detail to a 1:1,000,000 map)

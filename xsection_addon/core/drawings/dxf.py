@@ -8,6 +8,9 @@ SECTION_POCHE  one solid HATCH per region: an external boundary path and a
 SECTION_OUTLINE one closed LWPOLYLINE per ring (lineweight 0.50 mm)
 BACKDROP       an IMAGE referencing ``backdrop.png`` (the elevation behind
                the cut), placed pixel for pixel on the section's grid
+CLUTTER        only when the drawing shows the clutter class (clutter and
+               what lies beyond the cut): a grey HATCH per region and a thin
+               closed LWPOLYLINE per ring, drawn before the poché
 ANNOTATION     caption lines and a scale bar, sized for the drawing scale
 ============== =============================================================
 
@@ -48,6 +51,9 @@ LAYERS = {
     "BACKDROP": (8, 0),
     "ANNOTATION": (7, 18),
 }
+#: the layer of the clutter class (made only when the drawing shows it): ACI 9, light grey, 0.13 mm
+CLUTTER_LAYER = "CLUTTER"
+CLUTTER_STYLE = (9, 13)
 COORDS = ("world", "plane", "both")
 BLOCK_2D = "SECTION_2D"
 
@@ -116,23 +122,30 @@ class _Mapper:
         return d
 
 
-def _draw(space, outline: Outline, m: _Mapper, scale: float, fill_rgb, backdrop_def,
-          caption: Sequence[str]):
+def _regions(space, outline: Outline, m: _Mapper, rgb, hatch_layer: str, line_layer: str) -> None:
+    """One solid hatch per region (outer + holes) and a closed polyline per ring."""
     from ezdxf import const
     for reg in outline.regions:
-        att = m.attribs("SECTION_POCHE", flat=False)
+        att = m.attribs(hatch_layer, flat=False)
         if m.world:
             att["elevation"] = (0.0, 0.0, m.elevation)
         h = space.add_hatch(color=256, dxfattribs=att)
         h.set_solid_fill(color=256, style=0)
-        h.rgb = fill_rgb
+        h.rgb = rgb
         h.paths.add_polyline_path(m.xy(reg.outer), is_closed=True,
                                   flags=const.BOUNDARY_PATH_EXTERNAL | const.BOUNDARY_PATH_POLYLINE)
         for hole in reg.holes:
             h.paths.add_polyline_path(m.xy(hole), is_closed=True, flags=const.BOUNDARY_PATH_POLYLINE)
         for ring in reg.rings():
-            space.add_lwpolyline(m.xy(ring), format="xy", close=True,
-                                 dxfattribs=m.attribs("SECTION_OUTLINE"))
+            space.add_lwpolyline(m.xy(ring), format="xy", close=True, dxfattribs=m.attribs(line_layer))
+
+
+def _draw(space, outline: Outline, m: _Mapper, scale: float, fill_rgb, backdrop_def,
+          caption: Sequence[str], clutter: Optional[Outline] = None, clutter_rgb=None):
+    from ezdxf import const
+    if clutter is not None:            # first: the poché is drawn over it
+        _regions(space, clutter, m, clutter_rgb, CLUTTER_LAYER, CLUTTER_LAYER)
+    _regions(space, outline, m, fill_rgb, "SECTION_POCHE", "SECTION_OUTLINE")
     f = outline.frame
     if backdrop_def is not None:
         img = space.add_image(backdrop_def, insert=(0, 0), size_in_units=(f.width * f.pixel, f.height * f.pixel),
@@ -180,8 +193,11 @@ def _text(space, m: _Mapper, s: str, u: float, v: float, height: float):
 
 def dxf_document(outline: Outline, scale: float = 100.0, coords: str = "both",
                  backdrop_path: Optional[str] = None, fill: str = "#1e1e1e",
-                 caption: Sequence[str] = ()):
-    """An ezdxf ``Drawing`` of the outline (see the module docstring)."""
+                 caption: Sequence[str] = (), clutter: Optional[Outline] = None,
+                 clutter_fill: str = dw.CLUTTER_FILL):
+    """An ezdxf ``Drawing`` of the outline (see the module docstring); ``clutter`` (the
+    clutter class's outline on the same frame, or None: no layer ``CLUTTER``) is
+    hatched in ``clutter_fill`` under the poché."""
     ezdxf = _ezdxf()
     if coords not in COORDS:
         raise XSectionError(f"unknown DXF coordinates '{coords}' (use {', '.join(COORDS)})")
@@ -195,7 +211,13 @@ def dxf_document(outline: Outline, scale: float = 100.0, coords: str = "both",
         layer = doc.layers.add(name, color=aci)
         if lw:
             layer.dxf.lineweight = lw
+    if clutter is not None:
+        if clutter.frame.shape != outline.frame.shape:
+            raise XSectionError("the clutter outline is not on the section's grid")
+        layer = doc.layers.add(CLUTTER_LAYER, color=CLUTTER_STYLE[0])
+        layer.dxf.lineweight = CLUTTER_STYLE[1]
     fill_rgb = _rgb(fill)
+    cl = (clutter, _rgb(clutter_fill)) if clutter is not None else (None, None)
     bdef = None
     if backdrop_path is not None:
         from ..io.export import read_image
@@ -209,15 +231,16 @@ def dxf_document(outline: Outline, scale: float = 100.0, coords: str = "both",
                                 dw.view_description(outline.plane)]
     msp = doc.modelspace()
     if coords in ("world", "both"):
-        _draw(msp, outline, _Mapper(outline.plane, True), scale, fill_rgb, bdef, caption)
+        _draw(msp, outline, _Mapper(outline.plane, True), scale, fill_rgb, bdef, caption, *cl)
     if coords == "plane":
-        _draw(msp, outline, _Mapper(outline.plane, False), scale, fill_rgb, bdef, caption)
+        _draw(msp, outline, _Mapper(outline.plane, False), scale, fill_rgb, bdef, caption, *cl)
     if coords == "both":
         blk = doc.blocks.new(BLOCK_2D)
-        _draw(blk, outline, _Mapper(outline.plane, False), scale, fill_rgb, bdef, caption)
+        _draw(blk, outline, _Mapper(outline.plane, False), scale, fill_rgb, bdef, caption, *cl)
     # drawing extents (model space), so viewers zoom to the section
     pts = [ring_world(r, outline.plane) if coords != "plane" else
-           np.column_stack([r, np.zeros(len(r))]) for r in outline.rings()]
+           np.column_stack([r, np.zeros(len(r))])
+           for r in outline.rings() + (clutter.rings() if clutter is not None else [])]
     if pts:
         allp = np.concatenate(pts)
         doc.header["$EXTMIN"] = tuple(float(x) for x in allp.min(axis=0))
@@ -227,7 +250,8 @@ def dxf_document(outline: Outline, scale: float = 100.0, coords: str = "both",
 
 def write_dxf(outline: Outline, path: str, scale: float = 100.0, coords: str = "both",
               backdrop_path: Optional[str] = None, fill: str = "#1e1e1e",
-              caption: Sequence[str] = ()) -> str:
+              caption: Sequence[str] = (), clutter: Optional[Outline] = None,
+              clutter_fill: str = dw.CLUTTER_FILL) -> str:
     """Write the DXF atomically; the backdrop is referenced relative to ``path``."""
     path = os.path.abspath(os.fspath(path))
     ref = None
@@ -237,7 +261,7 @@ def write_dxf(outline: Outline, path: str, scale: float = 100.0, coords: str = "
             ref = os.path.relpath(bp, os.path.dirname(path))
         except ValueError:  # pragma: no cover - other drive on Windows
             ref = bp
-    doc = dxf_document(outline, scale, coords, backdrop_path, fill, caption)
+    doc = dxf_document(outline, scale, coords, backdrop_path, fill, caption, clutter, clutter_fill)
     if ref is not None:
         for idef in doc.objects.query("IMAGEDEF"):
             idef.dxf.filename = ref

@@ -139,11 +139,15 @@ def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: O
                  paper: str = "A3", landscape: bool = True, scale: float = 100.0,
                  backdrop: Optional[np.ndarray] = None, backdrop_info: Optional[dict] = None,
                  grid: bool = True, title: Optional[str] = None, dpi: int = 200,
-                 fill: str = "#1e1e1e", extent=None) -> SheetResult:
+                 fill: str = "#1e1e1e", extent=None, clutter: Optional[Outline] = None,
+                 clutter_fill: str = dw.CLUTTER_FILL) -> SheetResult:
     """Draw ``outline`` (with ``meta`` = its ``section.json``) on a sheet.
 
     ``backdrop`` is the RGB elevation on the outline's frame; ``extent`` (plane
-    metres) defaults to the cut and backdrop plus 0.5 m.
+    metres) defaults to the cut and backdrop plus 0.5 m.  ``clutter`` (the outline
+    of the clutter class on the same frame; None: not drawn) is filled
+    ``clutter_fill`` over the backdrop and under the poché, and has a legend entry;
+    it does not widen the extent.
     """
     if pdf is None and png is None:
         raise XSectionError("give a PDF and/or a PNG path for the sheet")
@@ -156,6 +160,8 @@ def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: O
     res = SheetResult(scale=float(scale), paper=f"{paper.upper()} {'landscape' if landscape else 'portrait'}")
     if backdrop is not None and backdrop.shape[:2] != frame.shape:
         raise XSectionError("the backdrop image is not on the section's grid")
+    if clutter is not None and clutter.frame.shape != frame.shape:
+        raise XSectionError("the clutter outline is not on the section's grid")
 
     bd_bounds = None
     if backdrop is not None:
@@ -201,6 +207,10 @@ def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: O
         if grid:
             _grid(ax, plane, xlim, ylim, k)
         lw = dw.CUT_LINE_MM * PT_PER_MM
+        for reg in (clutter.regions if clutter is not None else []):   # over the grid, under the poché
+            ax.add_patch(PathPatch(_region_path(Path, reg.rings()), facecolor=clutter_fill,
+                                   edgecolor=dw.CLUTTER_EDGE, linewidth=dw.CLUTTER_LINE_MM * PT_PER_MM,
+                                   joinstyle="miter", zorder=2.5))
         for reg in outline.regions:
             ax.add_patch(PathPatch(_region_path(Path, reg.rings()), facecolor=fill, edgecolor=INK,
                                    linewidth=lw, joinstyle="miter", zorder=3))
@@ -225,7 +235,8 @@ def render_sheet(outline: Outline, meta: dict, pdf: Optional[str] = None, png: O
         fields = dw.title_fields(meta, scale, res.paper, title)
         _title_block(top, tb, fields, meta, plane, scale, backdrop_info, grid_step=_grid_step(k) if grid else None,
                      Rectangle=Rectangle)
-        _legend(top, lg, plane, scale, k, backdrop is not None, backdrop_info, Rectangle, Polygon, Circle, fill)
+        _legend(top, lg, plane, scale, k, backdrop is not None, backdrop_info, Rectangle, Polygon, Circle, fill,
+                clutter_fill if clutter is not None and clutter.regions else None)
 
         if pdf:
             pdf = os.path.abspath(pdf)
@@ -362,7 +373,8 @@ def _clip(s, n):
     return s if len(s) <= n else s[: n - 1] + "…"
 
 
-def _legend(ax, rect, plane, scale, k, has_backdrop, bd_info, Rectangle, Polygon, Circle, fill):
+def _legend(ax, rect, plane, scale, k, has_backdrop, bd_info, Rectangle, Polygon, Circle, fill,
+            clutter_fill=None):
     x, y, w, h = rect
     ax.add_patch(Rectangle((x, y), w, h, fill=False, edgecolor=INK, linewidth=0.5 * PT_PER_MM))
     # scale bar
@@ -382,6 +394,11 @@ def _legend(ax, rect, plane, scale, k, has_backdrop, bd_info, Rectangle, Polygon
     lx, ly = (bx + bar.segments * seg + 12.0, by) if low else (bx, y + 5.0)
     ax.add_patch(Rectangle((lx, ly), 6, 3.5, facecolor=fill, edgecolor=INK, linewidth=0.35 * PT_PER_MM))
     ax.text(lx + 8, ly + 1.75, "cut (poché)", fontsize=5.5, va="center", color=INK)
+    if clutter_fill is not None:       # beside the poché in a low strip, else above it
+        cx2, cy2 = (lx + 32, ly) if low else (lx, ly + 6.0)
+        ax.add_patch(Rectangle((cx2, cy2), 6, 3.5, facecolor=clutter_fill, edgecolor=dw.CLUTTER_EDGE,
+                               linewidth=dw.CLUTTER_LINE_MM * PT_PER_MM))
+        ax.text(cx2 + 8, cy2 + 1.75, "clutter, beyond the cut", fontsize=5.5, va="center", color=INK)
     if has_backdrop:
         bx2, by2 = (lx, ly - 6.0) if low else (lx + 32, ly)
         for j, g in enumerate(("#464646", "#8c8c8c", "#d2d2d2")):
@@ -441,12 +458,17 @@ def _view_key(ax, cx, cy, r, plane, Polygon, Circle):
 
 
 def sheet_from_section(section_dir: str, pdf: Optional[str] = None, png: Optional[str] = None,
-                       tolerance: Optional[float] = None, use_backdrop: bool = True, **kw) -> SheetResult:
-    """Sheet of a section directory (its ``backdrop.png`` under the poché if present); ``scale``
-    and ``landscape`` as :func:`pick_layout` (default: the largest fitting scale, either way)."""
+                       tolerance: Optional[float] = None, use_backdrop: bool = True, clutter: bool = True,
+                       **kw) -> SheetResult:
+    """Sheet of a section directory (its ``backdrop.png`` under the poché if present, its clutter
+    class in grey with ``clutter``); ``scale`` and ``landscape`` as :func:`pick_layout`
+    (default: the largest fitting scale, either way)."""
     from .backdrop import read_backdrop, read_backdrop_info
-    from .vector import outline_from_section
+    from .vector import clutter_from_section, outline_from_section
     outline, meta = outline_from_section(section_dir, tolerance)
+    if clutter:
+        kw.setdefault("clutter", clutter_from_section(section_dir, outline, tolerance))
+        kw.setdefault("clutter_fill", dw.clutter_color(meta))
     bd = read_backdrop(section_dir) if use_backdrop else None
     info = read_backdrop_info(section_dir) if bd is not None else None
     kw["scale"], kw["landscape"] = pick_layout(kw.get("scale", "fit"), outline, kw.get("paper", "A3"),

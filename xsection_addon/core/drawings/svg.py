@@ -13,7 +13,9 @@ point of the drawing can be taken back to plane metres and file coordinates.
 
 Layers (``<g>`` with Inkscape layer attributes, bottom to top):
 ``BACKDROP`` (the elevation behind the cut, an embedded PNG),
-``SECTION_POCHE`` (one path per region, ``fill-rule="evenodd"``, holes as
+``clutter`` (only when the drawing shows the clutter class: clutter and what
+lies beyond the cut, one grey path per region, thinly outlined; label
+``CLUTTER``), ``SECTION_POCHE`` (one path per region, ``fill-rule="evenodd"``, holes as
 sub-paths), ``SECTION_OUTLINE`` (the same rings stroked, no fill) and
 ``ANNOTATION`` (scale bar and caption, in a strip under the drawing).
 """
@@ -74,15 +76,21 @@ def _png_data_uri(rgb: np.ndarray) -> str:
 def svg_document(outline: Outline, scale: float = 100.0, extent=None,
                  backdrop: Optional[np.ndarray] = None, fill: str = "#1e1e1e",
                  stroke: str = "#000000", stroke_mm: float = dw.CUT_LINE_MM,
-                 annotate: bool = True, caption: Optional[str] = None) -> str:
+                 annotate: bool = True, caption: Optional[str] = None,
+                 clutter: Optional[Outline] = None, clutter_fill: str = dw.CLUTTER_FILL) -> str:
     """The SVG text of ``outline`` at 1:``scale``.
 
     ``extent`` (plane metres, u_min, v_min, u_max, v_max) defaults to the
     cut and the backdrop plus 0.5 m (clipped to the frame); it is grown to
     whole pixels.
     ``backdrop`` is an RGB image on the outline's frame (``backdrop.png``).
+    ``clutter`` (the outline of the clutter class on the same frame, or None: not
+    drawn, no layer) goes in a layer ``clutter`` between the backdrop and the poché,
+    filled ``clutter_fill``; it does not widen the drawn extent.
     """
     frame = outline.frame
+    if clutter is not None and clutter.frame.shape != frame.shape:
+        raise XSectionError("the clutter outline is not on the section's grid")
     if backdrop is not None and backdrop.shape[:2] != frame.shape:
         raise XSectionError(f"the backdrop ({backdrop.shape[1]}x{backdrop.shape[0]}) is not on the "
                             f"section's grid ({frame.width}x{frame.height})")
@@ -116,6 +124,12 @@ def svg_document(outline: Outline, scale: float = 100.0, extent=None,
                    f'preserveAspectRatio="none" style="image-rendering:optimizeQuality" '
                    f'xlink:href="{_png_data_uri(crop)}"/>')
     out.append("</g>")
+    if clutter is not None:
+        out.append('<g id="clutter" inkscape:groupmode="layer" inkscape:label="CLUTTER">')
+        for i, reg in enumerate(clutter.regions):
+            out.append(f'<path id="clutter_{i}" d="{path_data(reg.rings(), eu0, ev1, k)}" fill="{clutter_fill}" '
+                       f'fill-rule="evenodd" stroke="{dw.CLUTTER_EDGE}" stroke-width="{_f(dw.CLUTTER_LINE_MM)}"/>')
+        out.append("</g>")
     data = [path_data(reg.rings(), eu0, ev1, k) for reg in outline.regions]
     out.append('<g id="SECTION_POCHE" inkscape:groupmode="layer" inkscape:label="SECTION_POCHE">')
     for i, d in enumerate(data):

@@ -333,6 +333,18 @@ def outline_from_section(section_dir: str, tolerance: Optional[float] = None,
     return vectorize(mask, frame, plane, tolerance, min_area), meta
 
 
+def clutter_from_section(section_dir: str, outline: Outline, tolerance: Optional[float] = None,
+                         min_area: float = 0.0) -> Optional[Outline]:
+    """The outline of a section folder's clutter class (clutter and what lies beyond the cut:
+    ``io.export.read_clutter``) on the frame of ``outline``, the folder's own cut; None when
+    the folder holds no readable clutter image."""
+    from ..io.export import read_clutter
+    img = read_clutter(section_dir)
+    if img is None or img.shape != outline.frame.shape:
+        return None
+    return vectorize(img, outline.frame, outline.plane, tolerance, min_area)
+
+
 def to_pixel_corners(ring: np.ndarray, frame: Frame) -> np.ndarray:
     """Plane metres → (x, y) pixel-corner coordinates (floats)."""
     return np.stack([(ring[:, 0] - frame.u0) / frame.pixel, (frame.v0 - ring[:, 1]) / frame.pixel], axis=1)

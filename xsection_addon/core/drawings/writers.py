@@ -4,8 +4,9 @@ The CLI (``vector``, ``sheet``, ``drawing``, ``series --svg/--dxf``) and the
 Blender exports write a section's drawings through these functions, so an SVG,
 a DXF or a sheet of the same section is the same file whoever asked for it:
 
-* :func:`write_outline` — the outline as SVG (true scale, the backdrop under
-  the poché), DXF (with its caption), GeoJSON (plans) and/or JSON;
+* :func:`write_outline` — the outline as SVG (true scale, the backdrop and the
+  clutter class under the poché), DXF (with its caption and, when shown, the
+  ``CLUTTER`` layer), GeoJSON (plans) and/or JSON;
 * :func:`pick_scale` — a scale 1:N, or ``"fit"``: the largest standard scale at
   which the drawing fits the sheet's drawing area (:func:`.sheet.pick_layout`
   also chooses the orientation);
@@ -27,6 +28,16 @@ from .vector import Outline
 
 #: the sheet resolutions accepted (dots per inch)
 DPI_RANGE = (50, 1200)
+
+
+def show_clutter(mode) -> bool:
+    """``--clutter show|hide`` (or a bool) as a bool; one-line error on anything else."""
+    if isinstance(mode, bool):
+        return mode
+    m = str(mode).strip().lower()
+    if m not in dw.CLUTTER_MODES:
+        raise XSectionError(f"--clutter must be show or hide, got '{mode}'")
+    return m == "show"
 
 
 def check_sheet(paper: str, dpi: int) -> None:
@@ -79,31 +90,36 @@ def outline_geojson(outline: Outline) -> dict:
 def write_outline(outline: Outline, meta: dict, section_dir: Optional[str], svg: Optional[str] = None,
                   dxf: Optional[str] = None, geojson: Optional[str] = None, json_path: Optional[str] = None,
                   scale: float = 100.0, dxf_coords: str = "both", use_backdrop: bool = True,
-                  caption: bool = True) -> List[str]:
+                  caption: bool = True, clutter: Optional[Outline] = None) -> List[str]:
     """Write the requested files of ``outline`` (``meta`` = its section.json); the
     section folder's ``backdrop.png``, when there is one and ``use_backdrop``, goes
-    under the poché (SVG) or is referenced (DXF).  Returns the paths written."""
+    under the poché (SVG) or is referenced (DXF); ``clutter`` (the clutter class's
+    outline, :func:`.vector.clutter_from_section`; None: not drawn) goes under the
+    poché in the section's clutter colour (SVG layer ``clutter``, DXF layer
+    ``CLUTTER``).  Returns the paths written."""
     from ..io.outdir import transaction, write_file
     from .backdrop import read_backdrop
     with transaction():     # every file asked for, or none
         return _write_outline(outline, meta, section_dir, svg, dxf, geojson, json_path, scale, dxf_coords,
-                              use_backdrop, caption, write_file, read_backdrop)
+                              use_backdrop, caption, clutter, write_file, read_backdrop)
 
 
 def _write_outline(outline, meta, section_dir, svg, dxf, geojson, json_path, scale, dxf_coords, use_backdrop,
-                   caption, write_file, read_backdrop) -> List[str]:
+                   caption, clutter, write_file, read_backdrop) -> List[str]:
     out = []
     bd_path = os.path.join(section_dir, "backdrop.png") if section_dir else None
     has_bd = use_backdrop and bd_path is not None and os.path.exists(bd_path)
     fill = meta.get("parameters", {}).get("color", "#1e1e1e")
+    grey = dw.clutter_color(meta) if clutter is not None else dw.CLUTTER_FILL
     if svg:
         from .svg import write_svg
         out.append(write_svg(outline, svg, scale=scale, backdrop=read_backdrop(section_dir) if has_bd else None,
-                             fill=fill))
+                             fill=fill, clutter=clutter, clutter_fill=grey))
     if dxf:
         from .dxf import write_dxf
         out.append(write_dxf(outline, dxf, scale=scale, coords=dxf_coords, backdrop_path=bd_path if has_bd else None,
-                             fill=fill, caption=dxf_caption(meta, scale) if caption else ()))
+                             fill=fill, caption=dxf_caption(meta, scale) if caption else (), clutter=clutter,
+                             clutter_fill=grey))
     if geojson:
         out.append(write_file(geojson, outline_geojson(outline)))
     if json_path:

@@ -252,3 +252,23 @@ def read_section(out_dir: str):
         raise XSectionError(f"mask.png in {out_dir} is {mask.shape[1]} x {mask.shape[0]} pixels, "
                             f"section.json says {frame.width} x {frame.height}")
     return mask, meta
+
+
+def read_clutter(out_dir: str, mask: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+    """The clutter class of a section folder (clutter and what lies beyond the cut), 0/255 on
+    the mask's grid and never on the mask: ``stage_10_clutter.png``, or where the folder has
+    no stage images (``--no-stages``) the pixels ``section.png`` shows outside ``mask.png``.
+    None when neither can be read (or ``mask`` is None and ``mask.png`` cannot be)."""
+    if mask is None:
+        mask = read_image(os.path.join(out_dir, "mask.png"), cv2.IMREAD_GRAYSCALE)
+        if mask is None:
+            return None
+    img = read_image(os.path.join(out_dir, stage_filename("clutter")), cv2.IMREAD_GRAYSCALE)
+    if img is not None and img.shape == mask.shape:
+        clutter = img > 0
+    else:
+        rgba = read_image(os.path.join(out_dir, "section.png"), cv2.IMREAD_UNCHANGED)
+        if rgba is None or rgba.shape[:2] != mask.shape or rgba.ndim != 3 or rgba.shape[2] != 4:
+            return None
+        clutter = rgba[:, :, 3] > 0
+    return np.where(clutter & (mask == 0), 255, 0).astype(np.uint8)

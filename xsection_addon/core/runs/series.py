@@ -541,8 +541,9 @@ def run_series(cloud, planes: Sequence[Tuple[str, Plane]], out_dir: str, params=
     """Cut and write a whole series into ``out_dir`` (see the module docstring).
 
     ``vectors`` = ``{"svg": bool, "dxf": bool, "scale": N, "tolerance": m,
-    "dxf_coords": ...}`` also writes ``outline.svg`` / ``outline.dxf`` into
-    every section directory.  Everything goes into a temporary directory
+    "dxf_coords": ..., "clutter": bool}`` also writes ``outline.svg`` /
+    ``outline.dxf`` into every section directory (with the clutter class in grey
+    under the poché unless ``clutter`` is False).  Everything goes into a temporary directory
     beside ``out_dir`` first and is moved into place at the end; a failure
     leaves nothing behind.
     """
@@ -623,10 +624,13 @@ def _write_vectors(res, sdir, has_bd, vec) -> dict:
     from ..drawings.vector import vectorize
     from ..drawings.writers import write_outline
     outline = vectorize(res.mask, res.frame, res.plane, vec.get("tolerance"))
+    clutter = None
+    if vec.get("clutter", True) and res.clutter is not None:
+        clutter = vectorize(res.clutter, res.frame, res.plane, vec.get("tolerance"))
     names = [n for n in ("outline.svg", "outline.dxf") if vec.get(n[-3:])]
     paths = write_outline(outline, {"parameters": res.params}, sdir,
                           svg=os.path.join(sdir, "outline.svg") if vec.get("svg") else None,
                           dxf=os.path.join(sdir, "outline.dxf") if vec.get("dxf") else None,
                           scale=float(vec.get("scale", 100.0)), dxf_coords=vec.get("dxf_coords", "both"),
-                          use_backdrop=has_bd, caption=False)
+                          use_backdrop=has_bd, caption=False, clutter=clutter)
     return dict(zip(names, paths))
