@@ -11,7 +11,9 @@ Everything here reads it back through the core, exactly as the CLI's
   the plane like the textured section;
 * :func:`export_svg`, :func:`export_dxf`, :func:`export_sheet` — the core's
   drawing writers (``drawings.writers.write_outline``, ``sheet.render_sheet``),
-  as the CLI's ``vector`` and ``sheet`` use them;
+  as the CLI's ``vector`` and ``sheet`` use them; the clutter class is drawn
+  grey under the poché when the plane's *Show Clutter* is on (the CLI's
+  ``--clutter show|hide``);
   sheets use the matplotlib the extension bundles, with the Agg backend and
   its config/cache folder in the extension's user folder (a one-line error
   says what to do where it cannot be loaded);
@@ -35,6 +37,7 @@ from typing import List, Optional
 import bpy
 import numpy as np
 
+from ..core.drawings.conventions import clutter_color
 from ..core.drawings.sheet import pick_layout
 from ..core.drawings.writers import check_sheet, write_outline
 from ..core.errors import XSectionError
@@ -76,6 +79,11 @@ class Current:
         if not np.isfinite(tolerance_px) or tolerance_px < 0:
             raise XSectionError(f"the outline tolerance must be >= 0 pixels, got {tolerance_px}")
         return vectorize(self.mask, self.frame, self.plane, tolerance_px * self.frame.pixel, min_area)
+
+    def clutter(self, outline, show: bool):
+        """The clutter class's outline (on ``outline``'s frame and tolerance) when ``show``, else None."""
+        from ..core.drawings.vector import clutter_from_section
+        return clutter_from_section(self.dir, outline, outline.tolerance) if show else None
 
     def backdrop_image(self):
         from ..core.drawings.backdrop import read_backdrop
@@ -184,32 +192,46 @@ def _drawing_outline(cur: Current, tolerance_px: float, backdrop: bool, spec: Op
     return cur.outline(tolerance_px)
 
 
+def _show_clutter(plane_obj, clutter: Optional[bool]) -> bool:
+    """Whether a drawing shows the clutter class: ``clutter``, else the plane's *Show Clutter*."""
+    return bool(plane_obj.xsection.section.show_clutter if clutter is None else clutter)
+
+
+def _clutter_note(clutter) -> str:
+    return f", clutter {len(clutter)} regions" if clutter is not None else ", clutter hidden"
+
+
 def export_svg(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
-               backdrop: bool = True, spec: Optional[dict] = None, log: Optional[Log] = None) -> str:
+               backdrop: bool = True, spec: Optional[dict] = None, log: Optional[Log] = None,
+               clutter: Optional[bool] = None) -> str:
+    """SVG of the current section; ``clutter`` None: the plane's *Show Clutter*."""
     log = log or Log()
     cur = Current(plane_obj)
     path = _out_path(filepath, ".svg", os.path.join(cur.dir, "outline.svg"))
     scale = _check_scale(scale)
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
-    out = write_outline(outline, cur.meta, cur.dir, svg=path, scale=scale, use_backdrop=backdrop)[0]
-    log.info(f"SVG {plane_obj.name} at 1:{scale:g}: {len(outline)} regions"
+    grey = cur.clutter(outline, _show_clutter(plane_obj, clutter))
+    out = write_outline(outline, cur.meta, cur.dir, svg=path, scale=scale, use_backdrop=backdrop, clutter=grey)[0]
+    log.info(f"SVG {plane_obj.name} at 1:{scale:g}: {len(outline)} regions{_clutter_note(grey)}"
              f"{', with the backdrop' if backdrop else ''} -> {out}")
     return out
 
 
 def export_dxf(context, plane_obj, filepath: str, scale: float = 100.0, tolerance_px: float = 0.5,
                dxf_coords: str = 'BOTH', backdrop: bool = True, spec: Optional[dict] = None,
-               log: Optional[Log] = None) -> str:
+               log: Optional[Log] = None, clutter: Optional[bool] = None) -> str:
+    """DXF of the current section; ``clutter`` None: the plane's *Show Clutter*."""
     log = log or Log()
     cur = Current(plane_obj)
     path = _out_path(filepath, ".dxf", os.path.join(cur.dir, "outline.dxf"))
     scale = _check_scale(scale)
     coords_mode = DXF_COORDS.get(dxf_coords, str(dxf_coords).lower())
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
+    grey = cur.clutter(outline, _show_clutter(plane_obj, clutter))
     out = write_outline(outline, cur.meta, cur.dir, dxf=path, scale=scale, dxf_coords=coords_mode,
-                        use_backdrop=backdrop)[0]
+                        use_backdrop=backdrop, clutter=grey)[0]
     log.info(f"DXF {plane_obj.name} at 1:{scale:g} ({coords_mode} coordinates): {len(outline)} regions"
-             f"{', backdrop referenced' if backdrop else ''} -> {out}")
+             f"{_clutter_note(grey)}{', backdrop referenced' if backdrop else ''} -> {out}")
     return out
 
 
@@ -252,8 +274,9 @@ def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_sc
                  paper: str = "A3", landscape: Optional[bool] = None, dpi: int = 200, title: str = "",
                  grid: bool = True, backdrop: bool = True, write_pdf: bool = True, write_png: bool = True,
                  tolerance_px: float = 0.5, spec: Optional[dict] = None,
-                 log: Optional[Log] = None) -> List[str]:
-    """A PDF and/or PNG sheet of the current section (``filepath``'s stem for both).
+                 log: Optional[Log] = None, clutter: Optional[bool] = None) -> List[str]:
+    """A PDF and/or PNG sheet of the current section (``filepath``'s stem for both), its
+    clutter class grey under the poché when ``clutter`` (None: the plane's *Show Clutter*).
 
     ``fit_scale``: the largest standard scale at which the drawing (and its backdrop)
     fits the paper, else ``scale`` (drawn cropped, with a warning, when it does not
@@ -270,11 +293,13 @@ def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_sc
     need_matplotlib()
     outline = _drawing_outline(cur, tolerance_px, backdrop, spec, log)
     bd = cur.backdrop_image() if backdrop else None
+    grey = cur.clutter(outline, _show_clutter(plane_obj, clutter))
     scale, landscape = pick_layout("fit" if fit_scale else _check_scale(scale), outline, paper, landscape, bd)
     res = sh.render_sheet(outline, cur.meta, pdf=stem + ".pdf" if write_pdf else None,
                           png=stem + ".png" if write_png else None, paper=paper, landscape=landscape,
                           scale=scale, backdrop=bd, backdrop_info=cur.backdrop_info() if bd is not None else None,
-                          grid=grid, title=title or None, dpi=dpi, fill=cur.fill)
+                          grid=grid, title=title or None, dpi=dpi, fill=cur.fill, clutter=grey,
+                          clutter_fill=clutter_color(cur.meta))
     for w in res.warnings:
         log.warning(w)
     log.info(f"sheet {plane_obj.name}: {res.paper} at 1:{res.scale:g}"
@@ -433,6 +458,9 @@ def place_series(context, plane_obj, cloud_obj, res) -> list:
         obj = section_mod.image_object(name + " (new)", plane_obj, cloud_obj, plane, frame, image, 'SERIES',
                                        meta.get("parameters", {}).get("color", "#1e1e1e"), collection=coll)
         obj["xsection_section_json"] = os.path.join(d, "section.json")
+        obj["xsection_color"] = str(meta.get("parameters", {}).get("color", "#1e1e1e"))
+        obj[section_mod.FULL_IMAGE_KEY] = image
+        section_mod.set_show_clutter(obj, plane_obj.xsection.section.show_clutter)
         built.append((obj, name))
     if old is not None:             # the new series is complete: now the old one goes
         for ob in list(old.objects):

@@ -594,9 +594,15 @@ class _DrawingOptions:
     depth_limit: FloatProperty(name="Depth Limit", default=10.0, min=0.01, unit='LENGTH',
                                description="Backdrop: points up to this far behind the plane")
     shade: EnumProperty(name="Shading", items=SHADES, default='DEPTH')
+    clutter: BoolProperty(name="Clutter", default=True,
+                          description="Draw the clutter class (clutter and what lies beyond the cut) light grey "
+                                      "under the poché (default: the plane's Show Clutter)")
 
     def plane_obj(self, context):
         return xscene.find_plane(context, self.plane)
+
+    def show_clutter(self, plane_obj) -> bool:
+        return bool(self.option("clutter", plane_obj.xsection.section.show_clutter))
 
     def settings(self, plane_obj):
         d = plane_obj.xsection.drawing
@@ -636,7 +642,8 @@ class XSECTION_OT_export_svg(_DrawingOptions, _XSOperator, Operator, ExportHelpe
     def run(self, context, log, progress):
         plane_obj = self.plane_obj(context)
         scale, tol, bd, spec = self.settings(plane_obj)
-        draw_mod.export_svg(context, plane_obj, self.filepath, scale, tol, bd, spec, log=log)
+        draw_mod.export_svg(context, plane_obj, self.filepath, scale, tol, bd, spec, log=log,
+                            clutter=self.show_clutter(plane_obj))
 
 
 class XSECTION_OT_export_dxf(_DrawingOptions, _XSOperator, Operator, ExportHelper):
@@ -655,7 +662,8 @@ class XSECTION_OT_export_dxf(_DrawingOptions, _XSOperator, Operator, ExportHelpe
         plane_obj = self.plane_obj(context)
         scale, tol, bd, spec = self.settings(plane_obj)
         draw_mod.export_dxf(context, plane_obj, self.filepath, scale, tol,
-                            self.option("dxf_coords", plane_obj.xsection.drawing.dxf_coords), bd, spec, log=log)
+                            self.option("dxf_coords", plane_obj.xsection.drawing.dxf_coords), bd, spec, log=log,
+                            clutter=self.show_clutter(plane_obj))
 
 
 class XSECTION_OT_export_sheet(_DrawingOptions, _XSOperator, Operator, ExportHelper):
@@ -689,7 +697,8 @@ class XSECTION_OT_export_sheet(_DrawingOptions, _XSOperator, Operator, ExportHel
         draw_mod.export_sheet(context, plane_obj, self.filepath, scale, fit,
                               self.option("paper", d.paper), self.option("landscape", LANDSCAPE[d.orientation]),
                               self.option("dpi", d.dpi), self.option("title", d.title),
-                              self.option("grid", d.grid), bd, self.write_pdf, self.write_png, tol, spec, log=log)
+                              self.option("grid", d.grid), bd, self.write_pdf, self.write_png, tol, spec, log=log,
+                              clutter=self.show_clutter(plane_obj))
 
 
 class XSECTION_OT_backdrop(_XSOperator, Operator):

@@ -110,6 +110,13 @@ def _thickness_update(self, context):
         nodes.set_inputs(cloud, Thickness=float(self.thickness))
 
 
+def _show_clutter_update(self, context):
+    plane = self.id_data
+    if isinstance(plane, bpy.types.Object) and plane.xsection.role == 'PLANE':
+        from . import section
+        section.apply_show_clutter(plane)
+
+
 class XSECTION_PG_cloud(PropertyGroup):
     point_radius: FloatProperty(
         name="Point Radius", description="Radius of the points in the viewport and in renders",
@@ -273,6 +280,11 @@ class XSECTION_PG_section(PropertyGroup):
                              description="Pack the section image into the .blend")
     show_cut: BoolProperty(name="Show Cut Model", default=True,
                            description="After sectioning, show only the points behind the plane")
+    show_clutter: BoolProperty(
+        name="Show Clutter", default=True, update=_show_clutter_update,
+        description="Show the clutter class (furniture, vegetation, cars, what lies beyond the cut: grey in "
+                    "section.png) on the section at the cut, in renders and in the SVG / DXF / sheet exports; "
+                    "applies at once, without sectioning again")
     cloud: PointerProperty(name="Cloud", type=bpy.types.Object, poll=_is_cloud)
     camera: PointerProperty(name="Section Camera", type=bpy.types.Object)
     section_object: PointerProperty(name="Section", type=bpy.types.Object)

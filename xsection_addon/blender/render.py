@@ -99,10 +99,11 @@ def poche_color(scene, luminance: float):
     return POCHE_RED if luminance < DARK_POINTS else POCHE_DARK
 
 
-def render_texture(section_png: str, mask_png: str, poche, outline) -> np.ndarray:
+def render_texture(section_png: str, mask_png: str, poche, outline, clutter: bool = True) -> np.ndarray:
     """(H, W, 4) uint8 of the section for a render: the poché class (``mask.png``) in
     ``poche`` (sRGB 0..1), its boundary pixels in ``outline`` (None: none), every other
-    visible pixel of ``section.png`` (a class the pipeline may add, such as clutter) kept."""
+    visible pixel of ``section.png`` (a class the pipeline may add, such as clutter) kept,
+    or with ``clutter`` False made transparent (the plane's *Show Clutter* off)."""
     import cv2
     from ..core.analysis.evaluate import boundary
     rgba = cv2.imread(section_png, cv2.IMREAD_UNCHANGED)
@@ -115,6 +116,8 @@ def render_texture(section_png: str, mask_png: str, poche, outline) -> np.ndarra
         rgba = cv2.cvtColor(rgba, cv2.COLOR_BGR2BGRA)
     out = rgba[:, :, [2, 1, 0, 3]].copy()                   # RGBA
     m = mask > 0
+    if not clutter:
+        out[~m] = 0
     out[m, :3] = np.rint(np.asarray(poche, float)[:3] * 255).astype(np.uint8)
     out[m, 3] = 255
     if outline is not None:
@@ -138,7 +141,8 @@ def _render_poche(scene, plane_obj, section_obj, cloud_obj, n, keep: _Restore, l
     poche = poche_color(scene, lum)
     ps = scene.xsection
     outline = tuple(ps.render_outline_color) if ps.render_outline else None
-    img = image_from_rgba(f"XS Render {section_obj.name}", render_texture(sec_png, mask_png, poche, outline))
+    show = bool(plane_obj.xsection.section.show_clutter)
+    img = image_from_rgba(f"XS Render {section_obj.name}", render_texture(sec_png, mask_png, poche, outline, show))
     for nd in tex:
         keep.set(nd, "image", img)
     lin = srgb_to_linear(poche)

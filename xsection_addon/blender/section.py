@@ -13,6 +13,12 @@
 3. :func:`core.io.export.write_section` writes the CLI's files;
 4. the filled section comes back as a plane mesh textured with
    ``section.png`` (alpha), exactly at the cut, parented to the plane object.
+
+*Show Clutter* (the plane's ``show_clutter``) switches the section's clutter class
+(the grey of ``section.png``) on and off at once, without sectioning again: the
+quad keeps ``section.png`` as its image (``obj["xsection_image"]``) and, while the
+switch is off, shows a packed copy without the clutter pixels
+(:func:`set_show_clutter`).
 """
 from __future__ import annotations
 
@@ -319,14 +325,108 @@ def image_object(name: str, plane_obj, cloud_obj, plane: Plane, frame, image, ro
     return obj
 
 
+# -- the clutter class on and off ---------------------------------------------------------------
+#: the object's own image (section.png) and, while its clutter is hidden, the copy shown
+FULL_IMAGE_KEY, HIDDEN_IMAGE_KEY = "xsection_image", "xsection_image_no_clutter"
+NO_CLUTTER = " (no clutter)"
+
+
+def _textures(obj) -> list:
+    mats = [m for m in getattr(obj.data, "materials", []) if m is not None and m.node_tree is not None]
+    return [nd for m in mats for nd in m.node_tree.nodes if nd.type == 'TEX_IMAGE']
+
+
+def _own_images(obj) -> list:
+    """The images an image quad uses: its textures' and the two it keeps (see :func:`set_show_clutter`)."""
+    imgs = [nd.image for nd in _textures(obj) if nd.image is not None] if obj.data is not None else []
+    for key in (FULL_IMAGE_KEY, HIDDEN_IMAGE_KEY):
+        im = obj.get(key)
+        if isinstance(im, bpy.types.Image) and im not in imgs:
+            imgs.append(im)
+    return imgs
+
+
+def without_clutter(rgba: np.ndarray, folder: str, poche_hex: str) -> np.ndarray:
+    """(H, W, 4) uint8 RGBA of a section image (row 0 at the top) with its clutter class
+    transparent: the clutter of the section folder (``core.io.export.read_clutter``), or
+    where the folder cannot be read every pixel not of the poché colour ``poche_hex``."""
+    from ..core.io.export import read_clutter
+    clutter = read_clutter(folder) if folder else None
+    if clutter is None or clutter.shape != rgba.shape[:2]:
+        c = poche_hex.lstrip("#")
+        poche = np.array([int(c[i:i + 2], 16) for i in (0, 2, 4)], np.int16)
+        clutter = (rgba[:, :, 3] > 0) & np.any(np.abs(rgba[:, :, :3].astype(np.int16) - poche) > 1, axis=2)
+    out = rgba.copy()
+    out[clutter > 0] = 0
+    return out
+
+
+def image_rgba(image) -> np.ndarray:
+    """(H, W, 4) uint8 of a byte image's pixels, row 0 at the top (as the PNG)."""
+    w, h = image.size
+    px = np.empty(w * h * 4, np.float32)
+    image.pixels.foreach_get(px)
+    return np.rint(px.reshape(h, w, 4)[::-1] * 255).astype(np.uint8)
+
+
+def set_show_clutter(obj, show: bool) -> bool:
+    """Show or hide the clutter class on an image quad made from ``section.png`` (a section or a
+    series section) at once: its textures get back ``section.png`` (kept as
+    ``obj["xsection_image"]``), or a packed copy without the clutter pixels, made once and
+    kept (``obj["xsection_image_no_clutter"]``).  False when ``obj`` is no such quad."""
+    if obj is None or obj.data is None or obj.xsection.role not in ('SECTION', 'SERIES'):
+        return False
+    tex = _textures(obj)
+    full = obj.get(FULL_IMAGE_KEY)
+    if not isinstance(full, bpy.types.Image):
+        full = next((nd.image for nd in tex if nd.image is not None), None)
+        if full is None:
+            return False
+        obj[FULL_IMAGE_KEY] = full
+    want = full
+    if not show:
+        want = obj.get(HIDDEN_IMAGE_KEY)
+        if not isinstance(want, bpy.types.Image) or tuple(want.size) != tuple(full.size):
+            folder = os.path.dirname(str(obj.get("xsection_section_json", "")))
+            rgba = None
+            png = os.path.join(folder, "section.png") if folder else ""
+            if png and os.path.isfile(png):
+                from ..core.io.export import read_image
+                bgra = read_image(png)
+                if bgra is not None and bgra.ndim == 3 and bgra.shape[2] == 4 and \
+                        bgra.shape[1::-1] == tuple(full.size):
+                    rgba = bgra[:, :, [2, 1, 0, 3]]
+            if rgba is None:                       # the folder is gone: the image's own pixels
+                if 0 in tuple(full.size):          # ... and the image with it (not packed): nothing to show
+                    return False
+                rgba = image_rgba(full)
+            want = image_from_rgba(full.name + NO_CLUTTER,
+                                   without_clutter(rgba, folder, str(obj.get("xsection_color", "#1e1e1e"))))
+            obj[HIDDEN_IMAGE_KEY] = want
+    for nd in tex:
+        if nd.image != want:
+            nd.image = want
+    return True
+
+
+def apply_show_clutter(plane_obj) -> int:
+    """The plane's *Show Clutter* on its section and its series sections; how many were set."""
+    show = bool(plane_obj.xsection.section.show_clutter)
+    objs = [plane_obj.xsection.section.section_object] + [o for o in plane_obj.children
+                                                          if o.xsection.role == 'SERIES']
+    done = 0
+    for obj in dict.fromkeys(o for o in objs if o is not None):
+        done += set_show_clutter(obj, show)
+    return done
+
+
 def remove_with_data(obj) -> None:
     """Remove an object with its mesh/curve, materials and images when nothing else uses them."""
     if obj is None or obj.name not in bpy.data.objects:
         return
     data = obj.data
     mats = [m for m in getattr(data, "materials", []) if m is not None] if data is not None else []
-    imgs = [n.image for m in mats if m.node_tree for n in m.node_tree.nodes
-            if n.type == 'TEX_IMAGE' and n.image is not None]
+    imgs = _own_images(obj)
     bpy.data.objects.remove(obj, do_unlink=True)
     if data is not None and data.users == 0:
         if isinstance(data, bpy.types.Mesh):
@@ -350,6 +450,9 @@ def place_section(plane_obj, cloud_obj, result: SectionResult, png_path: str, pa
     obj = image_object(name + " (new)", plane_obj, cloud_obj, result.plane, result.frame, image, 'SECTION',
                        result.params.get("color", "#1e1e1e"))
     obj["xsection_section_json"] = os.path.join(os.path.dirname(png_path), "section.json")
+    obj["xsection_color"] = str(result.params.get("color", "#1e1e1e"))
+    obj[FULL_IMAGE_KEY] = image
+    set_show_clutter(obj, s.show_clutter)
     swap_in(old, obj, name)
     s.section_object = obj
     return obj
@@ -360,14 +463,12 @@ def swap_in(old, new, name: str) -> None:
     its data, material and image the name ``name``."""
     if old is not None and old.name in bpy.data.objects and old != new:
         remove_with_data(old)
-    ids = [new, new.data]
-    for m in getattr(new.data, "materials", []):
-        if m is not None:
-            ids.append(m)
-            if m.node_tree:
-                ids += [n.image for n in m.node_tree.nodes if n.type == 'TEX_IMAGE' and n.image is not None]
+    ids = [new, new.data] + [m for m in getattr(new.data, "materials", []) if m is not None]
     for idb in ids:
         idb.name = name
+    hidden = new.get(HIDDEN_IMAGE_KEY)
+    for im in _own_images(new):
+        im.name = name + NO_CLUTTER if im == hidden else name
 
 
 _CAMERA_FIELDS = ("type", "sensor_fit", "ortho_scale", "shift_x", "shift_y", "clip_start", "clip_end")

@@ -104,7 +104,7 @@ class XSECTION_PT_cloud(_SectionTab, Panel):
 #: section parameters the plane panel lays out itself; every other one follows them
 LAID_OUT = ("thickness", "pixel", "k", "depth", "extra_closing", "auto", "fill_rule", "max_wall", "leak_gap",
             "max_hole_area", "denoise_area", "thesis_erosion", "ground", "ground_gap", "subpixel", "margin",
-            "color")
+            "color", "clutter_color")
 
 
 def more_params(params_cls=None):
@@ -156,7 +156,10 @@ class XSECTION_PT_plane(_SectionTab, Panel):
             col = layout.column(align=True)
             for name in more:
                 col.prop(s, name)
-        layout.prop(s, "color")
+        col = layout.column(align=True)
+        col.prop(s, "color")
+        col.prop(s, "clutter_color")
+        col.prop(s, "show_clutter")
         layout.prop(s, "method")
         layout.prop(s, "directory")
         row = layout.row()

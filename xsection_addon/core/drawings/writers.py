@@ -30,16 +30,6 @@ from .vector import Outline
 DPI_RANGE = (50, 1200)
 
 
-def show_clutter(mode) -> bool:
-    """``--clutter show|hide`` (or a bool) as a bool; one-line error on anything else."""
-    if isinstance(mode, bool):
-        return mode
-    m = str(mode).strip().lower()
-    if m not in dw.CLUTTER_MODES:
-        raise XSectionError(f"--clutter must be show or hide, got '{mode}'")
-    return m == "show"
-
-
 def check_sheet(paper: str, dpi: int) -> None:
     dw.paper_size(paper)
     if dpi < DPI_RANGE[0] or dpi > DPI_RANGE[1]:
