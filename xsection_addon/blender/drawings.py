@@ -37,7 +37,7 @@ from typing import List, Optional
 import bpy
 import numpy as np
 
-from ..core.drawings.conventions import clutter_color
+from ..core.drawings.conventions import CLUTTER_FILL, clutter_color
 from ..core.drawings.sheet import pick_layout
 from ..core.drawings.writers import check_sheet, write_outline
 from ..core.errors import XSectionError
@@ -299,7 +299,7 @@ def export_sheet(context, plane_obj, filepath: str, scale: float = 100.0, fit_sc
                           png=stem + ".png" if write_png else None, paper=paper, landscape=landscape,
                           scale=scale, backdrop=bd, backdrop_info=cur.backdrop_info() if bd is not None else None,
                           grid=grid, title=title or None, dpi=dpi, fill=cur.fill, clutter=grey,
-                          clutter_fill=clutter_color(cur.meta))
+                          clutter_fill=clutter_color(cur.meta) if grey is not None else CLUTTER_FILL)
     for w in res.warnings:
         log.warning(w)
     log.info(f"sheet {plane_obj.name}: {res.paper} at 1:{res.scale:g}"

@@ -120,7 +120,8 @@ def cmd_vector(a) -> int:
         svg, dxf = os.path.join(a.section, "outline.svg"), os.path.join(a.section, "outline.dxf")
     files = write_outline(outline, meta, a.section, svg, dxf, a.geojson, a.json, scale, a.dxf_coords,
                           use_backdrop=not a.no_backdrop,
-                          clutter=_section_clutter(a, a.section, outline, a.tolerance, a.min_area))
+                          clutter=_section_clutter(a, a.section, outline, a.tolerance, a.min_area)
+                          if (svg or dxf) else None)
     _say(a, f"outline: {len(outline)} regions, {outline.hole_count} holes, {outline.vertex_count} vertices, "
             f"{outline.area:.2f} m² (pixels {outline.pixel_area:.2f} m², tolerance {outline.tolerance * 1000:g} mm) "
             f"-> {', '.join(files)} ({time.perf_counter() - t0:.2f} s)")
@@ -149,7 +150,7 @@ def cmd_sheet(a) -> int:
     from ..core.drawings.sheet import render_sheet
     from ..core.drawings.vector import outline_from_section
     from ..core.drawings.sheet import pick_layout
-    from ..core.drawings.conventions import clutter_color
+    from ..core.drawings.conventions import CLUTTER_FILL, clutter_color
     from ..core.drawings.writers import check_sheet
     from ..core.io.outdir import transaction
     check_sheet(a.paper, a.dpi)
@@ -168,7 +169,7 @@ def cmd_sheet(a) -> int:
                            backdrop=bd, backdrop_info=read_backdrop_info(a.section) if bd is not None else None,
                            grid=not a.no_grid, title=a.title, dpi=a.dpi,
                            fill=meta.get("parameters", {}).get("color", "#1e1e1e"),
-                           clutter=clutter, clutter_fill=clutter_color(meta))
+                           clutter=clutter, clutter_fill=clutter_color(meta) if clutter is not None else CLUTTER_FILL)
     warn(a, res.warnings)
     _say(a, f"sheet {res.paper} at 1:{res.scale:g}{_FITTED if fitted else ''} -> {', '.join(res.files)} "
             f"({time.perf_counter() - t0:.2f} s)")
@@ -273,7 +274,8 @@ def register(sub) -> None:
     p = sub.add_parser("vector", help="section outlines as true-scale SVG / DXF / GeoJSON / JSON")
     p.add_argument("section", help="section directory (mask.png + section.json)")
     p.add_argument("--svg", metavar="PATH", help="SVG at true scale (1 unit = 1 mm on paper)")
-    p.add_argument("--dxf", metavar="PATH", help="DXF in metres, layers SECTION_POCHE/SECTION_OUTLINE/BACKDROP/ANNOTATION (and CLUTTER)")
+    p.add_argument("--dxf", metavar="PATH",
+                   help="DXF in metres, layers SECTION_POCHE/SECTION_OUTLINE/BACKDROP/ANNOTATION (and CLUTTER)")
     p.add_argument("--geojson", metavar="PATH", help="GeoJSON polygons in world x, y (plans only)")
     p.add_argument("--json", metavar="PATH", help="rings in plane metres and world coordinates")
     _scale_arg(p)
