@@ -409,8 +409,15 @@ def main(argv=None):
             del CONFIGS[name]
     for item in a.set:
         key, val = item.split("=", 1)
+        default = getattr(SectionParams(), key)
+        if isinstance(default, bool):
+            if val.strip().lower() not in ("1", "0", "true", "false", "on", "off", "yes", "no"):
+                ap.error(f"--set {key}: a switch takes true or false, not {val!r}")
+            value = val.strip().lower() in ("1", "true", "on", "yes")
+        else:
+            value = type(default if default is not None else 0.0)(val)
         for kw in CONFIGS.values():
-            kw[key] = type(getattr(SectionParams(), key) if getattr(SectionParams(), key) is not None else 0.0)(val)
+            kw[key] = value
     if (a.set or len(CONFIGS) < 3) and not a.no_doc:
         print("experiment run: docs/benchmarks.md is left alone")
         a.no_doc = True

@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from .evidence import Evidence
-from .lines import line_like, line_pixels, straight_lines
+from .lines import PixelNormals, line_like, line_pixels, straight_lines
 
 #: window (m) of the raw pixels' majority vote, and of the foliage vote
 SMOOTH, FOLIAGE_SMOOTH = 0.10, 0.20
@@ -119,11 +119,11 @@ def _line_pieces(raw, lines, fabric, through, pixel) -> np.ndarray:
     return (fabric | good[lab]) & ~bad[lab]
 
 
-def _foliage(raw, closed, lines, fabric, ev: Evidence, pixel, vertical) -> np.ndarray:
+def _foliage(raw, closed, lines, fabric, ev: Evidence, pixel, vertical, normals=None) -> np.ndarray:
     """Fabric pixels that are foliage (or other volumetric clutter)."""
     scatter = ev.scatter if ev.scatter is not None else np.full(raw.shape, -1.0, np.float32)
     if vertical or ev.continuity is None:
-        return fabric & ~line_like(fabric, pixel) & (scatter >= SCATTERED_TEXTURE)
+        return fabric & ~line_like(fabric, pixel, normals=normals) & (scatter >= SCATTERED_TEXTURE)
     cont = ev.continuity
     loose = raw & (cont < CONTINUOUS) & (scatter >= SCATTERED)
     loose_share = _share(loose, raw, FOLIAGE_SMOOTH, pixel)
@@ -169,20 +169,21 @@ def _beyond(raw, closed, at_plane, level, pixel) -> np.ndarray:
 
 
 def classify(raw: np.ndarray, closed: np.ndarray, ev: Optional[Evidence], pixel: float,
-             vertical: bool) -> tuple:
-    """``(fabric, clutter)``: two 0/255 images that split the closed raster."""
+             vertical: bool, normals: Optional[PixelNormals] = None) -> tuple:
+    """``(fabric, clutter)``: two 0/255 images that split the closed raster (the traces'
+    orientation from the points' ``normals`` where they have them)."""
     c = closed > 0
     if ev is None:
         return closed.copy(), np.zeros_like(closed)
     r = raw > 0
-    lines = line_pixels(c, pixel)
+    lines = line_pixels(c, pixel, normals)
     if ev.through is not None and not vertical:
         fabric = _majority(r, c, ev.through, pixel)
         fabric = _line_pieces(r, lines, fabric, ev.through, pixel)
         fabric &= ~_mostly(r, c, ~ev.through, STANDALONE)
     else:
         fabric = c.copy()
-    fabric &= ~_foliage(r, c, lines, fabric, ev, pixel, vertical)
+    fabric &= ~_foliage(r, c, lines, fabric, ev, pixel, vertical, normals)
     rad = max(2, int(round(CORNER / pixel)))
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rad + 1, 2 * rad + 1))
     fabric = c & (cv2.morphologyEx(fabric.astype(np.uint8), cv2.MORPH_CLOSE, ker) > 0)

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from .fill import FREE_MIN_WIDTH
-from .lines import Orientation
+from .lines import Orientation, PixelNormals
 
 MIN_COHERENCE, MAX_ANGLE, WITNESS_SHARE, AGREE, MIN_ELONGATION = 0.7, 25.0, 0.25, 3, 1.5
 #: the orientation's smoothing radius (m)
@@ -71,15 +71,16 @@ def _walk(F, ys, xs, dx, dy, free, smax):
 
 
 def pair_cavities(fabric: np.ndarray, pixel: float, max_wall: float,
-                  free: Optional[np.ndarray] = None) -> np.ndarray:
-    """Cavity strokes between facing-away face pairs of ``fabric`` (bool image)."""
+                  free: Optional[np.ndarray] = None, normals: Optional[PixelNormals] = None) -> np.ndarray:
+    """Cavity strokes between facing-away face pairs of ``fabric`` (bool image); the faces'
+    orientation from the points' ``normals`` where they have them."""
     F = fabric > 0
     h, w = F.shape
     out = np.zeros((h, w), bool)
     ys, xs = np.nonzero(F)
     if not len(ys):
         return out
-    orient = Orientation(F, pixel, RADIUS)
+    orient = Orientation(F, pixel, RADIUS, normals)
     nx, ny, coh = orient.at(ys, xs)
     keep = coh >= MIN_COHERENCE
     ys, xs, nx, ny = ys[keep], xs[keep], nx[keep], ny[keep]
@@ -168,7 +169,7 @@ def _elongated(strokes, dsum):
 
 
 def hidden_faces(solid: np.ndarray, clutter: np.ndarray, free: Optional[np.ndarray], pixel: float,
-                 max_wall: float, reach: float) -> np.ndarray:
+                 max_wall: float, reach: float, normals: Optional[PixelNormals] = None) -> np.ndarray:
     """The cores of walls whose face on one side is hidden behind clutter in the slab (a
     cupboard, a bookcase, a parked car against the wall): stroke pixels.
 
@@ -180,7 +181,8 @@ def hidden_faces(solid: np.ndarray, clutter: np.ndarray, free: Optional[np.ndarr
     takes the thickness the solid has across it on that side at the nearest places along
     the line where it is thicker, within ``reach`` metres, on *both* sides (a hidden stretch
     between two seen ones, or one that ends at a wall across: a run there at least as long),
-    and is drawn that thick — through pixels where no free space was seen only.
+    and is drawn that thick — through pixels where no free space was seen only.  The line's
+    orientation comes from the points' ``normals`` where they have them.
     """
     F = solid > 0
     C = clutter > 0
@@ -192,7 +194,7 @@ def hidden_faces(solid: np.ndarray, clutter: np.ndarray, free: Optional[np.ndarr
     ys, xs = np.nonzero(F & (cv2.erode(F.view(np.uint8), np.ones((3, 3), np.uint8)) == 0) & near_c)
     if not len(ys):
         return out
-    nx, ny, coh = Orientation(F, pixel, RADIUS).at(ys, xs)
+    nx, ny, coh = Orientation(F, pixel, RADIUS, normals).at(ys, xs)
     keep = coh >= MIN_COHERENCE
     ys, xs, nx, ny = ys[keep], xs[keep], nx[keep], ny[keep]
     walk = _Walk(F, wmax)

@@ -134,6 +134,9 @@ class SectionParams:
                                 "points around the slab; clutter is drawn grey, never as poché", group=HOLES,
                           off_help="draw everything the slab holds as fabric, and read no points around the "
                                    "slab (no free-space veto, no thick wall cores)")
+    normals: bool = param(True, "orient the traces by the points' normals where the file has them (else by "
+                                "the raster's structure tensor)", group=HOLES,
+                          off_help="orient the traces by the raster alone, even where the points have normals")
     denoise_area: float = param(0.01, "remove specks below this area", group=POST, unit="m²", min=0.0,
                                 max=1e6, precision=4, zero_off=True)
     thesis_erosion: bool = param(False, "denoise by one erosion of depth 1 instead of removing specks by area",

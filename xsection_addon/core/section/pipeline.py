@@ -47,6 +47,7 @@ from . import evidence as evidence_mod
 from .bridges import bridges, drop_invented_holes, supported
 from .bridges import draw as draw_segments
 from .classify import classify
+from .lines import PixelNormals
 from .evidence import Evidence
 from .fill import context_fill, fill_holes, find_holes, thick_cavities, veto_free
 from .morphology import dilate, erode, extra_closing
@@ -138,6 +139,8 @@ class SlabRaster:
     neighbours: Optional[Callable[[], Sequence[np.ndarray]]] = None
     #: what the points around the slab show (fabric or clutter, free space), or None
     evidence: Optional[Evidence] = None
+    #: per-pixel sums of the slab points' normals (the traces' orientation), or None
+    normals: Optional[PixelNormals] = None
 
 
 @dataclass
@@ -171,8 +174,10 @@ class _Clock:
 class _Stages:
     """The stage images of one raster (by name, in order), their statistics and timings."""
 
-    def __init__(self, raw: np.ndarray, frame: Frame, params: SectionParams, timings: dict):
+    def __init__(self, raw: np.ndarray, frame: Frame, params: SectionParams, timings: dict,
+                 normals: Optional[PixelNormals] = None):
         self.frame, self.p, self.params = frame, frame.pixel, params
+        self.normals = normals if params.normals else None
         self.images: "OrderedDict[str, np.ndarray]" = OrderedDict(raw=raw)
         self.stats: dict = {}
         self.clock = _Clock(timings)
@@ -191,7 +196,7 @@ class _Stages:
     def classify(self, closed: np.ndarray, evidence: Optional[Evidence], vertical: bool) -> np.ndarray:
         """Stage 4: the closed pixels that are fabric; the rest is clutter (kept for stage 10)."""
         ev = evidence if self.params.clutter else None
-        fabric, self.clutter = classify(self.images["raw"], closed, ev, self.p, vertical)
+        fabric, self.clutter = classify(self.images["raw"], closed, ev, self.p, vertical, self.normals)
         self.images["fabric"] = fabric
         self.free = ev.free if ev is not None else None
         if ev is not None:
@@ -205,7 +210,7 @@ class _Stages:
             # the face-pair cavities need the fabric only: found while the outline is completed
             pairs = None
             if self.params.fill_rule == "inscribed":
-                pairs = pool.submit(pair_cavities, fabric, self.p, self.params.max_wall, self.free)
+                pairs = pool.submit(pair_cavities, fabric, self.p, self.params.max_wall, self.free, self.normals)
             return self._fill(fabric, context, pairs)
 
     def _fill(self, fabric: np.ndarray, context, pairs_job) -> np.ndarray:
@@ -238,7 +243,7 @@ class _Stages:
             stats["face_pair_m2"] = round(float(np.count_nonzero(pairs & (holes == 0))) * p * p, 4)
             holes = np.where(pairs, 255, holes).astype(np.uint8)
             hidden = hidden_faces(np.maximum(fabric, holes), self.clutter, self.free, p, params.max_wall,
-                                  params.bridge_gap)
+                                  params.bridge_gap, self.normals)
             stats["hidden_face_m2"] = round(float(np.count_nonzero(hidden & (holes == 0))) * p * p, 4)
             holes = np.where(hidden, 255, holes).astype(np.uint8)
         self.images["holes"] = holes
@@ -349,7 +354,7 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
                    vertical: bool, pixel_stats: Optional[PixelStats] = None,
                    timings: Optional[dict] = None, thickness: Optional[float] = None,
                    context: Optional[Callable[[], Sequence[np.ndarray]]] = None,
-                   evidence: Optional[Evidence] = None):
+                   evidence: Optional[Evidence] = None, normals: Optional[PixelNormals] = None):
     """Stages 2–10 on a raw 0/255 raster.  Returns ``(stages, stats)``.
 
     ``pixel_stats`` (per-pixel sums of the points behind ``raw``, see
@@ -360,9 +365,11 @@ def process_raster(raw: np.ndarray, frame: Frame, k: int, n: int, params: Sectio
     behind this one; it is called only when outlines stay broken (see
     :func:`~xsection_addon.core.section.fill.context_fill`).  ``evidence`` (what
     the points around the slab show) tells fabric from clutter; without it every
-    closed pixel is fabric.
+    closed pixel is fabric.  ``normals`` (per-pixel sums of the slab points' normals,
+    :class:`~xsection_addon.core.section.lines.PixelNormals`) orient the traces where the
+    points have them (``params.normals``); without them the raster's structure tensor does.
     """
-    st = _Stages(raw, frame, params, {} if timings is None else timings)
+    st = _Stages(raw, frame, params, {} if timings is None else timings, normals)
     closed = st.close(k, n)
     fabric = st.classify(closed, evidence, vertical)
     filled = st.fill(fabric, context)
@@ -442,6 +449,20 @@ def _neighbours(src, plane: Plane, frame: Frame, params: SectionParams):
     return neighbours
 
 
+def slab_normals(src: CloudSource, slab: Slab, frame: Frame, step: int = 2_000_000) -> Optional[PixelNormals]:
+    """The per-pixel sums of the normals of the slab's points (the core, not the evidence
+    window), read from ``src`` in chunks of ``step`` points (memory: the frame's pixels and a
+    chunk, not the slab); None when the slab's points are unknown or none has a normal."""
+    if slab.index is None or not len(slab):
+        return None
+    total = PixelNormals.empty(frame.shape)
+    for s0 in range(0, len(slab), step):
+        sl = slice(s0, s0 + step)
+        total.add(PixelNormals.from_points(frame, slab.plane, slab.u[sl], slab.v[sl],
+                                           src.attribute("normal", slab.index[sl])))
+    return total if total.count.any() else None
+
+
 def rasterize_slab(req: SectionRequest) -> SlabRaster:
     """Stage 1 from the cloud: the slab, its frame, the raw raster, ``--auto``, and the
     points reduced to per-pixel sums (then let go: memory is the slab, once)."""
@@ -461,10 +482,14 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
     query = SlabWindow(req.plane, -thickness / 2.0 - below, thickness / 2.0 + above,
                        core=(-thickness / 2.0, thickness / 2.0) if thinning else None, thin=thinning)
     window = thin_beyond(src.select(query, progress=lambda f, m: say(0.05 + 0.45 * f, m)), query)
-    window.index = None         # which points of the file: not needed here (memory on huge slabs)
+    # which points of the file: needed only for the slab's normals (memory on huge slabs)
+    with_normals = params.normals and "normal" in src.attribute_names()
+    if not with_normals:
+        window.index = None
     slab = window
     if below or above:
         slab = window.subset(np.abs(window.d) <= thickness / 2.0, -thickness / 2.0, thickness / 2.0)
+        window.index = None
     clock.lap("slab")
     warnings: List[str] = []
     if slab.nonfinite:
@@ -481,6 +506,10 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
         k, n, auto_info = choice.k, choice.n, choice.to_dict()
         warnings.extend(choice.warnings)
         clock.lap("auto")
+    normals = None
+    if with_normals:
+        normals = slab_normals(src, slab, frame)
+        clock.lap("normals")
     evidence = None
     if params.clutter:
         say(0.55, "reading the points around the slab")
@@ -509,7 +538,8 @@ def rasterize_slab(req: SectionRequest) -> SlabRaster:
     eff = SectionParams(**{**params.as_dict(), "thickness": thickness, "k": k, "depth": n})
     return SlabRaster(frame, raw, pixel_stats, thickness, k, n, points, source, outside, slab.nonfinite,
                       auto_info, {"raster": label} if label else {}, warnings, timings,
-                      _neighbours(src, req.plane, frame, eff) if req.context_fill else None, evidence)
+                      _neighbours(src, req.plane, frame, eff) if req.context_fill else None, evidence,
+                      normals)
 
 
 # -- the one orchestration ---------------------------------------------------------------------
@@ -522,7 +552,7 @@ def section(req: SectionRequest) -> SectionResult:
     context = r.neighbours if (eff.context and req.context_fill) else None
     stages, stats = process_raster(r.raw, r.frame, r.k, r.n, eff, req.plane.is_vertical, r.pixel_stats,
                                    timings=r.timings, thickness=r.thickness, context=context,
-                                   evidence=r.evidence)
+                                   evidence=r.evidence, normals=r.normals)
     if eff.clutter and r.evidence is None:
         r.warnings.append("clutter was not told from fabric: no points around the slab were available")
     share = stats.get("one_sided_evidence_share", 0.0)
