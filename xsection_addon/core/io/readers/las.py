@@ -22,7 +22,8 @@
 
 Attributes: ``rgb`` (uint8; 16-bit LAS colours are scaled down when the
 first block holds values above 255), ``intensity`` and ``classification``
-(float32), and extra-bytes dimensions by their lower-cased names.
+(float32), ``normal`` (float32, from extra-bytes dimensions nx/ny/nz, NormalX/Y/Z or
+normal_x/y/z), and the other extra-bytes dimensions by their lower-cased names.
 
 :func:`write_las` and :func:`write_copc` write files block by block for the
 benchmarks and tests; the COPC writer builds a level-of-detail octree with
@@ -90,6 +91,10 @@ def copc_hierarchy_root(path: str) -> Tuple[int, int]:
     return struct.unpack_from("<2Q", data, 40)
 
 
+#: extra-bytes dimensions (lower-cased) read as the ``normal`` attribute
+_NORMAL_DIMS = (("nx", "ny", "nz"), ("normalx", "normaly", "normalz"), ("normal_x", "normal_y", "normal_z"))
+
+
 class _LasAttributes:
     """Attribute naming shared by LAS and COPC sources."""
 
@@ -104,8 +109,14 @@ class _LasAttributes:
         if "classification" in self._dims:
             names.append("classification")
         self._extra = {}
-        for d in point_format.extra_dimension_names:
-            key = d.lower()
+        extra = {d.lower(): d for d in point_format.extra_dimension_names}
+        self._normal = None
+        for trio in _NORMAL_DIMS:
+            if all(k in extra for k in trio):
+                self._normal = tuple(extra.pop(k) for k in trio)
+                names.append("normal")
+                break
+        for key, d in extra.items():
             if key not in names:
                 names.append(key)
                 self._extra[key] = d
@@ -133,6 +144,8 @@ class _LasAttributes:
                 out[a] = cols.astype(np.uint8)
             elif a in ("intensity", "classification"):
                 out[a] = np.asarray(rec[a]).astype(np.float32)
+            elif a == "normal":
+                out[a] = np.stack([np.asarray(rec[d]) for d in self._normal], axis=1).astype(np.float32)
             else:
                 out[a] = np.asarray(rec[self._extra[a]]).astype(np.float32)
         return out
