@@ -257,3 +257,36 @@ def test_las_extra_dimensions_are_read_as_normals(tmp_path):
         assert not {n.lower() for n in names} & set(src.attribute_names())
         np.testing.assert_array_equal(src.attribute("normal"), nrm)
         np.testing.assert_array_equal(src.attribute("normal", np.array([4, 2, 400])), nrm[[4, 2, 400]])
+
+
+@pytest.mark.parametrize("ext", ["ply", "txt", "las"])
+def test_files_with_normals_give_the_slab_its_normals(tmp_path, walls, ext):
+    """The slab's points find their normals in the file by their index: memory-mapped PLY,
+    streamed text, LAS extra bytes."""
+    xyz, nrm = walls
+    sub = slice(0, None, 7)
+    xyz, nrm = xyz[sub], nrm[sub]
+    path = str(tmp_path / f"walls.{ext}")
+    if ext == "ply":
+        from xsection_addon.core.io.readers.ply import write_ply
+        write_ply(path, xyz, normals=nrm)
+    elif ext == "txt":
+        np.savetxt(path, np.column_stack([xyz, nrm]), fmt="%.6f")
+    else:
+        h = laspy.LasHeader(point_format=0, version="1.2")
+        h.scales, h.offsets = [0.0001] * 3, [0.0] * 3
+        h.add_extra_dims([laspy.ExtraBytesParams(name=n, type=np.float32) for n in ("nx", "ny", "nz")])
+        las = laspy.LasData(h)
+        las.x, las.y, las.z = xyz.T
+        for k, n in enumerate(("nx", "ny", "nz")):
+            las[n] = nrm[:, k]
+        las.write(path)
+    req = pipeline_mod.SectionRequest(path, Plane.axis("z", 1.0), SectionParams(thickness=0.3))
+    r = pipeline_mod.rasterize_slab(req)
+    assert r.normals is not None
+    assert int(r.normals.count.sum()) == r.points
+    # the walls' faces are along x or y: every pixel's tensor is diagonal
+    assert np.abs(r.normals.sxy).max() < 1e-3 * max(1.0, float(r.normals.count.max()))
+    off = pipeline_mod.rasterize_slab(pipeline_mod.SectionRequest(path, Plane.axis("z", 1.0),
+                                                                  SectionParams(thickness=0.3, normals=False)))
+    assert off.normals is None
