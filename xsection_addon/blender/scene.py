@@ -234,7 +234,7 @@ def _cloud_object(context, path, src, total, cloud, index, seconds, radius, disp
         log.info("the file's faces were left out (points only)")
     if auto_orient:
         auto_orient_object(obj, translate_to_origin=translate_to_origin, log=log)
-    shift = "" if not np.any(cloud.shift) else f", shift {[round(x, 3) for x in cloud.shift]}"
+    shift = "" if not np.any(cloud.shift) else f", shift {[round(float(x), 3) for x in cloud.shift]}"
     count = (f"a display proxy of {len(cloud)} of {total} points" if index is not None
              else f"{len(cloud)} points")
     log.info(f"imported {count} from {os.path.basename(path)} "
