@@ -304,17 +304,22 @@ def plane_contact_map(frame: Frame, u, v, d, thickness: float, spacing: float) -
     near = np.zeros(n, np.uint8)
     near[flat[ok & (np.abs(d) <= tol)]] = 1
     near = cv2.dilate(near.reshape(shape), np.ones((3, 3), np.uint8)) > 0
-    cnt, tot = pixel_sums(flat[ok], shape, d[ok].astype(np.float64))
-    mean = tot / np.maximum(cnt, 1)
+    cnt, tot = (a.ravel() for a in pixel_sums(flat[ok], shape, d[ok].astype(np.float64)))
     step = LEVEL_SLOPE * frame.pixel * f
-    has = cnt > 0
-    level = has.copy()
-    mp, hp = np.pad(mean, 1), np.pad(has, 1)
+    # over the cells that hold points only (a fine grid of a big frame is mostly empty)
+    idx = np.flatnonzero(cnt)
+    mean = tot[idx] / cnt[idx]
+    rows, cols = np.divmod(idx, shape[1])
+    flat_ok = np.ones(len(idx), bool)
     for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-        mn = mp[1 + dy:1 + dy + shape[0], 1 + dx:1 + dx + shape[1]]
-        hn = hp[1 + dy:1 + dy + shape[0], 1 + dx:1 + dx + shape[1]]
-        level &= ~hn | (np.abs(mn - mean) <= step)
-    return _expand(near, f, frame.shape), _expand(level, f, frame.shape)
+        rr, cc = rows + dy, cols + dx
+        inb = (rr >= 0) & (rr < shape[0]) & (cc >= 0) & (cc < shape[1])
+        j = np.where(inb, rr * shape[1] + cc, 0)
+        hn = inb & (cnt[j] > 0)
+        flat_ok &= ~hn | (np.abs(tot[j] / np.maximum(cnt[j], 1) - mean) <= step)
+    level = np.zeros(n, bool)
+    level[idx[flat_ok]] = True
+    return _expand(near, f, frame.shape), _expand(level.reshape(shape), f, frame.shape)
 
 
 # -- 3D shape of the points ------------------------------------------------------------------------
