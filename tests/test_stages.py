@@ -201,3 +201,25 @@ def test_context_fill_takes_the_pieces_both_neighbours_fill_between_two_free_end
     assert not got[25:29, 20:30].any()                   # one free end: left open
     assert not got[filled > 0].any()
     assert not context_fill(filled, [nb], loose).any()   # one neighbour: nothing agreed
+
+
+def test_boundary_correction_keeps_a_thin_wall_that_reaches_the_plane():
+    from xsection_addon.core.section.post import keep_evidence
+    before = np.zeros((40, 60), np.uint8)
+    before[5:35, 5:25] = 255              # a solid structure the correction keeps
+    before[19:21, 25:58] = 255            # a wall seen from one side, joined to it
+    trimmed = before.copy()
+    trimmed[19:21, 27:58] = 0             # the correction clears the line (as if a band beyond)
+    evidence = np.zeros_like(before)
+    evidence[19:21, 25:58] = 255
+    # without at-plane evidence the cleared line is a band beyond the cut: grey, not dropped
+    out, beyond = keep_evidence(trimmed, before, evidence)
+    assert not out[19:21, 30:58].any() and beyond[19:21, 30:58].all()
+    # its points reach the plane: it is a structure in the cut and stays in the section
+    at_plane = evidence > 0
+    out, beyond = keep_evidence(trimmed, before, evidence, at_plane)
+    assert out[19:21, 25:58].all() and not beyond.any()
+    # a band whose points do not reach the plane still goes grey
+    far = np.zeros_like(at_plane)
+    out, beyond = keep_evidence(trimmed, before, evidence, far)
+    assert not out[19:21, 30:58].any() and beyond[19:21, 30:58].all()

@@ -200,6 +200,8 @@ class _Stages:
                                         self.params.max_wall)
         self.images["fabric"] = fabric
         self.free = ev.free if ev is not None else None
+        # plans: what reaches the plane is no band beyond it (the boundary correction keeps it)
+        self.at_plane = ev.at_plane if ev is not None and not vertical else None
         if ev is not None:
             self.stats["evidence"] = ev.stats()
         self.clock.lap("classify")
@@ -311,7 +313,7 @@ class _Stages:
             # the correction moves boundaries; it must not open holes inside the solid
             final, restored = restore_enclosed(final, img)
             evidence = np.where(self.images["fabric"] > 0, self.images["raw"], 0)
-            final, beyond = keep_evidence(final, img, evidence)
+            final, beyond = keep_evidence(final, img, evidence, self.at_plane)
             stats["subpixel_cleared"] = int(np.count_nonzero((img > 0) & (final == 0)))
             stats["beyond_px"] = int(np.count_nonzero(beyond))
         else:

@@ -331,7 +331,8 @@ def restore_enclosed(final: np.ndarray, before: np.ndarray) -> tuple:
     return out, int(np.count_nonzero(sel))
 
 
-def keep_evidence(trimmed: np.ndarray, before: np.ndarray, evidence: np.ndarray) -> tuple:
+def keep_evidence(trimmed: np.ndarray, before: np.ndarray, evidence: np.ndarray,
+                  at_plane: Optional[np.ndarray] = None) -> tuple:
     """The boundary correction bounded: it moves edges, it never removes evidence.
 
     * A structure (8-connected part of ``before``) that the trim would remove for
@@ -339,7 +340,9 @@ def keep_evidence(trimmed: np.ndarray, before: np.ndarray, evidence: np.ndarray)
       seen from one side): it stays as it was.
     * What the trim cleared more than one pixel away from what it kept is the band
       of an oblique surface projected from off the plane: it is returned as
-      *beyond* (drawn grey, like clutter), not dropped.
+      *beyond* (drawn grey, like clutter), not dropped — but not where its points
+      reach the plane itself (``at_plane``): a thin wall seen from one side that
+      joins a bigger structure is a structure in the cut, not a band beyond it.
     * A pixel of ``evidence`` (the slab's points) with no section within one pixel
       comes back.
 
@@ -352,6 +355,14 @@ def keep_evidence(trimmed: np.ndarray, before: np.ndarray, evidence: np.ndarray)
     out = np.where((trimmed > 0) | (gone[lab] & (before > 0)), 255, 0).astype(np.uint8)
     k3 = np.ones((3, 3), np.uint8)
     beyond = (before > 0) & (out == 0) & (cv2.dilate(out, k3) == 0)
-    lost = (evidence > 0) & (cv2.dilate(out, k3) == 0) & ~beyond
-    out[lost] = 255
+    lost = (evidence > 0) & (cv2.dilate(out, k3) == 0)
+    back = lost & ~beyond
+    if at_plane is not None:
+        # bands that reach the plane, joined to what the trim kept through the pixel it moved
+        reach = lost & beyond & at_plane
+        reach |= (evidence > 0) & at_plane & (out == 0) & (cv2.dilate(reach.view(np.uint8), k3) > 0)
+        back |= reach
+    out[back] = 255
+    if at_plane is not None:
+        beyond &= cv2.dilate(out, k3) == 0
     return out, beyond
