@@ -123,6 +123,9 @@ def ground_base(img: np.ndarray, rows: np.ndarray) -> np.ndarray:
 #: oblique-surface correction: the widest band walked (metres), the shortest run of
 #: pixels with points (pixels) and the least change of d along it (share of the slab)
 BAND_MAX, BAND_MIN_RUN, BAND_MIN_SPAN, BAND_MIN_R2 = 0.3, 3, 0.25, 0.8
+#: a cleared band is a line (a thin wall seen from one side) when no pixel of it lies more than
+#: THIN_BAND pixels from its side
+THIN_BAND = 2.0
 
 
 @dataclass
@@ -358,8 +361,12 @@ def keep_evidence(trimmed: np.ndarray, before: np.ndarray, evidence: np.ndarray,
     lost = (evidence > 0) & (cv2.dilate(out, k3) == 0)
     back = lost & ~beyond
     if at_plane is not None:
-        # bands that reach the plane, joined to what the trim kept through the pixel it moved
-        reach = lost & beyond & at_plane
+        # thin bands (a line: nowhere more than THIN_BAND px from their side) that reach the
+        # plane, joined to what the trim kept through the pixel it moved
+        n, lab = cv2.connectedComponents(beyond.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+        wide = np.zeros(n, bool)
+        wide[np.unique(lab[cv2.distanceTransform(beyond.view(np.uint8), cv2.DIST_L2, 3) > THIN_BAND])] = True
+        reach = lost & beyond & at_plane & ~wide[lab]
         reach |= (evidence > 0) & at_plane & (out == 0) & (cv2.dilate(reach.view(np.uint8), k3) > 0)
         back |= reach
     out[back] = 255
