@@ -49,7 +49,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from .evidence import BIN, LOW_TOP, Evidence
+from .evidence import LOW_BINS, UNDER_CEILING, Evidence
 from .lines import PixelNormals, line_like, line_pixels, straight_lines
 
 #: window (m) of the raw pixels' majority vote, and of the foliage vote
@@ -193,8 +193,9 @@ def _low_objects(raw, closed, ev: Evidence, pixel, max_wall) -> np.ndarray:
         return np.zeros(closed.shape, bool)
     rl = lab[raw]
     top = ev.run_top[raw]
-    high = np.bincount(rl, weights=(top > int(round(LOW_TOP / BIN))) & (top != 127), minlength=n)
-    indoor = np.bincount(rl, weights=top == 127, minlength=n)
+    indoors = top == UNDER_CEILING
+    high = np.bincount(rl, weights=(top > LOW_BINS) & ~indoors, minlength=n)
+    indoor = np.bincount(rl, weights=indoors, minlength=n)
     cand &= (high == 0) & (indoor <= LOW_INDOORS * np.maximum(np.bincount(rl, minlength=n), 1))
     # the roof over the hollow inside (its gaps of a few cells closed): roofed cells with no
     # closed pixel within two pixels, wider than a wall (the top of a wall lies over its cavity too)
@@ -211,7 +212,6 @@ def _low_objects(raw, closed, ev: Evidence, pixel, max_wall) -> np.ndarray:
     roofed = in_box(hollow)
     box = st[:, cv2.CC_STAT_WIDTH].astype(np.float64) * st[:, cv2.CC_STAT_HEIGHT]
     cand &= (roofed * pixel * pixel >= LOW_ROOF) & (roofed >= LOW_ROOF_SHARE * box) & (in_box(wide) > 0)
-    cand[0] = False
     return cand[lab]
 
 

@@ -68,8 +68,11 @@ CEILING_CELL, CEILING_WINDOW, CEILING_SHARE, CEILING_RATIO, CEILING_SLACK = 0.25
 CEILING_OPEN, CEILING_SPREAD, CEILING_HEIGHT = 0.3, 1.5, 1.9
 #: empty bins tolerated in a structure's run up to the ceiling
 RUN_GAP = 2
-#: a low object's roof lies within LOW_TOP metres above the slab
+#: a low object's roof lies within LOW_TOP metres (LOW_BINS bins) above the slab
 LOW_TOP = 0.8
+LOW_BINS = int(round(LOW_TOP / BIN))
+#: :attr:`Evidence.run_top` of a structure under a ceiling
+UNDER_CEILING = 127
 #: the cone of the column test: a bin at height h may be offset by h * CONE_SLOPE, at most CONE_REACH
 CONE_SLOPE, CONE_REACH = 0.1, 0.12
 #: free space: cells (m), bins below the slab (m), least gap (m), steepest level floor (rise/run)
@@ -101,8 +104,8 @@ class Evidence:
     at_plane: Optional[np.ndarray] = None  # bool
     level: Optional[np.ndarray] = None     # bool: the slab's points parallel to the plane
     ceiling_share: float = 0.0            # share of the slab's cells under a detected ceiling
-    #: plans: bins of BIN the structure runs up above the slab (-1: no slab points, 127: under
-    #: a ceiling), and where a surface lies within LOW_TOP above the slab
+    #: plans: bins of BIN the structure runs up above the slab (-1: no slab points,
+    #: UNDER_CEILING: under a ceiling), and where a surface lies within LOW_TOP above the slab
     run_top: Optional[np.ndarray] = None  # int8
     roof: Optional[np.ndarray] = None     # bool
 
@@ -268,11 +271,11 @@ def through_map(frame: Frame, u, v, d, hi: float, raw: np.ndarray, free: np.ndar
     grid = np.zeros(shape, bool)
     grid[cy, cx] = ok_cell
     under = float(np.mean(lev > 0)) if len(lev) else 0.0
-    # how high each structure runs above the slab (bins; -1: no slab points, 127: under
-    # a ceiling), and where a surface lies within LOW_TOP above the slab (the roof of a low object)
+    # how high each structure runs above the slab (bins; -1: no slab points, UNDER_CEILING:
+    # under a ceiling), and where a surface lies within LOW_TOP above the slab (a low object's roof)
     top = np.full(shape, -1, np.int8)
-    top[cy, cx] = np.where(lev > 0, 127, np.minimum(last, 126)).astype(np.int8)
-    roof = (bits & np.uint32((1 << int(round(LOW_TOP / BIN))) - 1)) != 0
+    top[cy, cx] = np.where(lev > 0, UNDER_CEILING, np.minimum(last, UNDER_CEILING - 1)).astype(np.int8)
+    roof = (bits & np.uint32((1 << LOW_BINS) - 1)) != 0
     return (_expand(grid, f, frame.shape) & raw, under, _expand(top, f, frame.shape),
             _expand(roof, f, frame.shape))
 
