@@ -14,7 +14,6 @@ from xsection_addon.core.drawings.dxf import CLUTTER_LAYER, read_dxf_regions, wr
 from xsection_addon.core.drawings.svg import svg_document
 from xsection_addon.core.drawings.vector import clutter_from_section, outline_from_section, vectorize
 from xsection_addon.core.io.export import read_clutter, write_section
-from xsection_addon.core.io.readers.ply import write_ply
 from xsection_addon.core.section.params import SectionParams
 from xsection_addon.core.section.pipeline import STAGES, SectionResult
 from xsection_addon.core.section.plane import Plane
@@ -173,11 +172,7 @@ def test_cli_vector_finds_the_clutter_of_a_section_without_stage_images(tmp_path
 def furnished_ply(tmp_path_factory):
     """A small furnished room (tests/xs_scenes.py) scanned from two stations inside, 4 cm samples."""
     import xs_scenes as S
-    _, fabric, clutter = S.room(cupboard=True, sofa=True)
-    pts = S.scan(fabric + clutter, [(4.5, 3.0, 1.5), (1.5, 1.5, 1.4)], spacing=0.04)
-    path = tmp_path_factory.mktemp("furnished") / "room.ply"
-    write_ply(str(path), pts)
-    return path
+    return S.furnished_ply(tmp_path_factory.mktemp("furnished"))
 
 
 def test_cli_drawing_end_to_end_clutter_show_and_hide(furnished_ply, tmp_path):

@@ -79,3 +79,15 @@ def room(window_sill=None, cupboard=True, sofa=True, outside_station=False, ceil
         stations.append((1.5, -4.0, 1.5))
     pts = scan(fabric + clutter, stations)
     return pts, fabric, clutter
+
+
+def furnished_ply(directory) -> str:
+    """The furnished room (:func:`room`: a cupboard and a sofa) scanned from two stations
+    inside, 4 cm samples, written as binary PLY into ``directory``; returns its path."""
+    import os
+    from xsection_addon.core.io.readers.ply import write_ply
+    _, fabric, clutter = room(cupboard=True, sofa=True)
+    pts = scan(fabric + clutter, [(4.5, 3.0, 1.5), (1.5, 1.5, 1.4)], spacing=0.04)
+    path = os.path.join(str(directory), "room.ply")
+    write_ply(path, pts)
+    return path

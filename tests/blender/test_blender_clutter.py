@@ -19,12 +19,7 @@ from xsection_addon.core.drawings.dxf import CLUTTER_LAYER  # noqa: E402
 def furnished(tmp_path_factory):
     """A furnished room (tests/xs_scenes.py: a cupboard and a sofa) scanned from two stations, as PLY."""
     import xs_scenes as S
-    from xsection_addon.core.io.readers.ply import write_ply
-    _, fabric, clutter = S.room(cupboard=True, sofa=True)
-    pts = S.scan(fabric + clutter, [(4.5, 3.0, 1.5), (1.5, 1.5, 1.4)], spacing=0.04)
-    path = tmp_path_factory.mktemp("furnished") / "room.ply"
-    write_ply(str(path), pts)
-    return str(path)
+    return S.furnished_ply(tmp_path_factory.mktemp("furnished"))
 
 
 def _sectioned(path, out, **kw):
