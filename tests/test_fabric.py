@@ -196,3 +196,24 @@ def test_a_parked_car_outdoors_is_clutter_and_a_low_ruined_corner_is_not():
     face = (res.stages["raw"] > 0) & (vc > -0.1) & (vc < 0.1) & (uc > 0) & (uc < 12)
     assert (near(res.mask) & face).sum() >= 0.95 * face.sum()             # and the wall's face
     assert evidence_kept(res) >= 0.99
+
+
+def test_a_room_seen_through_its_door_from_outside_is_not_a_thick_wall():
+    """A 10 m house seen from the street only, one station looking in through its open door:
+    the floor is seen in the fan through the door, nothing else inside.  The unseen margin
+    along the inner walls lies between one face and that free space, not between two faces:
+    it is no thick wall's core (it used to be filled as one, 44 m²)."""
+    w, side = 0.3, 10.0
+    half = side / 2
+    walls = [((0, 0, 0), (side, w, 3)), ((0, side - w, 0), (side, side, 3)), ((side - w, w, 0), (side, side - w, 3)),
+             ((0, w, 0), (w, half - 0.6, 3)), ((0, half + 0.6, 0), (w, side - w, 3)),   # the door
+             ((0, half - 0.6, 2.1), (w, half + 0.6, 3))]
+    solids = walls + [((-8, -5, -0.2), (side + 5, side + 5, 0))]
+    stations = [(-4.0, half, 1.6), (half, -3, 1.6), (half, side + 3, 1.6), (side + 3, half, 1.6)]
+    pts = S.scan(solids, stations, spacing=0.03)
+    res = section(pts, 1.2)
+    uc, vc = res.frame.centres()
+    room = (uc > 0.5) & (uc < side - 0.5) & (vc > 0.5) & (vc < side - 0.5)
+    assert ((res.mask > 0) & room).sum() <= 0.02 * room.sum()
+    assert res.stats["thick_wall_m2"] == 0
+    assert evidence_kept(res) >= 0.99

@@ -48,6 +48,8 @@ THICK_BEYOND, THICK_SHARE = 0.3, 0.5
 THICK_WALLED = 0.6
 #: ... and long: its area at least THICK_ELONGATION squares of its width
 THICK_ELONGATION = 3.0
+#: ... and with faces across it: THICK_ACROSS of its area nearer a face than free space or shadow
+THICK_ACROSS = 0.75
 #: ratio between successive levels of the leaky-cavity sweep
 LEVEL_STEP = 2 ** 0.5
 
@@ -280,7 +282,10 @@ def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thi
     ``thick_wall`` inscribed, is a wall's core when it is walled by the outline over
     THICK_WALLED of its rim (faces on both sides) and free space is seen around it (within
     ``beyond`` metres of the core, outside the faces) over THICK_SHARE of that ring, and it is long (a curtain,
-    the ring of a tower: THICK_ELONGATION squares of its width).  A room nobody looked into
+    the ring of a tower: THICK_ELONGATION squares of its width), and faces lie across it
+(THICK_ACROSS of its area is nearer a face than anything else it borders).  A room
+looked into through a door is not: the unseen margin along its walls is half nearer the
+free space seen inside.  A room nobody looked into
     is walled by thin walls whose cavities, not free space, lie beyond (and a room seen
     only from outside is no longer than it is wide); the shadow behind
     a column is bounded by free space, not by the outline; the unscanned inside of a
@@ -325,4 +330,11 @@ def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thi
     width = max_per_label(lab, (pr, pc, pv), n)
     area = np.bincount(lab.ravel(), minlength=n)
     cand &= area >= THICK_ELONGATION * (2 * width) ** 2
+    # and walled across: a core's pixels are nearest a face, while the unseen margin of a room
+    # looked into through a door is half nearer the free space seen inside it
+    if cand.any():
+        inside = cand[lab] & (unknown > 0)
+        d_other = distance((fab | (unknown > 0)).view(np.uint8))   # to what is neither face nor core
+        by_face = inside & (d_other > dist + 0.5)
+        cand &= np.bincount(lab[by_face], minlength=n) >= THICK_ACROSS * np.bincount(lab[inside], minlength=n)
     return np.where(cand[lab], 255, 0).astype(np.uint8)
