@@ -30,6 +30,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .fill import nonzero
+
 #: spur length pruned from the skeleton, and skeleton pixels traced back from a
 #: free end for its direction (pixels)
 PRUNE, TAIL = 3, 10
@@ -342,12 +344,25 @@ def drop_invented_holes(holes: np.ndarray, closed: np.ndarray, extensions: np.nd
     n, lab = cv2.connectedComponents(holes, connectivity=4, ltype=cv2.CV_32S)
     if n <= 1:
         return holes, 0
-    # the hole label beside each pixel (its 4 neighbours; 0 = none)
-    pad = np.pad(lab, 1)
-    beside = np.maximum.reduce([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
-    rim = (holes == 0) & (beside > 0)
-    ext = rim & (extensions > 0)
-    scanned = rim & (closed > 0) & ~ext
+    h, w = holes.shape
+    hy, hx = nonzero(holes)
+    lh = lab[hy, hx]
+    # the rim: pixels outside the holes beside one (of its 4 neighbours), with the hole label
+    # beside it (the largest, 0 = none); looked up around the hole pixels only
+    ny = np.concatenate([hy - 1, hy + 1, hy, hy])
+    nx = np.concatenate([hx, hx, hx - 1, hx + 1])
+    on = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
+    flat = np.unique(ny[on] * w + nx[on])
+    ry, rx = np.divmod(flat, w)
+    out_of_hole = holes[ry, rx] == 0
+    ry, rx = ry[out_of_hole], rx[out_of_hole]
+    beside = np.zeros(len(ry), lab.dtype)
+    for dy, dx in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        y, x = ry + dy, rx + dx
+        inb = (y >= 0) & (y < h) & (x >= 0) & (x < w)
+        beside[inb] = np.maximum(beside[inb], lab[y[inb], x[inb]])
+    ext = extensions[ry, rx] > 0
+    scanned = (closed[ry, rx] > 0) & ~ext
     n_ext = np.bincount(beside[ext], minlength=n)
     n_scan = np.bincount(beside[scanned], minlength=n)
     suspect = n_ext > share * (n_ext + n_scan)
@@ -357,12 +372,11 @@ def drop_invented_holes(holes: np.ndarray, closed: np.ndarray, extensions: np.nd
     # a bite out of the scanned solid (an occlusion in a thick band) lies inside the solid's
     # closing by the extensions' reach (pixels); a region off a convex corner does not
     reach = max(3, int(reach))
-    h, w = holes.shape
     out = holes.copy()
     dropped = 0
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
     for lb in np.flatnonzero(suspect):
-        ys, xs = np.nonzero(lab == lb)
+        ys, xs = hy[lh == lb], hx[lh == lb]
         y0, y1 = max(0, ys.min() - 2 * reach), min(h, ys.max() + 2 * reach + 1)
         x0, x1 = max(0, xs.min() - 2 * reach), min(w, xs.max() + 2 * reach + 1)
         solid = cv2.morphologyEx(closed[y0:y1, x0:x1], cv2.MORPH_CLOSE, ker)

@@ -83,8 +83,20 @@ def dt_peaks(dist: np.ndarray):
     only need these few pixels, not the whole image."""
     dil = cv2.dilate(dist, np.ones((3, 3), np.uint8))
     m = cv2.compare(dist, dil, cv2.CMP_GE) & cv2.compare(dist, 0, cv2.CMP_GT)
-    r, c = np.nonzero(m)
+    r, c = nonzero(m)
     return r, c, dist[r, c]
+
+
+def nonzero(mask: np.ndarray):
+    """``np.nonzero`` of a 2-D one-byte image (same order), fast when few pixels are set:
+    the image is scanned eight pixels at a time as 64-bit words and only the nonzero
+    words are looked into."""
+    flat = np.ascontiguousarray(mask).view(np.uint8).reshape(-1)
+    k = flat.size // 8 * 8
+    words = np.flatnonzero(flat[:k].view(np.uint64))
+    cand = (words[:, None] * 8 + np.arange(8)).ravel()
+    idx = np.concatenate([cand[flat[cand] != 0], k + np.flatnonzero(flat[k:])])
+    return np.divmod(idx, mask.shape[1])
 
 
 def max_per_label(labels: np.ndarray, peaks, n: int) -> np.ndarray:
@@ -182,6 +194,8 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
     # each core pixel remembers the lowest level it was found at: that is how far it grows
     # (levels run from high to low, so a lower level overwrites)
     radius = np.zeros(closed.shape, np.float32)
+    boxes = []                                  # (x, y, w, h) of every core
+    flood = 8 | cv2.FLOODFILL_MASK_ONLY | (255 << 8)
     levels = []
     h = 1.0
     while h <= h_max + 1e-9:
@@ -196,15 +210,42 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
             high = pv >= h / prominence
             good = ~bad & labels_of(lab, pr[high], pc[high], n)
             if good.any():
-                np.putmask(radius, np.take(good, lab), h)
+                # cores are small: each is flooded from one of its peaks, not looked up in the frame
+                hr, hc = pr[high], pc[high]
+                on = good[lab[hr, hc]]
+                _, first = np.unique(lab[hr[on], hc[on]], return_index=True)
+                mask = np.zeros((closed.shape[0] + 2, closed.shape[1] + 2), np.uint8)
+                for y, x in zip(hr[on][first], hc[on][first]):
+                    _, _, _, (bx, by, bw, bh) = cv2.floodFill(core, mask, (int(x), int(y)), 0, 0, 0, flood)
+                    radius[by:by + bh, bx:bx + bw][mask[by + 1:by + bh + 1, bx + 1:bx + bw + 1] > 0] = h
+                    boxes.append((bx, by, bw, bh))
     out = np.zeros_like(closed)
-    if not radius.any():
+    if not boxes:
         return out
-    # grow every core by its level at once: distance to the nearest core pixel, labelled
-    seeds = np.where(radius > 0, 0, 255).astype(np.uint8)
-    d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    r_of = np.concatenate([[0.0], radius[radius > 0]]).astype(np.float32)
-    out[(d2 <= r_of[lab]) & (bg > 0)] = 255
+    # grow every core by its level at once: distance to the nearest core pixel, labelled.  A
+    # pixel within m of a core's box (m above the largest level) is grown the same in a window
+    # reaching 2·m around the box as in the whole frame: chamfer paths of length r stay within
+    # r of both ends, so no core outside the window comes within reach.  A box inside another
+    # is covered by it.
+    m = int(np.ceil(levels[-1])) + 1
+    rows, cols = closed.shape
+    kept = []
+    for bx, by, bw, bh in sorted(set(boxes), key=lambda b: -b[2] * b[3]):
+        if any(kx <= bx and ky <= by and bx + bw <= kx + kw and by + bh <= ky + kh for kx, ky, kw, kh in kept):
+            continue
+        kept.append((bx, by, bw, bh))
+        y0, y1 = max(0, by - 2 * m), min(rows, by + bh + 2 * m)
+        x0, x1 = max(0, bx - 2 * m), min(cols, bx + bw + 2 * m)
+        rad = radius[y0:y1, x0:x1]
+        seeds = np.where(rad > 0, 0, 255).astype(np.uint8)
+        d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+        r_of = np.concatenate([[0.0], rad[rad > 0]]).astype(np.float32)
+        grown = (d2 <= r_of[lab]) & (bg[y0:y1, x0:x1] > 0)
+        # only the part within m of the box is exact
+        oy0, ox0 = max(0, by - m) - y0, max(0, bx - m) - x0
+        oy1, ox1 = min(rows, by + bh + m) - y0, min(cols, bx + bw + m) - x0
+        sub = out[y0 + oy0:y0 + oy1, x0 + ox0:x0 + ox1]
+        sub[grown[oy0:oy1, ox0:ox1]] = 255
     return out
 
 
@@ -261,14 +302,23 @@ def veto_free(holes: np.ndarray, free, pixel: float, share: float = FREE_SHARE,
     n, lab = cv2.connectedComponents(h8, connectivity=4, ltype=cv2.CV_32S)
     if n <= 1:
         return holes, 0
-    area = np.bincount(lab.ravel(), minlength=n)
-    seen = np.bincount(lab[free & (holes > 0)], minlength=n)
-    half = max_per_label(lab, dt_peaks(distance(h8)), n)
+    # counted over the hole pixels only (label 0, the rest, is never vetoed)
+    r, c = nonzero(h8)
+    lh = lab[r, c]
+    area = np.bincount(lh, minlength=n)
+    seen = np.bincount(lh[free[r, c]], minlength=n)
+    # the largest distance of each hole: a 4-connected hole's largest pixel is a 3 x 3 peak
+    # (one touching another hole diagonally is 1 from the outline), so this is max_per_label
+    half = np.zeros(n, np.float32)
+    np.maximum.at(half, lh, distance(h8)[r, c])
     bad = (seen > share * area) & (2 * half * pixel >= min_width)
     bad[0] = False
     if not bad.any():
         return holes, 0
-    return np.where(bad[lab], 0, holes).astype(holes.dtype), int(bad.sum())
+    out = holes.copy()
+    drop = bad[lh]
+    out[r[drop], c[drop]] = 0
+    return out, int(bad.sum())
 
 
 def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thick_wall: float,
