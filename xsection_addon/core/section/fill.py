@@ -52,6 +52,8 @@ THICK_ELONGATION = 3.0
 THICK_ACROSS = 0.75
 #: ratio between successive levels of the leaky-cavity sweep
 LEVEL_STEP = 2 ** 0.5
+#: up to this many filled holes are painted within their boxes rather than looked up over the frame
+FEW_HOLES = 256
 
 
 @dataclass
@@ -158,8 +160,16 @@ def find_holes(closed: np.ndarray, pixel: float, rule: str = "inscribed",
         fill = enclosed & ~wide
     report.filled = int(fill.sum())
     report.kept = report.enclosed - report.filled
-    lut = np.where(fill, 255, 0).astype(np.uint8)
-    holes = lut[labels]
+    ids = np.flatnonzero(fill)
+    box = stats[ids, cv2.CC_STAT_WIDTH] * stats[ids, cv2.CC_STAT_HEIGHT]
+    if len(ids) <= FEW_HOLES and box.sum() <= labels.size // 4:
+        # a few holes in a large frame: painted within their boxes
+        for i in ids:
+            x, y, w, h = stats[i, :4]
+            win = holes[y:y + h, x:x + w]
+            win[labels[y:y + h, x:x + w] == i] = 255
+    else:
+        holes = np.where(fill, 255, 0).astype(np.uint8)[labels]
     report.filled_area_m2 = float(stats[fill, cv2.CC_STAT_AREA].sum() * pixel * pixel)
     if rule == "inscribed" and leak_gap > 0:
         leaky = leaky_cavities(closed, pixel, max_wall, leak_gap, dist=dist, peaks=peaks)
