@@ -52,7 +52,8 @@ THICK_ELONGATION = 3.0
 THICK_ACROSS = 0.75
 #: ratio between successive levels of the leaky-cavity sweep
 LEVEL_STEP = 2 ** 0.5
-#: up to this many filled holes are painted within their boxes rather than looked up over the frame
+#: up to this many filled holes (leaky cores) are painted (grown) within their boxes rather than
+#: over the whole frame: a bounded loop, so a site with many stays whole-frame passes
 FEW_HOLES = 256
 
 
@@ -220,19 +221,30 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
             high = pv >= h / prominence
             good = ~bad & labels_of(lab, pr[high], pc[high], n)
             if good.any():
-                # cores are small: each is flooded from one of its peaks, not looked up in the frame
                 hr, hc = pr[high], pc[high]
                 on = good[lab[hr, hc]]
                 _, first = np.unique(lab[hr[on], hc[on]], return_index=True)
-                mask = np.zeros((closed.shape[0] + 2, closed.shape[1] + 2), np.uint8)
-                for y, x in zip(hr[on][first], hc[on][first]):
-                    _, _, _, (bx, by, bw, bh) = cv2.floodFill(core, mask, (int(x), int(y)), 0, 0, 0, flood)
-                    radius[by:by + bh, bx:bx + bw][mask[by + 1:by + bh + 1, bx + 1:bx + bw + 1] > 0] = h
-                    boxes.append((bx, by, bw, bh))
+                if boxes is not None and len(boxes) + len(first) <= FEW_HOLES:
+                    # a few cores: each flooded from one of its peaks, not looked up in the frame
+                    mask = np.zeros((closed.shape[0] + 2, closed.shape[1] + 2), np.uint8)
+                    for y, x in zip(hr[on][first], hc[on][first]):
+                        _, _, _, (bx, by, bw, bh) = cv2.floodFill(core, mask, (int(x), int(y)), 0, 0, 0, flood)
+                        radius[by:by + bh, bx:bx + bw][mask[by + 1:by + bh + 1, bx + 1:bx + bw + 1] > 0] = h
+                        boxes.append((bx, by, bw, bh))
+                else:
+                    # many: one lookup over the frame, and grown over the frame below
+                    np.putmask(radius, np.take(good, lab), h)
+                    boxes = None
     out = np.zeros_like(closed)
+    if boxes is None:
+        seeds = np.where(radius > 0, 0, 255).astype(np.uint8)
+        d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+        r_of = np.concatenate([[0.0], radius[radius > 0]]).astype(np.float32)
+        out[(d2 <= r_of[lab]) & (bg > 0)] = 255
+        return out
     if not boxes:
         return out
-    # grow every core by its level at once: distance to the nearest core pixel, labelled.  A
+    # grow every core by its level: distance to the nearest core pixel, labelled.  A
     # pixel within m of a core's box (m above the largest level) is grown the same in a window
     # reaching 2·m around the box as in the whole frame: chamfer paths of length r stay within
     # r of both ends, so no core outside the window comes within reach.  A box inside another
