@@ -235,17 +235,12 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
                     # many: one lookup over the frame, and grown over the frame below
                     np.putmask(radius, np.take(good, lab), h)
                     boxes = None
-    out = np.zeros_like(closed)
     if boxes is None:
-        seeds = np.where(radius > 0, 0, 255).astype(np.uint8)
-        d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-        r_of = np.concatenate([[0.0], radius[radius > 0]]).astype(np.float32)
-        out[(d2 <= r_of[lab]) & (bg > 0)] = 255
-        return out
+        return _grow(radius, bg)
+    out = np.zeros_like(closed)
     if not boxes:
         return out
-    # grow every core by its level: distance to the nearest core pixel, labelled.  A
-    # pixel within m of a core's box (m above the largest level) is grown the same in a window
+    # a pixel within m of a core's box (m above the largest level) is grown the same in a window
     # reaching 2·m around the box as in the whole frame: chamfer paths of length r stay within
     # r of both ends, so no core outside the window comes within reach.  A box inside another
     # is covered by it.
@@ -258,17 +253,22 @@ def leaky_cavities(closed: np.ndarray, pixel: float, max_wall: float, leak_gap: 
         kept.append((bx, by, bw, bh))
         y0, y1 = max(0, by - 2 * m), min(rows, by + bh + 2 * m)
         x0, x1 = max(0, bx - 2 * m), min(cols, bx + bw + 2 * m)
-        rad = radius[y0:y1, x0:x1]
-        seeds = np.where(rad > 0, 0, 255).astype(np.uint8)
-        d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-        r_of = np.concatenate([[0.0], rad[rad > 0]]).astype(np.float32)
-        grown = (d2 <= r_of[lab]) & (bg[y0:y1, x0:x1] > 0)
+        grown = _grow(radius[y0:y1, x0:x1], bg[y0:y1, x0:x1]) > 0
         # only the part within m of the box is exact
         oy0, ox0 = max(0, by - m) - y0, max(0, bx - m) - x0
         oy1, ox1 = min(rows, by + bh + m) - y0, min(cols, bx + bw + m) - x0
         sub = out[y0 + oy0:y0 + oy1, x0 + ox0:x0 + ox1]
         sub[grown[oy0:oy1, ox0:ox1]] = 255
     return out
+
+
+def _grow(radius: np.ndarray, bg: np.ndarray) -> np.ndarray:
+    """Every core pixel (``radius`` > 0) grown by its radius within the background, at once:
+    the distance to the nearest core pixel, labelled."""
+    seeds = np.where(radius > 0, 0, 255).astype(np.uint8)
+    d2, lab = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    r_of = np.concatenate([[0.0], radius[radius > 0]]).astype(np.float32)
+    return np.where((d2 <= r_of[lab]) & (bg > 0), 255, 0).astype(np.uint8)
 
 
 def fill_holes(closed: np.ndarray, holes: np.ndarray) -> np.ndarray:
