@@ -161,3 +161,24 @@ def test_index_cli(tmp_path):
     assert p.returncode == 0 and "built" in p.stdout
     p = cli("index", las, "--cache", str(tmp_path / "c"))
     assert p.returncode == 0 and "up to date" in p.stdout
+
+
+def test_a_damaged_index_closes_its_file_once(tmp_path):
+    """A damaged index is refused and its file closed; the half-built source, collected
+    later, must not close the same descriptor number again — by then another file (the
+    next cloud read, in a Blender session) may hold it."""
+    import gc
+    bad = tmp_path / "b.xsidx"
+    bad.write_bytes(b"XSIDX" + bytes(10))
+    other = tmp_path / "other.txt"
+    other.write_text("still readable")
+    try:
+        ix.IndexedSource(str(bad))
+    except XSectionError as exc:
+        err = exc
+    else:
+        pytest.fail("a damaged index was accepted")
+    with open(other) as fh:              # takes the lowest free descriptor: the one just closed
+        del err
+        gc.collect()                     # the half-built source (held by the traceback) goes
+        assert fh.read() == "still readable"

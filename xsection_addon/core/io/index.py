@@ -362,7 +362,10 @@ class IndexedSource(BlockSource):
         try:
             self._open()
         except Exception:
-            os.close(self._fd)
+            # closed here, and forgotten: the half-built source's __del__ still runs, and a
+            # second close would close whatever file has since been given the same number
+            fd, self._fd = self._fd, -1
+            os.close(fd)
             raise
 
     def _damaged(self, what: str) -> DamagedIndex:
@@ -483,10 +486,12 @@ class IndexedSource(BlockSource):
             raise self._damaged(f"{n} points but no cells")
 
     def __del__(self):
-        try:
-            os.close(self._fd)
-        except Exception:
-            pass
+        fd, self._fd = getattr(self, "_fd", -1), -1
+        if fd >= 0:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
 
     def __getstate__(self):  # picklable (Dask workers reopen the file)
         return {"path": self.path}
