@@ -350,18 +350,22 @@ def thick_cavities(outline: np.ndarray, free, pixel: float, max_wall: float, thi
     Where the scan saw neither a surface nor free space (no floor through the slab) it
     *knows nothing*; a connected region of that, nearer the faces than the free space
     (a core opens at an unscanned end into the shadow behind it, which borders free
-    space), wider than ``max_wall`` and at most
-    ``thick_wall`` inscribed, is a wall's core when it is walled by the outline over
-    THICK_WALLED of its rim (faces on both sides) and free space is seen around it (within
-    ``beyond`` metres of the core, outside the faces) over THICK_SHARE of that ring, and it is long (a curtain,
-    the ring of a tower: THICK_ELONGATION squares of its width), and faces lie across it
-(THICK_ACROSS of its area is nearer a face than anything else it borders).  A room
-looked into through a door is not: the unseen margin along its walls is half nearer the
-free space seen inside.  A room nobody looked into
-    is walled by thin walls whose cavities, not free space, lie beyond (and a room seen
-    only from outside is no longer than it is wide); the shadow behind
-    a column is bounded by free space, not by the outline; the unscanned inside of a
-    building seen from the street is wider than any wall."""
+    space), wider than ``max_wall`` and at most ``thick_wall`` inscribed, is a wall's core
+    when it is walled by the outline over THICK_WALLED of its rim (faces on both sides),
+    free space is seen around it (within ``beyond`` metres of the core, outside the faces)
+    over THICK_SHARE of that ring, it is long (a curtain, the ring of a tower:
+    THICK_ELONGATION squares of its width), and faces lie across it (THICK_ACROSS of its
+    area is nearer a face than anything else it borders).  A room looked into through a
+    door is not: the unseen margin along its walls is half nearer the free space seen
+    inside.  A room nobody looked into is walled by thin walls whose cavities, not free
+    space, lie beyond (and a room seen only from outside is no longer than it is wide); the
+    shadow behind a column is bounded by free space, not by the outline; the unscanned
+    inside of a building seen from the street is wider than any wall.
+
+    The candidates (by width, away from the frame's edge, long) come from whole-frame
+    passes; the other tests look only as far as ``beyond`` and ``thick_wall`` around them,
+    so up to FEW_HOLES candidates are tested each in a window around its box, more over the
+    whole frame."""
     if free is None or thick_wall <= max_wall:
         return np.zeros_like(outline)
     fab = outline > 0
@@ -370,7 +374,7 @@ free space seen inside.  A room nobody looked into
     d_fab = distance((~fab).view(np.uint8))
     d_free = distance((~free).view(np.uint8))
     unknown = (~fab & ~free & (d_fab <= d_free)).astype(np.uint8)
-    n, lab = cv2.connectedComponents(unknown, connectivity=4, ltype=cv2.CV_32S)
+    n, lab, st, _ = cv2.connectedComponentsWithStats(unknown, connectivity=4, ltype=cv2.CV_32S)
     if n <= 1:
         return np.zeros_like(outline)
     dist = distance(unknown)
@@ -379,17 +383,39 @@ free space seen inside.  A room nobody looked into
     cand = labels_of(lab, pr[pv >= lo], pc[pv >= lo], n) & ~labels_of(lab, pr[pv >= hi], pc[pv >= hi], n)
     cand &= ~border_labels(lab, n)
     cand[0] = False
-    if not cand.any():
+    # long: a wall's core is (a curtain, a tower's ring), a room seen only from outside is not
+    # (the short ones still take their rims and rings from the others)
+    width = max_per_label(lab, (pr, pc, pv), n)
+    ids = np.flatnonzero(cand & (st[:, cv2.CC_STAT_AREA] >= THICK_ELONGATION * (2 * width) ** 2))
+    if not len(ids):
         return np.zeros_like(outline)
+    r = max(2, int(round(beyond / pixel)))
+    tested, cand = cand, np.zeros(n, bool)
+    if len(ids) > FEW_HOLES:
+        cand[ids] = _thick_tests(lab, tested, fab, free, unknown, dist, r, n)[ids]
+    else:
+        # a window around each box: a ring pixel's nearest candidate is exact within 2r + 2
+        # of the box, the distance across within the widest core
+        m = max(2 * r + 2, int(np.ceil(hi)) + 2)
+        rows, cols = lab.shape
+        for i in ids:
+            x, y, w, h = st[i, :4]
+            win = np.s_[max(0, y - m):min(rows, y + h + m), max(0, x - m):min(cols, x + w + m)]
+            cand[i] = _thick_tests(lab[win], tested, fab[win], free[win], unknown[win], dist[win], r, n)[i]
+    return np.where(cand[lab], 255, 0).astype(np.uint8)
+
+
+def _thick_tests(lab, cand, fab, free, unknown, dist, r: int, n: int) -> np.ndarray:
+    """Per label, whether a thick-wall candidate (``cand``) of ``lab`` passes the tests that
+    look around it (:func:`thick_cavities`): walled, free space seen in its ring, faces
+    across it."""
     lab_c = np.where(cand[lab], lab, 0).astype(np.float32)
-    k3 = np.ones((3, 3), np.uint8)
     # the rim: pixels just outside each candidate, by what they are
-    rim_lab = cv2.dilate(lab_c, k3).astype(np.int32)
+    rim_lab = cv2.dilate(lab_c, np.ones((3, 3), np.uint8)).astype(np.int32)
     rim = (rim_lab > 0) & (lab_c == 0)
     walled = np.bincount(rim_lab[rim & fab], minlength=n) >= THICK_WALLED * np.bincount(rim_lab[rim], minlength=n)
-    # the ring beyond the outline, within ``beyond`` of a candidate (each pixel going with
+    # the ring beyond the outline, within ``r`` pixels of a candidate (each pixel going with
     # its nearest candidate): free space seen there
-    r = max(2, int(round(beyond / pixel)))
     d_c, near = cv2.distanceTransformWithLabels(np.where(lab_c > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, 5,
                                                 labelType=cv2.DIST_LABEL_PIXEL)
     cy, cx = np.nonzero(lab_c > 0)              # zero pixels in raster order: label k is the k-th
@@ -397,16 +423,10 @@ free space seen inside.  A room nobody looked into
     ring = (d_c <= r) & (lab_c == 0) & ~fab
     tot = np.bincount(ring_lab[ring], minlength=n)
     seen = np.bincount(ring_lab[ring & free], minlength=n)
-    cand &= walled & (tot > 0) & (seen >= THICK_SHARE * tot)
-    # and long: a wall's core is (a curtain, a tower's ring), a room seen only from outside is not
-    width = max_per_label(lab, (pr, pc, pv), n)
-    area = np.bincount(lab.ravel(), minlength=n)
-    cand &= area >= THICK_ELONGATION * (2 * width) ** 2
-    # and walled across: a core's pixels are nearest a face, while the unseen margin of a room
+    # walled across: a core's pixels are nearest a face, while the unseen margin of a room
     # looked into through a door is half nearer the free space seen inside it
-    if cand.any():
-        inside = cand[lab] & (unknown > 0)
-        d_other = distance((fab | (unknown > 0)).view(np.uint8))   # to what is neither face nor core
-        by_face = inside & (d_other > dist + 0.5)
-        cand &= np.bincount(lab[by_face], minlength=n) >= THICK_ACROSS * np.bincount(lab[inside], minlength=n)
-    return np.where(cand[lab], 255, 0).astype(np.uint8)
+    inside = (lab_c > 0) & (unknown > 0)
+    d_other = distance((fab | (unknown > 0)).view(np.uint8))   # to what is neither face nor core
+    by_face = inside & (d_other > dist + 0.5)
+    across = np.bincount(lab[by_face], minlength=n) >= THICK_ACROSS * np.bincount(lab[inside], minlength=n)
+    return walled & (tot > 0) & (seen >= THICK_SHARE * tot) & across
