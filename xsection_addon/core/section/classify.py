@@ -50,6 +50,7 @@ import cv2
 import numpy as np
 
 from .evidence import LOW_BINS, UNDER_CEILING, Evidence
+from .fill import nonzero
 from .lines import PixelNormals, line_like, line_pixels, straight_lines
 
 #: window (m) of the raw pixels' majority vote, and of the foliage vote
@@ -76,22 +77,35 @@ LOW_WIDTH, LOW_LENGTH, LOW_ROOF, LOW_ROOF_SHARE, LOW_INDOORS = 1.3, 6.5, 1.0, 0.
 LOW_ROOF_GAP = 0.14
 
 
-def _share(mask: np.ndarray, of: np.ndarray, size: float, pixel: float) -> np.ndarray:
-    """Share of the ``of`` pixels that are ``mask`` within a size x size window (-1: none)."""
+def _share(mask: np.ndarray, of: np.ndarray, size: float, pixel: float, at: np.ndarray) -> np.ndarray:
+    """Share of the ``of`` pixels that are ``mask`` within a size x size window (-1: none),
+    at the ``at`` pixels (-1 elsewhere): the window sums there from an integral image, the
+    frame's edge reflected as the box filter does."""
     k = max(3, int(round(size / pixel)) | 1)
-    a = cv2.boxFilter((mask & of).view(np.uint8), cv2.CV_32F, (k, k), normalize=False)
-    b = cv2.boxFilter(of.view(np.uint8), cv2.CV_32F, (k, k), normalize=False)
-    return np.divide(a, b, out=np.full(a.shape, -1.0, np.float32), where=b > 0)
+    out = np.full(mask.shape, -1.0, np.float32)
+    r = k // 2
+    if r >= min(mask.shape):                # too small to reflect: the box filter itself
+        a = cv2.boxFilter((mask & of).view(np.uint8), cv2.CV_32F, (k, k), normalize=False)
+        b = cv2.boxFilter(of.view(np.uint8), cv2.CV_32F, (k, k), normalize=False)
+        return np.where(at, np.divide(a, b, out=out.copy(), where=b > 0), out)
+    ys, xs = nonzero(at.view(np.uint8))
+
+    def sums(img):
+        ii = cv2.integral(cv2.copyMakeBorder(img.view(np.uint8), r, r, r, r, cv2.BORDER_REFLECT_101))
+        return (ii[ys + k, xs + k] - ii[ys, xs + k] - ii[ys + k, xs] + ii[ys, xs]).astype(np.float32)
+    a, b = sums(mask & of), sums(of)
+    out[ys, xs] = np.divide(a, b, out=np.full(len(a), -1.0, np.float32), where=b > 0)
+    return out
 
 
 def _majority(raw: np.ndarray, closed: np.ndarray, through: np.ndarray, pixel: float) -> np.ndarray:
     """Closed pixels whose nearby raw pixels mostly run through (a wider window where
     the closing reaches beyond the first one)."""
-    share = _share(through, raw, SMOOTH, pixel)
+    share = _share(through, raw, SMOOTH, pixel, closed)
     fabric = closed & (share >= 0.5)
     rest = closed & (share < 0)
     if rest.any():
-        wide = _share(through, raw, 5 * SMOOTH, pixel)
+        wide = _share(through, raw, 5 * SMOOTH, pixel, rest)
         fabric |= rest & (wide >= 0.5)
     return fabric
 
@@ -139,7 +153,7 @@ def _foliage(raw, closed, lines, fabric, ev: Evidence, pixel, vertical, normals=
         return fabric & ~line_like(fabric, pixel, normals=normals) & (scatter >= SCATTERED_TEXTURE)
     cont = ev.continuity
     loose = raw & (cont < CONTINUOUS) & (scatter >= SCATTERED)
-    loose_share = _share(loose, raw, FOLIAGE_SMOOTH, pixel)
+    loose_share = _share(loose, raw, FOLIAGE_SMOOTH, pixel, closed | raw)
     loose_px = raw & (loose_share > 0.5)
     mostly = _mostly(raw, closed, loose_px, FOLIAGE_SHARE)
     # a structure holding a long straight line is built (a wall with a sill or a shrub)
