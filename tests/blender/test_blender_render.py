@@ -94,6 +94,23 @@ def _run_cli(args, tmp_path):
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=180)
 
 
+def test_cli_render_shows_or_hides_the_clutter(tmp_path):
+    """`render --clutter hide` renders the section without its clutter class (the sofa of the
+    furnished room, drawn in a colour of its own here so that it can be counted)."""
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    import xs_scenes
+    cloud = xs_scenes.furnished_ply(tmp_path)
+    green = {}
+    for mode in ("show", "hide"):
+        out = tmp_path / f"{mode}.png"
+        proc = _run_cli(["render", cloud, "--plane", "z=0.6", "--thickness", "0.4", "--out", str(out),
+                         "--clutter-color", "#00ff00", "--clutter", mode, "--resolution", "400"], tmp_path)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        bgr = cv2.imread(str(out)).astype(int)
+        green[mode] = int(((bgr[..., 1] > 150) & (bgr[..., 0] < 100) & (bgr[..., 2] < 100)).sum())
+    assert green["show"] > 200 and green["hide"] <= 0.02 * green["show"], green
+
+
 def test_cli_render_command(room, tmp_path):
     out = tmp_path / "cli.png"
     proc = _run_cli(["render", room[0], "--plane", "z=1.0", "--thickness", "0.4", "--out", str(out),

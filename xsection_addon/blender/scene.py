@@ -548,7 +548,7 @@ def render_demo(cloud_path: str, planes: Sequence[Union[str, Plane]], out_png: s
                 params: Optional[SectionParams] = None, section_dir: Optional[str] = None,
                 resolution: int = 1600, views: Optional[Sequence[str]] = None,
                 blend_path: Optional[str] = None, method: str = "CORE", samples: int = 32,
-                quiet: bool = True) -> List[str]:
+                quiet: bool = True, show_clutter: bool = True) -> List[str]:
     """Cloud file -> sections -> presentation renders, headless; returns the PNGs written.
 
     ``planes`` are CLI plane specs (``"z=1.0"``, ``"y=2.5"``) or core
@@ -559,7 +559,8 @@ def render_demo(cloud_path: str, planes: Sequence[Union[str, Plane]], out_png: s
     "PERSPECTIVE"]``) instead of ``view``.  ``blend_path`` also saves the
     scene.  ``params`` (all of :class:`SectionParams`, including ``frame``
     and ``force``) are used as given and also shown on the planes' panels.
-    ``method`` is the raster: CORE, CAMERA or RENDER.  Registers and
+    ``method`` is the raster: CORE, CAMERA or RENDER.  ``show_clutter`` is the planes'
+    *Show Clutter* (the clutter class on their sections' textures).  Registers and
     unregisters the add-on around the work.
     """
     planes = [parse_plane(p) if isinstance(p, str) else p for p in planes]
@@ -577,6 +578,7 @@ def render_demo(cloud_path: str, planes: Sequence[Union[str, Plane]], out_png: s
             plane_obj = add_plane_object(ctx, cloud_obj, plane)
             if params is not None:
                 plane_obj.xsection.section.from_params(params)
+            plane_obj.xsection.section.show_clutter = show_clutter
             out_dir = os.path.join(section_dir, section_mod.safe_name(plane_obj.name))
             section_mod.run(ctx, plane_obj, method=method, directory=out_dir, log=log, params=params)
             for vw in views:

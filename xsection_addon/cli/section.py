@@ -71,7 +71,8 @@ def cmd_render(a) -> int:
                                  engine=a.engine.upper(), params=params,
                                  section_dir=a.sections, resolution=a.resolution,
                                  samples=a.samples, method=a.raster.upper(),
-                                 blend_path=a.blend, quiet=a.quiet)
+                                 blend_path=a.blend, quiet=a.quiet,
+                                 show_clutter=a.clutter_mode == "show")
     if not a.quiet:
         print(f"rendered {plane.name} ({a.view}, {a.engine}) -> {written[0]} "
               f"({time.perf_counter() - t0:.2f} s)")
@@ -101,6 +102,9 @@ def register(sub) -> None:
     p.add_argument("--raster", choices=("core", "camera", "render"), default="core",
                    help="raw raster: core (default), camera (projected through the section camera), "
                         "render (Workbench render of the slab)")
+    p.add_argument("--clutter", dest="clutter_mode", choices=("show", "hide"), default="show",
+                   help="the clutter class (furniture, vegetation, what lies beyond the cut) on the "
+                        "section's texture: shown grey (default) or hidden, as Show Clutter in Blender")
     p.add_argument("--sections", metavar="DIR", help="section files folder (default: <out>_sections/)")
     p.add_argument("--blend", metavar="FILE", help="also save the scene as a .blend")
     p.add_argument("--quiet", "-q", action="store_true")
