@@ -259,10 +259,31 @@ def test_las_extra_dimensions_are_read_as_normals(tmp_path):
         np.testing.assert_array_equal(src.attribute("normal", np.array([4, 2, 400])), nrm[[4, 2, 400]])
 
 
-@pytest.mark.parametrize("ext", ["ply", "txt", "las"])
+def test_e57_normals_are_read_and_turned_with_the_scan_pose(tmp_path):
+    """The surface-normals extension's fields of each scan, turned by the scan's pose like its
+    points; a scan without them gets zero normals (no orientation there)."""
+    from xs_testutil import write_e57_with_normals
+    rng = np.random.default_rng(2)
+    xyz = rng.uniform(0, 5, (300, 3))
+    nrm = rng.normal(size=(300, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    quarter = (np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4))          # 90 degrees about z
+    path = str(tmp_path / "n.e57")
+    write_e57_with_normals(path, [(xyz, nrm, quarter, (10.0, 0.0, 0.0)), (xyz, nrm, (1, 0, 0, 0), (0, 0, 0))])
+    src = open_cloud(path)
+    assert "normal" in src.attribute_names()
+    got = src.attribute("normal")
+    turned = np.column_stack([-nrm[:, 1], nrm[:, 0], nrm[:, 2]])
+    np.testing.assert_allclose(got[:300], turned, atol=1e-6)
+    np.testing.assert_allclose(got[300:], nrm, atol=1e-6)
+    np.testing.assert_allclose(src.local_xyz()[:300] + src.shift,
+                               np.column_stack([10 - xyz[:, 1], xyz[:, 0], xyz[:, 2]]), atol=1e-6)
+
+
+@pytest.mark.parametrize("ext", ["ply", "txt", "las", "e57"])
 def test_files_with_normals_give_the_slab_its_normals(tmp_path, walls, ext):
     """The slab's points find their normals in the file by their index: memory-mapped PLY,
-    streamed text, LAS extra bytes."""
+    streamed text, LAS extra bytes, E57's surface-normals extension."""
     xyz, nrm = walls
     sub = slice(0, None, 7)
     xyz, nrm = xyz[sub], nrm[sub]
@@ -272,6 +293,9 @@ def test_files_with_normals_give_the_slab_its_normals(tmp_path, walls, ext):
         write_ply(path, xyz, normals=nrm)
     elif ext == "txt":
         np.savetxt(path, np.column_stack([xyz, nrm]), fmt="%.6f")
+    elif ext == "e57":
+        from xs_testutil import write_e57_with_normals
+        write_e57_with_normals(path, [(xyz, nrm, (1, 0, 0, 0), (0, 0, 0))])
     else:
         h = laspy.LasHeader(point_format=0, version="1.2")
         h.scales, h.offsets = [0.0001] * 3, [0.0] * 3

@@ -62,3 +62,42 @@ def room_cloud(spacing=0.03, wall=0.4, inner=(4.0, 3.0), height=2.5, seed=0, off
     return xyz + np.asarray(offset), truth
 
 
+
+
+def write_e57_with_normals(path, scans):
+    """An E57 file of cartesian scans with normals in the surface-normals extension
+    (``nor:normalX/Y/Z``), which pye57's writer does not write: ``scans`` are
+    ``(xyz, normals, rotation (w, x, y, z), translation)``, one pose per scan."""
+    import uuid
+    import pye57
+    from pye57 import libe57
+    e = pye57.E57(path, mode="w")
+    f = e.image_file
+    f.extensionsAdd("nor", "http://www.libe57.org/E57_EXT_surface_normals.txt")
+    names = ["cartesianX", "cartesianY", "cartesianZ", "nor:normalX", "nor:normalY", "nor:normalZ"]
+    for k, (xyz, nrm, rot, tr) in enumerate(scans):
+        scan = libe57.StructureNode(f)
+        scan.set("guid", libe57.StringNode(f, "{%s}" % uuid.uuid4()))
+        scan.set("name", libe57.StringNode(f, f"scan {k}"))
+        pose = libe57.StructureNode(f)
+        scan.set("pose", pose)
+        for part, keys, vals in (("rotation", "wxyz", rot), ("translation", "xyz", tr)):
+            node = libe57.StructureNode(f)
+            for key, val in zip(keys, vals):
+                node.set(key, libe57.FloatNode(f, float(val)))
+            pose.set(part, node)
+        cols = [np.ascontiguousarray(c, np.float64) for c in (*np.asarray(xyz).T, *np.asarray(nrm).T)]
+        proto = libe57.StructureNode(f)
+        for name, c in zip(names, cols):
+            proto.set(name, libe57.FloatNode(f, 0.0, libe57.E57_DOUBLE, min(float(c.min()), -1.0),
+                                             max(float(c.max()), 1.0)))
+        points = libe57.CompressedVectorNode(f, proto, libe57.VectorNode(f, True))
+        scan.set("points", points)
+        e.data3d.append(scan)
+        bufs = libe57.VectorSourceDestBuffer()
+        for name, c in zip(names, cols):
+            bufs.append(libe57.SourceDestBuffer(f, name, c, len(c), True, True))
+        writer = points.writer(bufs)
+        writer.write(len(cols[0]))
+        writer.close()
+    e.close()

@@ -6,9 +6,11 @@ common frame — and the scans are merged, in file order, into one cloud.
 Cartesian and spherical scans both work; points flagged invalid
 (``cartesianInvalidState`` / ``sphericalInvalidState``) are left out.
 
-Attributes: ``intensity`` (float32, as stored) and ``rgb`` (uint8; scaled down
-when the scan's colour limits exceed 255).  A scan without a field that other
-scans have gets 0 colour / NaN intensity there.
+Attributes: ``intensity`` (float32, as stored), ``rgb`` (uint8; scaled down
+when the scan's colour limits exceed 255) and ``normal`` (float32, from the
+surface-normals extension's ``normalX/Y/Z`` fields, e.g. ``nor:normalX``, turned
+by the scan's pose like its points).  A scan without a field that other scans
+have gets 0 colour / NaN intensity / zero normals (no orientation) there.
 
 Poses: the E57 standard makes a pose optional, and a file holding a single
 scan without one is read in that scan's own coordinates.  With several scans,
@@ -43,6 +45,18 @@ KEEP_POINTS = 60_000_000
 def _msg(exc) -> str:
     s = str(exc).strip()
     return s.splitlines()[0] if s else type(exc).__name__
+
+
+def _normal_fields(fields):
+    """The names of a scan's normal fields (the surface-normals extension: ``<prefix>:normalX``
+    and its Y, Z), or None."""
+    names = []
+    for axis in "XYZ":
+        hit = sorted(f for f in fields if f.split(":")[-1] == "normal" + axis and ":" in f)
+        if not hit:
+            return None
+        names.append(hit[0])
+    return tuple(names)
 
 
 class E57Source(StreamSource):
@@ -88,11 +102,45 @@ class E57Source(StreamSource):
             self._fields.append(f)
         self._has_rgb = any({"colorRed", "colorGreen", "colorBlue"} <= f for f in self._fields)
         self._has_int = any("intensity" in f for f in self._fields)
+        self._normals = [_normal_fields(f) for f in self._fields]
+        self._has_normal = any(nf is not None for nf in self._normals)
         self._counts = None
         self._kept = None
 
     def attribute_names(self):
-        return tuple(a for a, ok in (("rgb", self._has_rgb), ("intensity", self._has_int)) if ok)
+        return tuple(a for a, ok in (("rgb", self._has_rgb), ("intensity", self._has_int),
+                                     ("normal", self._has_normal)) if ok)
+
+    def _read_normals(self, i: int, n: int) -> np.ndarray:
+        """The scan's normals (a second pass over its points, which pye57 does not read), its
+        invalid points left out as :meth:`_read` leaves them, turned into the file's frame."""
+        h, f = self._headers[i], self._fields[i]
+        image = self._e57.image_file
+        cols = [np.empty(h.point_count, np.float64) for _ in range(3)]
+        bufs = libe57.VectorSourceDestBuffer()
+        for name, col in zip(self._normals[i], cols):
+            bufs.append(libe57.SourceDestBuffer(image, name, col, h.point_count, True, True))
+        state = "cartesianInvalidState" if "cartesianX" in f else "sphericalInvalidState"
+        flags = None
+        if state in f:
+            flags = np.empty(h.point_count, np.int8)
+            bufs.append(libe57.SourceDestBuffer(image, state, flags, h.point_count, True, True))
+        try:
+            reader = h.points.reader(bufs)
+            reader.read()
+            reader.close()
+        except (libe57.E57Exception, RuntimeError, ValueError) as exc:
+            raise XSectionError(f"cannot read the normals of scan {i + 1} of E57 file "
+                                f"{os.path.basename(self.path)}: {_msg(exc)}")
+        nrm = np.column_stack(cols)
+        if flags is not None:
+            nrm = nrm[~flags.astype(bool)]
+        if h.has_pose():
+            nrm = nrm @ np.asarray(h.rotation_matrix, np.float64).T
+        if len(nrm) != n:
+            raise XSectionError(f"E57 file {os.path.basename(self.path)}: scan {i + 1} has {len(nrm)} "
+                                f"normals for {n} points")
+        return nrm.astype(np.float32)
 
     def _read(self, i: int):
         h = self._headers[i]
@@ -123,6 +171,9 @@ class E57Source(StreamSource):
         if self._has_int:
             attrs["intensity"] = (np.asarray(d["intensity"], dtype=np.float32) if "intensity" in d
                                   else np.full(len(xyz), np.nan, np.float32))
+        if self._has_normal:
+            attrs["normal"] = (self._read_normals(i, len(xyz)) if self._normals[i] is not None
+                               else np.zeros((len(xyz), 3), np.float32))
         return xyz, attrs
 
     def _ensure(self):
