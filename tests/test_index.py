@@ -182,3 +182,25 @@ def test_a_damaged_index_closes_its_file_once(tmp_path):
         del err
         gc.collect()                     # the half-built source (held by the traceback) goes
         assert fh.read() == "still readable"
+
+
+def test_a_cached_index_without_an_attribute_the_file_has_is_built_again(tmp_path, monkeypatch):
+    """An index cached before the index kept normals (or built with fewer attributes) would
+    give cached sections no normals while the file has them: it is built again, once."""
+    from xsection_addon.core.io.readers.ply import write_ply
+    monkeypatch.setenv("XSECTION_QUIET", "1")
+    xyz, _ = room_cloud(spacing=0.05)
+    ply = str(tmp_path / "room.ply")
+    write_ply(ply, xyz, normals=np.tile(np.float32([1, 0, 0]), (len(xyz), 1)))
+    src = open_cloud(ply)
+    cache = str(tmp_path / "cache")
+    target = ix.index_path_for(ply, cache)
+    sig = ix.file_signature(ply)
+    sig.update(format=src.format, count=int(src.count))
+    ix.build_index(src, target, keep_order=True, attributes=(), source_info=sig)   # an old cache
+    assert "normal" not in ix.IndexedSource(target).attribute_names()
+    idx = ix.cached_index(src, cache, build=False)
+    assert idx is None                                   # not reused ...
+    idx = ix.cached_index(src, cache)
+    assert "normal" in idx.attribute_names()             # ... but built again, with the normals
+    assert ix.cached_index(open_cloud(ply), cache, build=False) is not None   # then reused

@@ -280,10 +280,10 @@ def test_e57_normals_are_read_and_turned_with_the_scan_pose(tmp_path):
                                np.column_stack([10 - xyz[:, 1], xyz[:, 0], xyz[:, 2]]), atol=1e-6)
 
 
-@pytest.mark.parametrize("ext", ["ply", "txt", "las", "e57"])
+@pytest.mark.parametrize("ext", ["ply", "txt", "las", "e57", "xsidx"])
 def test_files_with_normals_give_the_slab_its_normals(tmp_path, walls, ext):
     """The slab's points find their normals in the file by their index: memory-mapped PLY,
-    streamed text, LAS extra bytes, E57's surface-normals extension."""
+    streamed text, LAS extra bytes, E57's surface-normals extension, the spatial index."""
     xyz, nrm = walls
     sub = slice(0, None, 7)
     xyz, nrm = xyz[sub], nrm[sub]
@@ -296,6 +296,12 @@ def test_files_with_normals_give_the_slab_its_normals(tmp_path, walls, ext):
     elif ext == "e57":
         from xs_testutil import write_e57_with_normals
         write_e57_with_normals(path, [(xyz, nrm, (1, 0, 0, 0), (0, 0, 0))])
+    elif ext == "xsidx":
+        from xsection_addon.core.io import index as ix
+        from xsection_addon.core.io.readers.ply import write_ply
+        write_ply(str(tmp_path / "walls.ply"), xyz, normals=nrm)
+        ix.build_index(open_cloud(str(tmp_path / "walls.ply")), path)
+        assert "normal" in open_cloud(path).attribute_names()
     else:
         h = laspy.LasHeader(point_format=0, version="1.2")
         h.scales, h.offsets = [0.0001] * 3, [0.0] * 3

@@ -6,7 +6,7 @@ Layout (little endian; see ``docs/bigdata.md``)::
              metadata offset/length (uint64 each)
     pages    per page (a run of consecutive cells): float32 local x y z of its
              points (n × 12 bytes), then each stored attribute (rgb n × 3 uint8,
-             intensity n × float32), then, for an index of another file, each
+             intensity n × float32, normal n × 3 float32), then, for an index of another file, each
              point's position in that file (n × int64)
     tables   cells: key, first point, point count, page, and the cell's exact
              float32 bounds (min, max) of its points; pages: first point, count,
@@ -83,7 +83,7 @@ READ_RUN_POINTS = 1 << 21
 #: files with at least this many points are indexed automatically (policy "auto")
 AUTO_MIN_POINTS = 50_000_000
 #: attributes an index keeps when the source has them: name -> (dtype, width)
-ATTRIBUTES = {"rgb": ("u1", 3), "intensity": ("<f4", 1)}
+ATTRIBUTES = {"rgb": ("u1", 3), "intensity": ("<f4", 1), "normal": ("<f4", 3)}
 _BITS = 21
 _OFF = 1 << 20
 
@@ -841,8 +841,10 @@ def _valid_for(idx_path: str, sig: dict) -> Optional[IndexedSource]:
         drop_cached(idx_path, str(exc))
         return None
     src = idx.meta.get("source", {})
-    if src.get("size") == sig["size"] and src.get("mtime_ns") == sig["mtime_ns"] and idx.meta.get("source_order"):
+    if src.get("size") == sig["size"] and src.get("mtime_ns") == sig["mtime_ns"] and idx.meta.get("source_order") \
+            and set(sig.get("attributes", ())) <= set(idx.attribute_names()):
         return idx
+    # (an index built before it kept an attribute the file has, normals say, is built again)
     return None
 
 
@@ -865,6 +867,7 @@ def cached_index(src: CloudSource, cache: Optional[str] = None, build: bool = Tr
     sig = file_signature(src.path)
     sig["format"] = src.format
     sig["count"] = int(src.count)
+    sig["attributes"] = [a for a in src.attribute_names() if a in ATTRIBUTES]
     target = index_path_for(src.path, cache)
     idx = _valid_for(target, sig)
     if idx is not None or not build:
