@@ -217,3 +217,23 @@ def test_a_room_seen_through_its_door_from_outside_is_not_a_thick_wall():
     assert ((res.mask > 0) & room).sum() <= 0.02 * room.sum()
     assert res.stats["thick_wall_m2"] == 0
     assert evidence_kept(res) >= 0.99
+
+
+def test_a_garden_wall_under_a_tree_canopy_is_fabric():
+    """A tree's canopy over a 1.5 m garden wall is no ceiling: its points fill the bins under
+    its underside as well (no open air below it), so the wall need not reach it.  Taken as a
+    ceiling, it made the whole wall clutter."""
+    rng = np.random.default_rng(0)
+    wall = ((0, 0, 0), (6, 0.4, 1.5))
+    ground = ((-6, -6, -0.2), (12, 6, 0))
+    pts = S.scan([wall, ground], [(3, -3, 1.6), (3, 3.5, 1.6), (-3, 0.2, 1.6), (9, 0.2, 1.6)], spacing=0.03)
+    n = 60000                                   # the canopy: a flattened ellipsoid 2.2 .. 4.4 m, 60 % in its shell
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = np.where(rng.random(n) < 0.6, rng.uniform(0.85, 1.0, n), rng.uniform(0, 1, n) ** (1 / 3))
+    canopy = np.array([3.0, 0.2, 3.3]) + d * np.array([3.5, 3.0, 1.1]) * r[:, None]
+    res = section(np.concatenate([pts, canopy]), 1.0, thickness=0.5)
+    uc, vc = res.frame.centres()
+    core = (uc > 0.2) & (uc < 5.8) & (vc > 0.05) & (vc < 0.35)
+    assert res.stats["evidence"]["under_ceiling_share"] < 0.05
+    assert ((res.mask > 0) & core).sum() >= 0.95 * core.sum()

@@ -15,7 +15,8 @@ reduced to a few images on the section's frame (:class:`Evidence`):
     ``CEILING_SLACK``: walls do, furniture, doors and people do not — where the
     ceiling is seen over the structure itself (a wall carrying it hides it).  A ceiling
     covers open space (a floor is seen through the slab under much of it), so the
-    tops of a ruin's walls are no ceiling.  Where no
+    tops of a ruin's walls are no ceiling, and open air lies under it, so a tree's
+    canopy (its points fill the bins under its underside too) is none.  Where no
     ceiling is seen (outdoors, halls higher than the window) everything passes:
     ruined walls end at any height.  Occupancy is tested in a narrow cone
     (``CONE_SLOPE``, at most ``CONE_REACH``) so that battered or curved walls count.
@@ -63,6 +64,8 @@ BIN, CELL = 0.1, 0.04
 #: a ceiling: cells of CEILING_CELL m; covered over CEILING_SHARE of a CEILING_WINDOW window,
 #: CEILING_RATIO times the median bin's cover; a structure reaches it within CEILING_SLACK bins
 CEILING_CELL, CEILING_WINDOW, CEILING_SHARE, CEILING_RATIO, CEILING_SLACK = 0.25, 2.0, 0.6, 1.5, 2
+#: ... and has open air under it: CEILING_AIR_RATIO times the cover of each bin CEILING_AIR below it
+CEILING_AIR, CEILING_AIR_RATIO = (2, 4), 2.0
 #: ... and shows a floor through the slab over at least CEILING_OPEN of its window, at least
 #: CEILING_HEIGHT m below it; it extends CEILING_SPREAD m into the cells around where it was found
 CEILING_OPEN, CEILING_SPREAD, CEILING_HEIGHT = 0.3, 1.5, 1.9
@@ -208,7 +211,8 @@ def ceiling_level(frame: Frame, u, v, d, hi: float, nbins: int, free: np.ndarray
     CEILING_CELL metres; 0 = none.  A ceiling is a surface above open space: over the cells
     of a CEILING_WINDOW window where a floor is seen through the slab (``free``, at least
     CEILING_OPEN of the window), at least CEILING_SHARE hold points in that bin, and
-    CEILING_RATIO times the median bin's share; and at least CEILING_HEIGHT above that
+    CEILING_RATIO times the median bin's share, and CEILING_AIR_RATIO times the share of each
+    bin CEILING_AIR below it (open air under it: not a tree's canopy); and at least CEILING_HEIGHT above that
     floor (``depth`` below the slab, per cell of FREE_CELL; the slab is ``thickness``
     thick).  The top of a wall lies over the wall, where no floor is seen, so it is no
     ceiling; the roof of a parked car is too low.  Returns ``(levels, factor)``."""
@@ -236,6 +240,10 @@ def ceiling_level(frame: Frame, u, v, d, hi: float, nbins: int, free: np.ndarray
     for i in range(nbins):
         high = thickness + i * BIN + floor >= CEILING_HEIGHT
         new = (level == 0) & enough & high & (cover[i] >= CEILING_SHARE) & (cover[i] >= CEILING_RATIO * med)
+        if i >= CEILING_AIR[1]:
+            # open air under it: a tree's canopy fills the bins below its underside too
+            air = np.maximum.reduce([cover[i - k] for k in range(CEILING_AIR[0], CEILING_AIR[1] + 1)])
+            new &= cover[i] >= CEILING_AIR_RATIO * air
         level[new] = i + 1
     # a ceiling is one surface: cells in its shadows (hidden from every station by a partition,
     # a beam) within CEILING_SPREAD of where it was found lie under it too
