@@ -77,6 +77,11 @@ LOW_WIDTH, LOW_LENGTH, LOW_ROOF, LOW_ROOF_SHARE, LOW_INDOORS = 1.3, 6.5, 1.0, 0.
 LOW_ROOF_GAP = 0.14
 
 
+def _rect_sums(ii: np.ndarray, y0, x0, y1, x1) -> np.ndarray:
+    """Sums over the rectangles [y0, y1) x [x0, x1) from an integral image ``ii``."""
+    return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
+
+
 def _share(mask: np.ndarray, of: np.ndarray, size: float, pixel: float, at: np.ndarray) -> np.ndarray:
     """Share of the ``of`` pixels that are ``mask`` within a size x size window (-1: none),
     at the ``at`` pixels (-1 elsewhere): the window sums there from an integral image, the
@@ -92,7 +97,7 @@ def _share(mask: np.ndarray, of: np.ndarray, size: float, pixel: float, at: np.n
 
     def sums(img):
         ii = cv2.integral(cv2.copyMakeBorder(img.view(np.uint8), r, r, r, r, cv2.BORDER_REFLECT_101))
-        return (ii[ys + k, xs + k] - ii[ys, xs + k] - ii[ys + k, xs] + ii[ys, xs]).astype(np.float32)
+        return _rect_sums(ii, ys, xs, ys + k, xs + k).astype(np.float32)
     a, b = sums(mask & of), sums(of)
     out[ys, xs] = np.divide(a, b, out=np.full(len(a), -1.0, np.float32), where=b > 0)
     return out
@@ -221,8 +226,7 @@ def _low_objects(raw, closed, ev: Evidence, pixel, max_wall) -> np.ndarray:
     x1, y1 = x0 + st[:, cv2.CC_STAT_WIDTH], y0 + st[:, cv2.CC_STAT_HEIGHT]
 
     def in_box(img):
-        ii = cv2.integral(img.view(np.uint8))
-        return (ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]).astype(np.float64)
+        return _rect_sums(cv2.integral(img.view(np.uint8)), y0, x0, y1, x1).astype(np.float64)
     roofed = in_box(hollow)
     box = st[:, cv2.CC_STAT_WIDTH].astype(np.float64) * st[:, cv2.CC_STAT_HEIGHT]
     cand &= (roofed * pixel * pixel >= LOW_ROOF) & (roofed >= LOW_ROOF_SHARE * box) & (in_box(wide) > 0)

@@ -271,7 +271,7 @@ def through_map(frame: Frame, u, v, d, hi: float, raw: np.ndarray, free: np.ndar
     lev = ceil[np.minimum(cy * f // fc, ceil.shape[0] - 1), np.minimum(cx * f // fc, ceil.shape[1] - 1)]
     # the run of occupied bins from the slab upwards, each bin looked for in a cone
     reach = [int(round(1 + min(i * BIN * CONE_SLOPE, CONE_REACH) / (frame.pixel * f))) for i in range(1, nbins + 1)]
-    ors = {r: _or_at(bits, r, cy, cx) for r in sorted(set(reach))}
+    ors = {r: _or_at(bits, r, cy, cx) for r in sorted(set(reach) | {1})}
     last = np.zeros(len(cells), np.int16)
     alive = np.ones(len(cells), bool)
     for i in range(1, nbins + 1):
@@ -281,7 +281,7 @@ def through_map(frame: Frame, u, v, d, hi: float, raw: np.ndarray, free: np.ndar
     need = np.maximum(np.minimum(lev.astype(np.int16) - CEILING_SLACK, nbins - 1), 1)
     # clutter only where the ceiling is seen over the structure itself: a wall carrying it
     # hides it, a cupboard under it does not
-    near = _or_at(bits, 1, cy, cx)
+    near = ors[1]
     li = np.clip(lev.astype(np.int64) - 1, 0, nbins - 1)
     band = np.zeros(len(cells), bool)
     for off in (-1, 0, 1):
